@@ -1,0 +1,26 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>eha_controller</name>
+  <version>0.1.0</version>
+  <description>Proportional, switched-gain, nonlinear PI and Sugeno fuzzy position controllers at 1 kHz.</description>
+  <maintainer email="eha@example.org">eha developers</maintainer>
+  <license>Apache-2.0</license>
+
+  <exec_depend>eha_msgs</exec_depend>
+  <exec_depend>eha_amplifier</exec_depend>
+  <exec_depend>rclpy</exec_depend>
+  <exec_depend>std_msgs</exec_depend>
+  <exec_depend>std_srvs</exec_depend>
+  <exec_depend>diagnostic_msgs</exec_depend>
+  <exec_depend>ament_index_python</exec_depend>
+  <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
+
+  <test_depend>python3-pytest</test_depend>
+
+  <export>
+    <build_type>ament_python</build_type>
+  </export>
+</package>

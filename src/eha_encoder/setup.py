@@ -1,0 +1,31 @@
+"""Package eha_encoder: Driver of the Gurley ISC3N encoder card."""
+
+from glob import glob
+
+from setuptools import find_packages, setup
+
+package_name = 'eha_encoder'
+
+setup(
+    name=package_name,
+    version='0.1.0',
+    packages=find_packages(exclude=['test']),
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
+        ('share/' + package_name, ['package.xml']),
+        ('share/' + package_name + '/launch', glob('launch/*.launch.py')),
+        ('share/' + package_name + '/config', glob('config/*')),
+    ],
+    install_requires=['setuptools'],
+    zip_safe=True,
+    maintainer='eha developers',
+    maintainer_email='eha@example.org',
+    description='Driver of the Gurley ISC3N encoder card.',
+    license='Apache-2.0',
+    tests_require=['pytest'],
+    entry_points={
+        'console_scripts': [
+            'encoder_benchmark = eha_encoder.encoder_benchmark:main',
+        ],
+    },
+)

@@ -1,0 +1,20 @@
+cmake_minimum_required(VERSION 3.8)
+project(eha_msgs)
+
+find_package(ament_cmake REQUIRED)
+find_package(rosidl_default_generators REQUIRED)
+find_package(std_msgs REQUIRED)
+
+rosidl_generate_interfaces(${PROJECT_NAME}
+  "msg/EncoderReading.msg"
+  "msg/EncoderCount.msg"
+  "msg/MotorCommand.msg"
+  "msg/ControllerState.msg"
+  "msg/Reference.msg"
+  "msg/PlantTruth.msg"
+  "msg/AmplifierStatus.msg"
+  DEPENDENCIES std_msgs
+)
+
+ament_export_dependencies(rosidl_default_runtime)
+ament_package()

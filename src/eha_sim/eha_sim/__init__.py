@@ -1,0 +1,1 @@
+"""EHA simulation: nonlinear plant, linear model, SMT-BD1 emulator and batch runs."""

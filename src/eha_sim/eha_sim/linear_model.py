@@ -1,0 +1,506 @@
+"""Linear model of the EHA (thesis section 2.3, appendix D sections 3-7, appendix E).
+
+The model is the block diagram of appendix D Fig. 4: outer-loop proportional controller
+``Kp`` (V/m), motor/pump subsystem ``G_V`` (rad/s per V, appendix D Eq. 2), pump
+displacement ``Dp`` and hydraulic transfer function ``G_H`` (m per m^3/s of net flow,
+appendix D Eq. 7). Flow disturbances ``Q_dis`` enter at the pump flow, force disturbances
+``F_dis`` at the load.
+
+Findings recorded against the thesis:
+
+- Eq. 2.1/2.2 of the thesis print the hydraulic denominator as ``s^2 + 2 zeta_h omega_nh^2``;
+  appendix D Eq. 7/9/17 give the correct ``s^2 + 2 zeta_h omega_nh s + omega_nh^2``, used here.
+- Appendix D Eq. 10 prints ``Dp kappa_h`` in the steady-state error; the number it uses
+  (6.863e-6) is ``Dp kappa_v``, which is also what the final value theorem gives (Eq. 2.7).
+- Gain and phase margins (appendix D 7.3 states 26 dB / 88 deg at Kp 585 and 10 dB / 76 deg
+  at Kp 3585) are reproduced by ``Kp Dp G_V G_H`` without delay: 25.9 dB / 88.1 deg and
+  10.2 dB / 74.7 deg with ``c1 = 1.061e-2``; appendix D's own ``c1 = 1.016e-2`` gives
+  25.8 dB / 88.3 deg and 10.1 dB / 75.5 deg, so the paper's 76 deg most likely came from its
+  Eq. 2. The 0.04 s delay of appendix E is not in the paper's margins: with it the loop at
+  Kp 585 has 12.6 dB / 69.8 deg and the loop at Kp 3585 is unstable.
+- Appendix E Eq. 3 is reproduced to its printed digits; the gain of Eq. 4 comes out as
+  1.4147e5 where 141400 is printed (0.05 %, the last digit truncated rather than rounded).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from dataclasses import dataclass, fields
+from functools import reduce
+from pathlib import Path
+
+import control as ct
+import numpy as np
+
+#: Margins stated in appendix D section 7.3, Kp -> (gain margin dB, phase margin deg).
+PAPER_MARGINS: dict[float, tuple[float, float]] = {585.0: (26.0, 88.0), 3585.0: (10.0, 76.0)}
+
+#: ``c1`` of ``G_V`` as printed in appendix D Eq. 2 (appendix E Eq. 1 prints 1.061e-2).
+APPENDIX_D_GV_DENOMINATOR_S = 1.016e-2
+
+_NONNEGATIVE = ('leakage', 'cross_port_leakage')
+
+
+@dataclass(frozen=True)
+class LinearParameters:
+    """Parameters of the linear EHA model, Table 2.1 (SI units).
+
+    ``G_V(s) = (gv_numerator_s s + motor_gain) / (gv_denominator_s2 s^2 + gv_denominator_s s
+    + 1)``. The thesis prints two values of the ``s`` coefficient ``c1``: 1.061e-2 (appendix E
+    Eq. 1) and 1.016e-2 (appendix D Eq. 2). The default is 1.061e-2 because it reproduces the
+    factored denominator of appendix E Eq. 4, ``s^2 + 183.6 s + 1.73e4`` (roots -91.78 +/-
+    94.22j, i.e. ``s^2 + 183.56 s + 17301``), whereas 1.016e-2 gives roots -87.89 +/- 97.86j,
+    i.e. ``s^2 + 175.78 s + 17301``. The two printings differ by two transposed digits and
+    appendix E's computed factorisation shows which is the one used. Appendix D's value is kept as
+    ``APPENDIX_D_GV_DENOMINATOR_S`` (it matches that paper's 76 deg phase margin slightly
+    better, see the module docstring).
+    """
+
+    area: float = 5.05e-4
+    """Actuator pressure area ``A`` (m^2)."""
+    friction: float = 760.0
+    """Coefficient of friction at load ``B`` (N s/m)."""
+    pump_displacement: float = 1.6925e-7
+    """Pump volumetric displacement ``Dp`` (m^3/rad)."""
+    leakage: float = 2e-15
+    """Leakage coefficient ``L`` (m^3/s/Pa)."""
+    mass: float = 20.0
+    """Load mass ``M`` (kg)."""
+    volume: float = 6.1e-5
+    """Pipe plus mean actuator chamber volumes ``V0`` (m^3)."""
+    bulk_modulus: float = 2.1e8
+    """Effective bulk modulus of hydraulic oil ``beta_e`` (Pa)."""
+    cross_port_leakage: float = 1.5e-13
+    """Pump cross-port leakage coefficient ``xi`` (m^3/s/Pa)."""
+    motor_gain: float = 40.55
+    """Motor gain ``kappa_v = Km`` (rad/s/V), the DC gain of ``G_V``."""
+    gv_numerator_s: float = 0.2779
+    """``s`` coefficient of the numerator of ``G_V`` (rad/V)."""
+    gv_denominator_s2: float = 5.780e-5
+    """``s^2`` coefficient of the denominator of ``G_V`` (s^2)."""
+    gv_denominator_s: float = 1.061e-2
+    """``s`` coefficient ``c1`` of the denominator of ``G_V`` (s)."""
+
+    def __post_init__(self) -> None:
+        """Reject non-physical values."""
+        for field in fields(self):
+            value = getattr(self, field.name)
+            if not np.isfinite(value):
+                raise ValueError(f'{field.name} must be finite, got {value!r}')
+            if field.name in _NONNEGATIVE:
+                if value < 0:
+                    raise ValueError(f'{field.name} must not be negative, got {value!r}')
+            elif value <= 0:
+                raise ValueError(f'{field.name} must be positive, got {value!r}')
+
+    @property
+    def total_leakage(self) -> float:
+        """Leakage term ``2 xi + L`` (m^3/s/Pa)."""
+        return 2 * self.cross_port_leakage + self.leakage
+
+
+@dataclass(frozen=True)
+class HydraulicConstants:
+    """Hydraulic gain, damping ratio and natural frequency, Eqs. 2.4-2.6."""
+
+    kappa_h: float
+    """Hydraulic gain (1/m^2)."""
+    zeta_h: float
+    """Hydraulic damping ratio (1)."""
+    omega_nh: float
+    """Hydraulic undamped natural frequency (rad/s)."""
+
+
+@dataclass(frozen=True)
+class Margins:
+    """Gain and phase margins of an open loop."""
+
+    gain_margin_db: float
+    """Gain margin (dB)."""
+    phase_margin_deg: float
+    """Phase margin (deg)."""
+    phase_crossover: float
+    """Frequency where the phase is -180 deg (rad/s)."""
+    gain_crossover: float
+    """Frequency where the loop gain is 1 (rad/s)."""
+
+
+@dataclass(frozen=True)
+class StepMetrics:
+    """Step response characteristics (python-control ``step_info`` definitions)."""
+
+    rise_time: float
+    """10 % to 90 % rise time (s)."""
+    settling_time: float
+    """Time to stay within 2 % of the final value (s)."""
+    overshoot: float
+    """Peak above the final value (percent)."""
+
+
+def _check_kp(kp: float) -> None:
+    if not (np.isfinite(kp) and kp > 0):
+        raise ValueError(f'kp must be a positive finite gain (V/m), got {kp!r}')
+
+
+def hydraulic_constants(params: LinearParameters) -> HydraulicConstants:
+    """Return ``kappa_h``, ``zeta_h`` and ``omega_nh`` (Eqs. 2.4-2.6, appendix D Eq. 7)."""
+    a, b, m = params.area, params.friction, params.mass
+    beta, v0, leak = params.bulk_modulus, params.volume, params.total_leakage
+    omega_nh = float(np.sqrt((2 * beta * a**2 + leak * beta * b) / (m * v0)))
+    kappa_h = 2 * a / (2 * a**2 + leak * b)
+    zeta_h = b / (2 * m * omega_nh) + leak * beta / (2 * v0 * omega_nh)
+    return HydraulicConstants(kappa_h=kappa_h, zeta_h=zeta_h, omega_nh=omega_nh)
+
+
+def _gv_polynomials(params: LinearParameters) -> tuple[np.ndarray, np.ndarray]:
+    num = np.array([params.gv_numerator_s, params.motor_gain])
+    den = np.array([params.gv_denominator_s2, params.gv_denominator_s, 1.0])
+    return num, den
+
+
+def _hydraulic_denominator(params: LinearParameters) -> np.ndarray:
+    """Return ``s (s^2 + 2 zeta_h omega_nh s + omega_nh^2)``."""
+    hc = hydraulic_constants(params)
+    return np.array([1.0, 2 * hc.zeta_h * hc.omega_nh, hc.omega_nh**2, 0.0])
+
+
+def motor_pump_tf(params: LinearParameters) -> ct.TransferFunction:
+    """Return ``G_V(s) = omega_p / U`` (rad/s per V), appendix D Eq. 2."""
+    num, den = _gv_polynomials(params)
+    return ct.tf(num, den, inputs='u', outputs='omega_p', name='G_V')
+
+
+def hydraulic_tf(params: LinearParameters) -> ct.TransferFunction:
+    """Return ``G_H(s) = X / (Dp omega_p + Q_dis)`` (m per m^3/s), appendix D Eq. 7.
+
+    ``Dp G_H`` is appendix E Eq. 2, ``X / omega_p``.
+    """
+    hc = hydraulic_constants(params)
+    return ct.tf([hc.kappa_h * hc.omega_nh**2], _hydraulic_denominator(params),
+                 inputs='q', outputs='x', name='G_H')
+
+
+def open_loop_tf(params: LinearParameters, kp: float) -> ct.TransferFunction:
+    """Return the loop ``Kp Dp G_V G_H = X / E`` (m/m) of appendix D Fig. 4."""
+    _check_kp(kp)
+    return kp * params.pump_displacement * motor_pump_tf(params) * hydraulic_tf(params)
+
+
+def _closed_loop_denominator(params: LinearParameters, kp: float) -> np.ndarray:
+    """Return ``[s (s^2 + 2 zeta_h omega_nh s + omega_nh^2) + kappa_h omega_nh^2 Dp G_V Kp]``.
+
+    Multiplied through by the denominator of ``G_V``.
+    """
+    _check_kp(kp)
+    hc = hydraulic_constants(params)
+    gv_num, gv_den = _gv_polynomials(params)
+    loop = hc.kappa_h * hc.omega_nh**2 * params.pump_displacement * kp * gv_num
+    return np.polyadd(np.polymul(_hydraulic_denominator(params), gv_den), loop)
+
+
+def closed_loop_tf(params: LinearParameters, kp: float) -> ct.TransferFunction:
+    """Return ``X / X_d`` (Eq. 2.1 with the corrected denominator, appendix D Eq. 17)."""
+    hc = hydraulic_constants(params)
+    gv_num, _ = _gv_polynomials(params)
+    num = hc.kappa_h * hc.omega_nh**2 * params.pump_displacement * kp * gv_num
+    return ct.tf(num, _closed_loop_denominator(params, kp),
+                 inputs='x_d', outputs='x', name='X/X_d')
+
+
+def flow_disturbance_tf(params: LinearParameters, kp: float) -> ct.TransferFunction:
+    """Return ``X / Q_dis`` (m per m^3/s), Eq. 2.2, appendix D Eq. 9."""
+    hc = hydraulic_constants(params)
+    _, gv_den = _gv_polynomials(params)
+    num = hc.kappa_h * hc.omega_nh**2 * gv_den
+    return ct.tf(num, _closed_loop_denominator(params, kp),
+                 inputs='q_dis', outputs='x', name='X/Q_dis')
+
+
+def force_disturbance_tf(params: LinearParameters, kp: float) -> ct.TransferFunction:
+    """Return ``X / F_dis`` (m/N), Eq. 2.3, appendix D Eq. 13.
+
+    Eq. 13 multiplied through by ``s + (2 xi + L) beta_e / V0`` and the denominator of
+    ``G_V``; its denominator is then the one of Eqs. 9 and 17.
+    """
+    _, gv_den = _gv_polynomials(params)
+    pole = params.total_leakage * params.bulk_modulus / params.volume
+    num = np.polymul([1.0 / params.mass, pole / params.mass], gv_den)
+    return ct.tf(num, _closed_loop_denominator(params, kp),
+                 inputs='f_dis', outputs='x', name='X/F_dis')
+
+
+def flow_disturbance_steady_state_error(params: LinearParameters, kp: float,
+                                        q_dis: float) -> float:
+    """Return the steady displacement (m) for a step flow ``q_dis`` (m^3/s), Eq. 2.7.
+
+    ``E_ss = q_dis / (Dp kappa_v Kp)`` (appendix D Eqs. 10-11); positive flow moves the rod
+    in the positive direction.
+    """
+    _check_kp(kp)
+    return q_dis / (params.pump_displacement * params.motor_gain * kp)
+
+
+def force_disturbance_steady_state_error(params: LinearParameters, kp: float,
+                                         f_dis: float) -> float:
+    """Return the steady displacement (m) for a step force ``f_dis`` (N), Eq. 2.8.
+
+    ``E_ss = f_dis (2 xi + L) / (2 A Dp kappa_v Kp)`` (appendix D Eqs. 14-15).
+    """
+    _check_kp(kp)
+    return (f_dis * params.total_leakage
+            / (2 * params.area * params.pump_displacement * params.motor_gain * kp))
+
+
+def loop_margins(params: LinearParameters, kp: float) -> Margins:
+    """Return gain and phase margins of ``Kp Dp G_V G_H`` (appendix D section 7.3)."""
+    gm, pm, w_pc, w_gc = ct.margin(open_loop_tf(params, kp))
+    return Margins(gain_margin_db=float(20 * np.log10(gm)), phase_margin_deg=float(pm),
+                   phase_crossover=float(w_pc), gain_crossover=float(w_gc))
+
+
+def step_response(params: LinearParameters, kp: float, step: float = 0.01,
+                  duration: float = 1.5, samples: int = 3001) -> tuple[np.ndarray, np.ndarray]:
+    """Return time (s) and position (m) of the linear closed loop for a step ``step`` (m).
+
+    With the defaults this is the 10 mm response of thesis Fig. 4.1 / appendix D Fig. 7.
+    """
+    if not (duration > 0 and samples >= 2):
+        raise ValueError(f'need duration > 0 and samples >= 2, got {duration!r}, {samples!r}')
+    time = np.linspace(0.0, duration, samples)
+    response = ct.step_response(step * closed_loop_tf(params, kp), time)
+    return response.time, np.asarray(response.outputs)
+
+
+def step_metrics(time: np.ndarray, position: np.ndarray, step: float) -> StepMetrics:
+    """Return rise time, 2 % settling time and overshoot of a step response to ``step``."""
+    info = ct.step_info(position, time, yfinal=step)
+    return StepMetrics(rise_time=float(info['RiseTime']),
+                       settling_time=float(info['SettlingTime']),
+                       overshoot=float(info['Overshoot']))
+
+
+#: Appendix E Table 1: band lower voltage (V RMS) -> (gain, numerator factors, denominator
+#: factors), each factor a polynomial in s. Key 0.35 is the band 1.0-0.35 V.
+_TABLE_1: dict[float, tuple[float, list[list[float]], list[list[float]]]] = {
+    0.35: (187200.0, [[1.0, 262.3]], [[1.0, 192.2, 3.815e4], [1.0, 70.04, 9.532e4]]),
+    0.30: (242.0, [[1.0, 87.55]], [[1.0, 51.77], [1.0, 117.6, 3.364e4]]),
+    0.25: (93760.0, [], [[1.0, 141.3], [1.0, 136.5, 5.815e4]]),
+    0.20: (240.1, [[1.0, 55.22]], [[1.0, 38.61], [1.0, 207.7, 3.009e4]]),
+    0.15: (0.3948, [[1.0, 374.0]], [[1.0, 177.4], [1.0, 78.55]]),
+    0.10: (0.4064, [[1.0, 7.0]], [[1.0, 37.91], [1.0, 9.237]]),
+}
+
+
+def identified_velocity_models() -> dict[float, ct.TransferFunction]:
+    """Return appendix E Table 1's identified ``Xdot / U`` (m/s per V) by input voltage.
+
+    Keys are RMS input voltages (V); key 0.35 holds the model of the band 1.0-0.35 V.
+    """
+    models = {}
+    for voltage, (gain, zeros, poles) in _TABLE_1.items():
+        num = gain * reduce(np.polymul, zeros, np.array([1.0]))
+        den = reduce(np.polymul, poles, np.array([1.0]))
+        models[voltage] = ct.tf(num, den, inputs='u', outputs='v',
+                                name=f'table1_{voltage * 1000:.0f}mV')
+    return models
+
+
+def theoretical_velocity_tf(params: LinearParameters) -> ct.TransferFunction:
+    """Return ``Xdot / U = s Dp G_V G_H`` (m/s per V), appendix E Eq. 4 times ``s``."""
+    hc = hydraulic_constants(params)
+    gv_num, gv_den = _gv_polynomials(params)
+    num = hc.kappa_h * hc.omega_nh**2 * params.pump_displacement * gv_num
+    den = np.polymul(_hydraulic_denominator(params)[:-1], gv_den)
+    return ct.tf(num, den, inputs='u', outputs='v', name='s Dp G_V G_H')
+
+
+def _factors(roots: np.ndarray) -> list[str]:
+    """Format roots as real factors ``(s + a)`` and quadratics ``(s^2 + b s + c)``."""
+    out = []
+    for root in sorted(roots, key=lambda r: (abs(r), r.imag)):
+        if abs(root.imag) < 1e-9 * max(abs(root), 1.0):
+            out.append('s' if root == 0 else f'(s + {-root.real:.4g})')
+        elif root.imag > 0:
+            out.append(f'(s^2 + {-2 * root.real:.4g} s + {abs(root) ** 2:.4g})')
+    return out
+
+
+def _pole_zero_form(tf: ct.TransferFunction) -> str:
+    num = np.trim_zeros(np.atleast_1d(np.squeeze(tf.num[0][0])), 'f')
+    den = np.trim_zeros(np.atleast_1d(np.squeeze(tf.den[0][0])), 'f')
+    gain = num[0] / den[0]
+    return (f'{gain:.4g} {" ".join(_factors(np.roots(num)))} / '
+            f'[{" ".join(_factors(np.roots(den)))}]')
+
+
+def _plot_bode(params: LinearParameters, gains: list[float], path: Path) -> None:
+    import matplotlib.pyplot as plt
+
+    omega = np.logspace(-1, 3.5, 2000)
+    fig, (ax_mag, ax_ph) = plt.subplots(2, 1, sharex=True, figsize=(8, 7))
+    for kp in gains:
+        resp = ct.frequency_response(open_loop_tf(params, kp), omega)
+        mag_db = 20 * np.log10(resp.magnitude)
+        phase = np.degrees(np.unwrap(resp.phase))
+        margins = loop_margins(params, kp)
+        (line,) = ax_mag.semilogx(omega, mag_db, label=f'Kp = {kp:g}')
+        ax_ph.semilogx(omega, phase, color=line.get_color())
+        colour = line.get_color()
+        ax_mag.axvline(margins.gain_crossover, color=colour, ls=':')
+        ax_ph.axvline(margins.phase_crossover, color=colour, ls=':')
+        ax_mag.vlines(margins.phase_crossover, -margins.gain_margin_db, 0, color=colour, lw=3)
+        ax_ph.vlines(margins.gain_crossover, -180, -180 + margins.phase_margin_deg,
+                     color=colour, lw=3)
+        ax_mag.annotate(f'GM {margins.gain_margin_db:.1f} dB',
+                        (margins.phase_crossover, -margins.gain_margin_db),
+                        color=colour, xytext=(5, -12), textcoords='offset points')
+        ax_ph.annotate(f'PM {margins.phase_margin_deg:.1f} deg',
+                       (margins.gain_crossover, -180 + margins.phase_margin_deg),
+                       color=colour, xytext=(5, 5), textcoords='offset points')
+    ax_mag.axhline(0, color='k', lw=0.5)
+    ax_ph.axhline(-180, color='k', lw=0.5)
+    ax_mag.set_ylabel('|Kp Dp G_V G_H| (dB)')
+    ax_ph.set_ylabel('phase (deg)')
+    ax_ph.set_xlabel('frequency (rad/s)')
+    ax_mag.set_title('EHA open loop with margins (appendix D 7.3)')
+    ax_mag.legend()
+    for ax in (ax_mag, ax_ph):
+        ax.grid(True, which='both', alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _plot_step(responses: dict[float, tuple[np.ndarray, np.ndarray]], step: float,
+               path: Path) -> None:
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(8, 4.5))
+    for kp, (time, position) in responses.items():
+        ax.plot(time, position * 1e3, label=f'Kp = {kp:g}')
+    ax.axhline(step * 1e3, color='k', lw=0.5, ls='--')
+    ax.set_xlabel('time (s)')
+    ax.set_ylabel('position (mm)')
+    ax.set_title(f'Linear EHA response to a {step * 1e3:g} mm step (thesis Fig. 4.1)')
+    ax.grid(True, alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _plot_identified(params: LinearParameters, path: Path) -> None:
+    import matplotlib.pyplot as plt
+
+    hertz = np.linspace(1.0, 500.0, 1000)
+    omega = 2 * np.pi * hertz
+    fig, ax = plt.subplots(figsize=(8, 5))
+    for voltage, model in identified_velocity_models().items():
+        label = '1.0-0.35 V' if voltage == 0.35 else f'{voltage:.2f} V'
+        mag = ct.frequency_response(model, omega).magnitude
+        ax.semilogx(hertz, 20 * np.log10(mag), label=label)
+    mag = ct.frequency_response(theoretical_velocity_tf(params), omega).magnitude
+    ax.semilogx(hertz, 20 * np.log10(mag), 'k--', label='theory s Dp G_V G_H')
+    ax.set_xlabel('frequency (Hz)')
+    ax.set_ylabel('|Xdot/U| (dB re 1 m/s/V)')
+    ax.set_title('Identified velocity models, appendix E Table 1 (Fig. 11)')
+    ax.grid(True, which='both', alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Print the linear analysis and write Bode, step and identified-model plots."""
+    parser = argparse.ArgumentParser(prog='linear_model',
+                                     description='Linear analysis of the EHA.')
+    parser.add_argument('--out', type=Path, default=Path(), help='directory for the PNG plots')
+    parser.add_argument('--kp', type=float, action='append',
+                        help='outer-loop proportional gain (V/m); repeatable, '
+                             'default 585 and 3585')
+    args = parser.parse_args(argv)
+    gains = args.kp or [585.0, 3585.0]
+    for kp in gains:
+        _check_kp(kp)
+
+    import matplotlib
+
+    matplotlib.use('Agg')
+
+    params = LinearParameters()
+    variant = LinearParameters(gv_denominator_s=APPENDIX_D_GV_DENOMINATOR_S)
+    hc = hydraulic_constants(params)
+    print('Linear EHA model (Table 2.1)')
+    print(f'  kappa_h  = {hc.kappa_h:.6g} 1/m^2')
+    print(f'  zeta_h   = {hc.zeta_h:.6g}')
+    print(f'  omega_nh = {hc.omega_nh:.6g} rad/s')
+    print(f'\nG_V (c1 = {params.gv_denominator_s:g}):{motor_pump_tf(params)}')
+    for label, p in (('appendix E', params), ('appendix D', variant)):
+        roots = motor_pump_tf(p).poles()
+        print(f'  G_V poles, c1 = {p.gv_denominator_s:g} ({label}): '
+              f'{np.array2string(roots, precision=2)} -> {" ".join(_factors(roots))}')
+    print('  appendix E Eq. 4 prints (s^2 + 183.6 s + 1.73e4)')
+    print(f'\nG_H = X/(Dp omega_p + Q_dis):{hydraulic_tf(params)}')
+    dp_gh = ct.tf(params.pump_displacement * hydraulic_tf(params), name='Dp_G_H',
+                  inputs='omega_p', outputs='x')
+    print(f'Dp G_H = X/omega_p (appendix E Eq. 3: 29.42 / (s^3 + 39.04 s^2 + 8.783e4 s)):'
+          f'{dp_gh}')
+    dp_gv_gh = params.pump_displacement * motor_pump_tf(params) * hydraulic_tf(params)
+    print(f'X/U = Dp G_V G_H = {_pole_zero_form(dp_gv_gh)}')
+    print('  appendix E Eq. 4: 1.414e+05 (s + 145.9) / '
+          '[s (s^2 + 183.6 s + 1.73e4) (s^2 + 39.04 s + 8.783e4)]')
+
+    print('\nSteady-state displacement (final value theorem | Eq. 2.7/2.8 | paper)')
+    print(f'  {"Kp":>7}  {"Q_dis 1e-7 m^3/s (um)":>28}  {"F_dis 1000 N (um)":>26}')
+    for kp in gains:
+        q_fvt = 1e-7 * ct.dcgain(flow_disturbance_tf(params, kp)) * 1e6
+        q_cf = flow_disturbance_steady_state_error(params, kp, 1e-7) * 1e6
+        f_fvt = 1000.0 * ct.dcgain(force_disturbance_tf(params, kp)) * 1e6
+        f_cf = force_disturbance_steady_state_error(params, kp, 1000.0) * 1e6
+        paper = '24.9' if kp == 585 else '-'
+        paper_f = '74' if kp == 585 else '-'
+        print(f'  {kp:7g}  {q_fvt:8.3f} | {q_cf:8.3f} | {paper:>4}  '
+              f'{f_fvt:8.3f} | {f_cf:8.3f} | {paper_f:>3}')
+
+    print('\nMargins of Kp Dp G_V G_H (ours c1=1.061e-2 | c1=1.016e-2 | paper)')
+    print(f'  {"Kp":>7}  {"GM (dB)":>24}  {"PM (deg)":>24}  {"w_pc":>8}  {"w_gc":>8}',)
+    for kp in gains:
+        m, mv = loop_margins(params, kp), loop_margins(variant, kp)
+        gm_paper, pm_paper = (f'{v:g}' for v in PAPER_MARGINS[kp]) if kp in PAPER_MARGINS \
+            else ('-', '-')
+        print(f'  {kp:7g}  {m.gain_margin_db:6.2f} | {mv.gain_margin_db:6.2f} | {gm_paper:>4}  '
+              f'{m.phase_margin_deg:6.2f} | {mv.phase_margin_deg:6.2f} | {pm_paper:>4}  '
+              f'{m.phase_crossover:8.2f}  {m.gain_crossover:8.2f}')
+
+    step = 0.01
+    print(f'\n{step * 1e3:g} mm step response (paper, experiment: ~0.3 s rise, ~0.6 s settle, '
+          'no overshoot at Kp 585)')
+    print(f'  {"Kp":>7}  {"rise (s)":>9}  {"settle 2% (s)":>13}  {"overshoot (%)":>13}',)
+    responses = {}
+    for kp in gains:
+        responses[kp] = step_response(params, kp, step=step)
+        sm = step_metrics(*responses[kp], step=step)
+        print(f'  {kp:7g}  {sm.rise_time:9.4f}  {sm.settling_time:13.4f}  '
+              f'{sm.overshoot:13.3f}')
+
+    print('\nIdentified velocity models Xdot/U, appendix E Table 1 (DC gain m/s/V)')
+    for voltage, model in identified_velocity_models().items():
+        label = '1.0-0.35' if voltage == 0.35 else f'{voltage:.2f}'
+        print(f'  {label:>8} V  {ct.dcgain(model):.5f}')
+    print(f'  theory s Dp G_V G_H  {ct.dcgain(theoretical_velocity_tf(params)):.5f}'
+          ' (appendix E section 5 measured 0.0136)')
+
+    args.out.mkdir(parents=True, exist_ok=True)
+    paths = (args.out / 'linear_bode.png', args.out / 'linear_step.png',
+             args.out / 'identified_velocity_bode.png')
+    _plot_bode(params, gains, paths[0])
+    _plot_step(responses, step, paths[1])
+    _plot_identified(params, paths[2])
+    print('\nwrote ' + ', '.join(str(p) for p in paths))
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
