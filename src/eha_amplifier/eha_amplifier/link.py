@@ -17,7 +17,7 @@ and a simulation in virtual time:
 
 Reply bytes other than the prompt: printable ASCII, CR and LF are accepted
 (a reply text); a ``?`` in it counts as an error (the command was rejected,
-the reply :mod:`eha_sim.smtbd1` gives). Any other byte is garbage and faults the
+the reply the SMT-BD1 emulator in eha_sim gives). Any other byte is garbage and faults the
 link. XON/XOFF are the serial driver's business (``xonxoff=True``) and are
 ignored should they reach the scheduler.
 """

@@ -1,9 +1,12 @@
 """Benchmark of ISC3N position reads through the register emulator.
 
 Times ``ISC3NDriver.read_position`` (nine emulated port accesses per read)
-while the emulated load moves at constant speed, and optionally a publish
-callable that receives each position, e.g. the encoder node's publisher. The
-last printed line is machine-readable.
+while the emulated load moves at constant speed, then the encoder node's whole
+sample step, ``EncoderNode.sample`` with ``backend:=sim``: read, plausibility
+check, EncoderReading and publish, to a subscriber in the same process. The
+node's reading topic is remapped to ``/eha/benchmark/encoder/reading`` so that a
+running controller cannot receive the benchmark's positions. The last printed
+line is machine-readable.
 """
 
 from __future__ import annotations
@@ -14,11 +17,21 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
+import rclpy
+from rclpy.context import Context
+from rclpy.parameter import Parameter
+from rclpy.signals import SignalHandlerOptions
+from rclpy.time import Time
 
-from .isc3n import DEFAULT_METRES_PER_COUNT, ISC3NDriver, ISC3NEmulator
+from eha_msgs.msg import EncoderCount, EncoderReading
+
+from .encoder_node import READING_QOS, READING_TOPIC, EncoderNode
+from .isc3n import COUNTER_MASK, DEFAULT_METRES_PER_COUNT, ISC3NDriver, ISC3NEmulator
 
 if TYPE_CHECKING:
-    from collections.abc import Callable, Sequence
+    from collections.abc import Sequence
+
+BENCHMARK_TOPIC = '/eha/benchmark/encoder/reading'
 
 
 @dataclass(frozen=True)
@@ -36,65 +49,123 @@ class Timing:
         return cls(float(median), float(p99), float(durations_ns.max()) / 1e3)
 
 
-def run(
-    samples: int,
-    speed: float = 0.1,
-    sample_period: float = 1e-3,
-    publish: Callable[[float], None] | None = None,
-) -> dict[str, Timing]:
-    """Time samples reads, and publishes if publish is given.
+def _check_samples(samples: int) -> None:
+    if samples < 1:
+        msg = f'samples must be at least 1, got {samples!r}'
+        raise ValueError(msg)
+
+
+def _check_final_position(position: float, expected: float) -> None:
+    if abs(position - expected) > DEFAULT_METRES_PER_COUNT:
+        msg = f'final position {position!r} m differs from the emulated {expected!r} m'
+        raise RuntimeError(msg)
+
+
+def run(samples: int, speed: float = 0.1, sample_period: float = 1e-3) -> Timing:
+    """Time samples reads of the driver.
 
     Args:
         samples: Number of reads.
         speed: Load speed in m/s; the count advances by speed times
             sample_period between reads (outside the timed region).
         sample_period: Control period in seconds (the thesis's 1 ms).
-        publish: Called with each position in metres, timed separately.
 
     Returns:
-        Timing of ``read`` and, with publish, of ``publish``.
+        Timing of one read.
 
     """
-    if samples < 1:
-        msg = f'samples must be at least 1, got {samples!r}'
-        raise ValueError(msg)
+    _check_samples(samples)
     emulator = ISC3NEmulator()
     driver = ISC3NDriver(emulator)
     driver.start()
     counts_per_sample = round(speed * sample_period / DEFAULT_METRES_PER_COUNT)
     read_ns = np.empty(samples, dtype=np.int64)
-    publish_ns = np.empty(samples, dtype=np.int64)
     clock = time.perf_counter_ns
     for i in range(samples):
         emulator.advance(0, counts_per_sample)
         t0 = clock()
         position = driver.read_position()
-        t1 = clock()
-        read_ns[i] = t1 - t0
-        if publish is not None:
-            publish(position)
-            publish_ns[i] = clock() - t1
-    expected = samples * counts_per_sample * DEFAULT_METRES_PER_COUNT
-    if abs(position - expected) > DEFAULT_METRES_PER_COUNT:
-        msg = f'final position {position!r} m differs from the emulated {expected!r} m'
-        raise RuntimeError(msg)
-    timings = {'read': Timing.from_ns(read_ns)}
-    if publish is not None:
-        timings['publish'] = Timing.from_ns(publish_ns)
-    return timings
+        read_ns[i] = clock() - t0
+    _check_final_position(position, samples * counts_per_sample * DEFAULT_METRES_PER_COUNT)
+    return Timing.from_ns(read_ns)
 
 
-def main(
-    argv: Sequence[str] | None = None,
-    publish: Callable[[float], None] | None = None,
-) -> None:
+def run_node(samples: int, speed: float = 0.1, sample_period: float = 1e-3) -> Timing:
+    """Time samples calls of ``EncoderNode.sample``, each publishing one reading.
+
+    The simulator's count, stamped sample_period apart, is handed to the node
+    before each sample (outside the timed region); a subscriber in the same
+    context is matched to the reading publisher.
+
+    Args:
+        samples: Number of samples.
+        speed: Load speed in m/s.
+        sample_period: Control period in seconds.
+
+    Returns:
+        Timing of one read-and-publish sample.
+
+    """
+    _check_samples(samples)
+    context = Context()
+    rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)
+    node = listener = None
+    try:
+        node = EncoderNode(
+            context=context,
+            cli_args=['--ros-args', '-r', f'{READING_TOPIC}:={BENCHMARK_TOPIC}'],
+            use_global_arguments=False,
+            parameter_overrides=[Parameter('backend', value='sim')],
+        )
+        listener = rclpy.create_node('encoder_benchmark_listener', context=context)
+        listener.create_subscription(EncoderReading, BENCHMARK_TOPIC, lambda _: None, READING_QOS)
+        deadline = time.monotonic() + 5.0
+        while node.count_subscribers(BENCHMARK_TOPIC) < 1:
+            if time.monotonic() > deadline:
+                msg = f'no subscriber matched {BENCHMARK_TOPIC} within 5 s'
+                raise RuntimeError(msg)
+            time.sleep(0.01)
+        counts_per_sample = round(speed * sample_period / DEFAULT_METRES_PER_COUNT)
+        count = EncoderCount()
+        sample_ns = np.empty(samples, dtype=np.int64)
+        clock = time.perf_counter_ns
+        for i in range(samples):
+            count.header.stamp = Time(nanoseconds=round(i * sample_period * 1e9)).to_msg()
+            count.count = i * counts_per_sample & COUNTER_MASK
+            node.receive_count(count)
+            t0 = clock()
+            reading = node.sample()
+            sample_ns[i] = clock() - t0
+            if reading is None:
+                msg = f'sample {i} was withheld: {node.diagnostic_status().message}'
+                raise RuntimeError(msg)
+        expected = (samples - 1) * counts_per_sample * DEFAULT_METRES_PER_COUNT
+        _check_final_position(reading.position, expected)
+        return Timing.from_ns(sample_ns)
+    finally:
+        for created in (listener, node):
+            if created is not None:
+                created.destroy_node()
+        rclpy.try_shutdown(context=context)
+
+
+def main(argv: Sequence[str] | None = None) -> None:
     """Run the benchmark and print the figures."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument('--samples', type=int, default=100_000, help='number of reads')
+    parser.add_argument('--samples', type=int, default=100_000, help='number of driver reads')
+    parser.add_argument(
+        '--node-samples', type=int, default=20_000, help='number of node read-and-publish samples'
+    )
     parser.add_argument('--speed', type=float, default=0.1, help='load speed in m/s')
     args = parser.parse_args(argv)
-    timings = run(args.samples, speed=args.speed, publish=publish)
-    print(f'samples={args.samples} speed={args.speed} m/s backend=ISC3NEmulator')
+    timings = {
+        'read': run(args.samples, speed=args.speed),
+        'read_publish': run_node(args.node_samples, speed=args.speed),
+    }
+    print(
+        f'samples={args.samples} node_samples={args.node_samples} speed={args.speed} m/s '
+        'backend=ISC3NEmulator'
+    )
     for name, timing in timings.items():
         print(
             f'{name}: median {timing.median_us:.2f} us, p99 {timing.p99_us:.2f} us, '

@@ -4,6 +4,7 @@ import struct
 
 import numpy as np
 import pytest
+
 from eha_encoder.isc3n import (
     MAX_ACTUATOR_SPEED,
     DevPortIO,

@@ -3,6 +3,7 @@ import numpy as np
 import pytest
 import scipy.optimize
 import scipy.signal
+
 from eha_sim.linear_model import (
     APPENDIX_D_GV_DENOMINATOR_S,
     LinearParameters,

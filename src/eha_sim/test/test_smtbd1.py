@@ -139,7 +139,8 @@ def test_full_initiate_file_is_accepted():
 
 
 def test_xoff_holds_and_xon_resumes_output():
-    emulator = SMTBD1Emulator(SMTBD1Config(processing_time=1e-3))
+    # XOFF arrives 1 byte after the CR, before the processing time has passed.
+    emulator = SMTBD1Emulator(SMTBD1Config(processing_time=5e-3))
     emulator.receive(b'SS\r\x13', 0.0)
     assert emulator.paused
     assert emulator.pending_output(1.0) == b''
@@ -161,10 +162,12 @@ def test_output_is_paced_at_wire_rate():
 def test_input_is_paced_at_wire_rate_and_overrun_counted():
     emulator = SMTBD1Emulator(SMTBD1Config(processing_time=1e-3))
     t = settled(emulator, MANUAL)
+    assert emulator.overruns == 4  # the file was sent without waiting for prompts
     emulator.receive(b'CV0052\r', t)
+    assert emulator.overruns == 4
     emulator.receive(b'CV0333\r', t)  # written before the first prompt came back
     assert emulator.commands[-1].time == pytest.approx(t + 14 * BYTE)
-    assert emulator.overruns == 1
+    assert emulator.overruns == 5
 
 
 def test_silent_amplifier_records_but_never_answers():
@@ -203,5 +206,6 @@ def test_pty_server_close_disconnects_client():
     server.close()
     with pytest.raises(serial.SerialException):
         port.read(1)
+    with pytest.raises(serial.SerialException):
         port.write(b'SS\r')
     port.close()

@@ -1,0 +1,565 @@
+"""Amplifier node: the SMT-BD1 serial speed link as a ROS 2 lifecycle node.
+
+The node is the ROS side of the thesis's ``serial_cstm`` S-function (section 3.1,
+appendix A) around :class:`~eha_amplifier.link.SerialLink`:
+
+* ``configure`` opens ``port`` (9600 8N1, XON/XOFF) and sends ``initiate.txt`` and
+  ``manual.txt`` command by command, each after the previous ``:`` prompt;
+* ``activate`` follows ``/eha/motor_command``: the ``speed_word`` of each
+  MotorCommand is offered to the link, which sends the newest one at each prompt;
+* ``deactivate`` sends 0 rpm (``CV0000``) and ignores further commands;
+* ``cleanup`` sends ``CV0000``, ``stop.txt`` and, with ``disconnect_at_cleanup``,
+  ``disconnect.txt``, then closes the port; ``shutdown`` and error processing do
+  the same, as ``mdlTerminate`` sends 0 rpm before the model stops.
+
+With ``autostart`` (default) the node configures and activates itself. With an
+empty ``port`` (the simulated graph) it waits for the pty path the plant
+publishes, latched, on ``/eha/sim/serial_port`` and configures once it has
+arrived; a non-empty ``port`` always wins. Parameters other than
+``status_rate`` and ``autostart`` may be changed and take effect at the next
+``configure``.
+
+Faults. A missing, busy or unopenable port makes ``configure`` fail with a logged
+reason (and ``main`` exit 1 under autostart). A link fault (no prompt within
+``prompt_timeout`` after ``max_retries`` resends, the port failing mid-run,
+bytes that are neither prompt nor reply text) makes the link send ``CV0000``
+and ``stop.txt`` where it still can; the node then takes the lifecycle error
+path (its ``deactivate`` or ``cleanup`` returns ERROR, ``on_error`` closes the
+port) to ``unconfigured``, reports state ``fault`` on ``/eha/amplifier/status``
+and ERROR on ``/diagnostics``, and stays there until an operator configures it
+again: no reopen loop. A fault during the init sequence does the same from
+``configure`` (which returns ERROR), without ending the process. The link
+reports faults from its own threads; the node only records them there and
+handles them in the executor thread through a guard condition.
+
+The watchdog is the link's: a demand older than ``watchdog_time`` is replaced by
+0 rpm. SIGINT, SIGTERM and an unexpected exception end ``main`` through a
+``finally`` block that shuts the node down, which sends ``CV0000`` and
+``stop.txt`` before the port closes.
+"""
+
+from __future__ import annotations
+
+import math
+import queue
+import signal
+import time
+import traceback
+from typing import TYPE_CHECKING
+
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import (
+    FloatingPointRange,
+    IntegerRange,
+    ParameterDescriptor,
+    SetParametersResult,
+)
+from rclpy.exceptions import ParameterException
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.lifecycle import LifecycleNode, State, TransitionCallbackReturn
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
+from rclpy.task import Future
+from std_msgs.msg import String
+
+from eha_msgs.msg import AmplifierStatus, MotorCommand
+
+from .link import (
+    LinkConfig,
+    LinkFault,
+    LinkFaultError,
+    LinkStats,
+    PortError,
+    SchedulerConfig,
+    SerialLink,
+)
+from .protocol import NegativeEncoding, volts_to_speed_word
+
+if TYPE_CHECKING:
+    from collections.abc import Sequence
+    from types import FrameType
+
+    from rclpy.parameter import Parameter
+    from rclpy.subscription import Subscription
+
+COMMAND_TOPIC = '/eha/motor_command'
+STATUS_TOPIC = '/eha/amplifier/status'
+SERIAL_PORT_TOPIC = '/eha/sim/serial_port'
+DIAGNOSTICS_TOPIC = '/diagnostics'
+DIAGNOSTICS_PERIOD = 1.0
+"""Seconds between two ``/diagnostics`` reports (docs/architecture.md: 1 Hz)."""
+
+COMMAND_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE
+)
+"""Reliable, depth 10 (docs/architecture.md)."""
+
+STATUS_QOS = COMMAND_QOS
+
+SERIAL_PORT_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=1,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
+"""Latched: the plant publishes its pty path once."""
+
+_FAULT_TEXT = {
+    LinkFault.NO_PROMPT: 'no prompt from the SMT-BD1 within {timeout:g} s after {retries} resends',
+    LinkFault.DISCONNECT: 'the serial port failed (disconnected or I/O error)',
+    LinkFault.GARBAGE: 'bytes that are neither prompt nor reply text arrived',
+}
+
+
+def _descriptor(
+    description: str,
+    floating: tuple[float, float] | None = None,
+    integer: tuple[int, int] | None = None,
+    read_only: bool = False,
+) -> ParameterDescriptor:
+    descriptor = ParameterDescriptor(description=description, read_only=read_only)
+    if floating is not None:
+        descriptor.floating_point_range = [
+            FloatingPointRange(from_value=floating[0], to_value=floating[1], step=0.0)
+        ]
+    if integer is not None:
+        descriptor.integer_range = [
+            IntegerRange(from_value=integer[0], to_value=integer[1], step=1)
+        ]
+    return descriptor
+
+
+class AmplifierNode(LifecycleNode):
+    """Lifecycle node wiring a :class:`SerialLink` to ``/eha/motor_command``.
+
+    Attributes:
+        startup_failure: Done, with the reason, when the autostart ``configure``
+            failed (the port cannot be opened or no port is named); ``main`` then
+            exits 1.
+
+    """
+
+    def __init__(self, **kwargs: object) -> None:
+        """Declare the parameters, the status topics and, with autostart, start up.
+
+        Args:
+            kwargs: Passed to rclpy.node.Node (context, parameter_overrides, ...).
+
+        Raises:
+            rclpy.exceptions.ParameterException: A parameter is invalid.
+
+        """
+        super().__init__('amplifier', **kwargs)
+        self.add_on_set_parameters_callback(self._check_parameters)
+        self.declare_parameter('port', '', _descriptor(
+            f'serial device of the SMT-BD1; empty: the pty path from {SERIAL_PORT_TOPIC}'))
+        self.declare_parameter('watchdog_time', 0.020, _descriptor(
+            'age of the newest demand after which 0 rpm (CV0000) is sent [s]',
+            floating=(0.002, 10.0)))
+        self.declare_parameter('prompt_timeout', 0.1, _descriptor(
+            'wait for the ":" prompt after a frame before resending it [s]',
+            floating=(0.02, 10.0)))
+        self.declare_parameter('max_retries', 2, _descriptor(
+            'resends of a frame without prompt before the link faults', integer=(0, 10)))
+        self.declare_parameter('negative_encoding', NegativeEncoding.ONES_COMPLEMENT.value,
+            _descriptor('encoding of negative speed words the commands are checked against: '
+                        'ones_complement (serial_cstm) or twos_complement'))
+        self.declare_parameter('disconnect_at_cleanup', True, _descriptor(
+            'send disconnect.txt after stop.txt at cleanup, shutdown and exit'))
+        status_rate = self.declare_parameter('status_rate', 10.0, _descriptor(
+            f'rate of {STATUS_TOPIC} [Hz]', floating=(0.1, 100.0), read_only=True)).value
+        self.autostart: bool = self.declare_parameter('autostart', True, _descriptor(
+            'configure and activate at start-up', read_only=True)).value
+
+        self.startup_failure = Future()
+        self._link: SerialLink | None = None
+        self._link_config: LinkConfig | None = None
+        self._stats: LinkStats | None = None
+        self._faults: queue.SimpleQueue[tuple[SerialLink, LinkFault]] = queue.SimpleQueue()
+        self._active = False
+        self._command_sub: Subscription | None = None
+        self._sim_port = ''
+        self._encoding = NegativeEncoding.ONES_COMPLEMENT
+        self._mismatch_logged = False
+        self._demand_word = 0
+        self._demand_time = -math.inf
+        self._fault_text = ''
+        self._last_error = ''
+        self._fault_count = 0
+        self._rejected_before = 0
+        self._rate_mark = (time.monotonic(), 0)
+        self._diagnostics_mark = (0, 0)
+
+        self._status_pub = self.create_publisher(AmplifierStatus, STATUS_TOPIC, STATUS_QOS)
+        self._diagnostics_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, 10)
+        self.create_subscription(
+            String, SERIAL_PORT_TOPIC, self._on_serial_port, SERIAL_PORT_QOS)
+        self._fault_guard = self.create_guard_condition(self._handle_link_faults)
+        self.create_timer(1.0 / status_rate, self.publish_status)
+        self.create_timer(DIAGNOSTICS_PERIOD, self.publish_diagnostics)
+        self._autostart_pending = self.autostart
+        self._autostart_timer = self.create_timer(0.0, self._autostart) if self.autostart else None
+
+    # --- parameters and inputs ----------------------------------------------------------
+
+    def _check_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
+        """Check what the descriptors' ranges cannot express."""
+        for parameter in parameters:
+            if parameter.name == 'negative_encoding':
+                names = [member.value for member in NegativeEncoding]
+                if parameter.value not in names:
+                    return SetParametersResult(successful=False, reason=(
+                        f'negative_encoding: must be one of {names}, got {parameter.value!r}'))
+        return SetParametersResult(successful=True)
+
+    @property
+    def port(self) -> str:
+        """The serial device the next ``configure`` opens ('' while none is known)."""
+        return self.get_parameter('port').value or self._sim_port
+
+    def _on_serial_port(self, msg: String) -> None:
+        if msg.data != self._sim_port:
+            self._sim_port = msg.data
+            if not self.get_parameter('port').value:
+                self.get_logger().info(f'simulated SMT-BD1 on {msg.data} ({SERIAL_PORT_TOPIC})')
+        if self._autostart_pending:
+            self._autostart()
+
+    def _autostart(self) -> None:
+        if self._autostart_timer is not None:
+            self.destroy_timer(self._autostart_timer)
+            self._autostart_timer = None
+        if self.lifecycle_state != 'unconfigured':
+            self._autostart_pending = False
+            return
+        if not self.port:
+            self.get_logger().info(f'waiting for the pty path on {SERIAL_PORT_TOPIC}')
+            return
+        self._autostart_pending = False
+        result = self.trigger_configure()
+        if result == TransitionCallbackReturn.SUCCESS:
+            self.trigger_activate()
+        elif result == TransitionCallbackReturn.FAILURE:
+            self.startup_failure.set_result(self._last_error)
+
+    def _on_motor_command(self, msg: MotorCommand) -> None:
+        link = self._link
+        if not self._active or link is None:
+            return
+        if not self._mismatch_logged:
+            self._check_word(msg)
+        try:
+            link.set_demand(msg.speed_word)
+        except LinkFaultError:
+            return  # _handle_link_faults reports it
+        self._demand_word = msg.speed_word
+        self._demand_time = time.monotonic()
+
+    def _check_word(self, msg: MotorCommand) -> None:
+        """Warn once per configure when speed_word is not what demand_volts gives."""
+        try:
+            expected: int | None = volts_to_speed_word(msg.demand_volts, self._encoding)
+        except ValueError:
+            expected = None
+        if expected != msg.speed_word:
+            self._mismatch_logged = True
+            computed = 'nothing (NaN)' if expected is None else f'0x{expected:04X}'
+            self.get_logger().warning(
+                f'MotorCommand speed_word 0x{msg.speed_word:04X} disagrees with demand_volts '
+                f'{msg.demand_volts:g} V, which gives {computed} under negative_encoding '
+                f'{self._encoding}; sending speed_word (logged once)')
+
+    # --- lifecycle -----------------------------------------------------------------------
+
+    @property
+    def lifecycle_state(self) -> str:
+        """Label of the lifecycle state: ``unconfigured``, ``inactive``, ``active``, ..."""
+        # rclpy has no public accessor; its own trigger_shutdown reads the same.
+        return self._state_machine.current_state[1]
+
+    def on_configure(self, state: State) -> TransitionCallbackReturn:
+        """Open the port and send ``initiate.txt`` and ``manual.txt``."""
+        port = self.port
+        if not port:
+            return self._configure_failed(
+                f'no serial port: set parameter port or publish the pty path on '
+                f'{SERIAL_PORT_TOPIC}')
+        try:
+            encoding = NegativeEncoding(self.get_parameter('negative_encoding').value)
+            config = LinkConfig(
+                port,
+                scheduler=SchedulerConfig(
+                    prompt_timeout=self.get_parameter('prompt_timeout').value,
+                    max_retries=self.get_parameter('max_retries').value,
+                    watchdog_time=self.get_parameter('watchdog_time').value,
+                ),
+                disconnect_at_close=self.get_parameter('disconnect_at_cleanup').value,
+            )
+            link = SerialLink(config, on_fault=lambda fault: self._link_faulted(link, fault))
+        except (ValueError, FileNotFoundError) as exc:
+            return self._configure_failed(f'invalid link settings: {exc}')
+        self._link, self._link_config, self._stats = link, config, None
+        self._rate_mark = (time.monotonic(), 0)
+        self._diagnostics_mark = (0, 0)
+        try:
+            link.open()
+        except PortError as exc:
+            self._link = None
+            return self._configure_failed(str(exc))
+        except LinkFaultError as exc:
+            # open() closed the port after sending what it could of CV0000 and stop.txt.
+            self._record_fault(exc.fault)
+            self._link = None
+            return TransitionCallbackReturn.ERROR
+        self._encoding = encoding
+        self._mismatch_logged = False
+        self._demand_word, self._demand_time = 0, -math.inf
+        self._fault_text = self._last_error = ''
+        self._command_sub = self.create_subscription(
+            MotorCommand, COMMAND_TOPIC, self._on_motor_command, COMMAND_QOS)
+        self.get_logger().info(
+            f'SMT-BD1 on {port} ready for serial speed commands (initiate.txt, manual.txt)')
+        return TransitionCallbackReturn.SUCCESS
+
+    def _configure_failed(self, reason: str) -> TransitionCallbackReturn:
+        self._last_error = reason
+        self.get_logger().error(f'configure failed: {reason}')
+        return TransitionCallbackReturn.FAILURE
+
+    def on_activate(self, state: State) -> TransitionCallbackReturn:
+        """Follow ``/eha/motor_command``."""
+        if self._link is None or self._link.fault is not None:
+            return TransitionCallbackReturn.ERROR
+        self._active = True
+        self.get_logger().info(f'following {COMMAND_TOPIC}')
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_deactivate(self, state: State) -> TransitionCallbackReturn:
+        """Stop following the commands and send 0 rpm."""
+        self._active = False
+        try:
+            self._link.set_demand(0)
+        except LinkFaultError:
+            return TransitionCallbackReturn.ERROR
+        self._demand_word, self._demand_time = 0, time.monotonic()
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_cleanup(self, state: State) -> TransitionCallbackReturn:
+        """Send ``CV0000``, ``stop.txt`` (and ``disconnect.txt``) and close the port."""
+        if self._link is None or self._link.fault is not None:
+            return TransitionCallbackReturn.ERROR
+        self._safe_stop()
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_shutdown(self, state: State) -> TransitionCallbackReturn:
+        """Safe-stop as in cleanup."""
+        self._safe_stop()
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_error(self, state: State) -> TransitionCallbackReturn:
+        """Safe-stop as in cleanup and go to ``unconfigured``."""
+        self._safe_stop()
+        if not self._fault_text:
+            self._record_error(f'error during the transition from {state.label}')
+        return TransitionCallbackReturn.SUCCESS
+
+    def _safe_stop(self) -> None:
+        """Stop following the commands; close the link (CV0000, stop.txt, disconnect.txt)."""
+        self._active = False
+        if self._command_sub is not None:
+            self.destroy_subscription(self._command_sub)
+            self._command_sub = None
+        link, self._link = self._link, None
+        if link is None:
+            return
+        # A faulted link has already sent what it could; close() then only releases the port.
+        link.close()
+        self._stats = link.stats()
+        self._rejected_before += self._stats.errors
+        self._demand_word, self._demand_time = 0, time.monotonic()
+
+    def finish(self) -> None:
+        """Shut down before exit: ``CV0000``, ``stop.txt`` (and ``disconnect.txt``)."""
+        if self.lifecycle_state in ('unconfigured', 'inactive', 'active'):
+            self.trigger_shutdown()
+        self._safe_stop()  # a transition interrupted by a signal may have left the link open
+
+    # --- faults --------------------------------------------------------------------------
+
+    def _link_faulted(self, link: SerialLink, fault: LinkFault) -> None:
+        """Take a fault from a link thread: hand it to the executor thread."""
+        self._faults.put((link, fault))
+        self._fault_guard.trigger()
+
+    def _handle_link_faults(self) -> None:
+        while True:
+            try:
+                link, fault = self._faults.get_nowait()
+            except queue.Empty:
+                return
+            if link is not self._link:
+                continue  # that link's configure already failed and reported it
+            self._record_fault(fault)
+            state = self.lifecycle_state
+            if state == 'active':
+                self.trigger_deactivate()  # returns ERROR; on_error closes the port
+            elif state == 'inactive':
+                self.trigger_cleanup()
+            self.publish_status()
+            self.publish_diagnostics()
+
+    def _record_fault(self, fault: LinkFault) -> None:
+        scheduler = self._link_config.scheduler
+        text = _FAULT_TEXT[fault].format(
+            timeout=scheduler.prompt_timeout, retries=scheduler.max_retries)
+        self._fault_count += 1
+        self._fault_text = f'link fault {fault} on {self._link_config.port}: {text}'
+        self._record_error(
+            f'{self._fault_text}; CV0000 and stop.txt sent where the link could, port closed, '
+            'configure to retry')
+
+    def _record_error(self, text: str) -> None:
+        self._last_error = text
+        self.get_logger().error(text)
+
+    # --- reports -------------------------------------------------------------------------
+
+    def _link_stats(self) -> LinkStats | None:
+        return self._link.stats() if self._link is not None else self._stats
+
+    def status(self) -> AmplifierStatus:
+        """Return the link status now; the rate and latency cover the time since the last call."""
+        stats = self._link_stats()
+        msg = AmplifierStatus()
+        msg.header.stamp = self.get_clock().now().to_msg()
+        msg.port = self.port if self._link_config is None else self._link_config.port
+        state = self.lifecycle_state
+        msg.state = 'fault' if self._fault_text and state != 'finalized' else state
+        msg.last_word = self._last_word()
+        msg.errors = self._fault_count + self._rejected_before
+        msg.last_error = self._last_error
+        now = time.monotonic()
+        mark_time, mark_frames = self._rate_mark
+        msg.command_to_wire_latency = math.nan
+        if stats is not None:
+            new_frames = stats.speed_frames - mark_frames
+            msg.command_rate = max(new_frames, 0) / max(now - mark_time, 1e-9)
+            if new_frames > 0:
+                msg.command_to_wire_latency = float(
+                    sum(stats.latencies[-new_frames:]) / min(new_frames, len(stats.latencies)))
+            msg.frames_sent = stats.speed_frames
+            msg.prompt_timeouts = stats.timeouts
+            if self._link is not None:
+                msg.errors += stats.errors
+            self._rate_mark = (now, stats.speed_frames)
+        return msg
+
+    def _last_word(self) -> int:
+        """Newest word demanded of the link, 0 once its watchdog has replaced it."""
+        config = self._link_config
+        watchdog = None if config is None else config.scheduler.watchdog_time
+        if watchdog is not None and time.monotonic() - self._demand_time >= watchdog:
+            return 0
+        return self._demand_word
+
+    def publish_status(self) -> None:
+        """Publish :meth:`status` on ``/eha/amplifier/status``."""
+        self._status_pub.publish(self.status())
+
+    def diagnostic_status(self) -> DiagnosticStatus:
+        """Summarise the link: ERROR on a fault or failed configure, WARN on new timeouts."""
+        stats = self._link_stats()
+        state = self.lifecycle_state
+        status = DiagnosticStatus()
+        status.name = f'{self.get_name()}: SMT-BD1 link'
+        status.hardware_id = self.port if self._link_config is None else self._link_config.port
+        if self._last_error:
+            status.level, status.message = DiagnosticStatus.ERROR, self._last_error
+        elif state == 'unconfigured' and not self.port:
+            status.level = DiagnosticStatus.WARN
+            status.message = f'waiting for the pty path on {SERIAL_PORT_TOPIC}'
+        elif stats is not None and (
+            stats.timeouts > self._diagnostics_mark[0] or stats.errors > self._diagnostics_mark[1]
+        ):
+            status.level = DiagnosticStatus.WARN
+            status.message = (
+                f'{state}: {stats.timeouts - self._diagnostics_mark[0]} prompt timeouts, '
+                f'{stats.errors - self._diagnostics_mark[1]} rejected commands since the last '
+                'report')
+        else:
+            status.level, status.message = DiagnosticStatus.OK, state
+        values = {'state': 'fault' if self._fault_text else state}
+        if stats is not None:
+            values.update({
+                'command_rate [Hz]': f'{stats.command_rate_hz:.1f}',
+                'latency_p50 [ms]': f'{stats.latency_p50 * 1e3:.3f}',
+                'latency_p99 [ms]': f'{stats.latency_p99 * 1e3:.3f}',
+                'speed_frames': str(stats.speed_frames),
+                'command_frames': str(stats.command_frames),
+                'superseded': str(stats.superseded),
+                'prompt_timeouts': str(stats.timeouts),
+                'rejected': str(stats.errors),
+                'garbage_bytes': str(stats.garbage_bytes),
+                'watchdog_trips': str(stats.watchdog_trips),
+            })
+        values['last_word'] = f'0x{self._last_word():04X}'
+        values['link_faults'] = str(self._fault_count)
+        status.values = [KeyValue(key=key, value=value) for key, value in values.items()]
+        self._diagnostics_mark = (0, 0) if stats is None else (stats.timeouts, stats.errors)
+        return status
+
+    def publish_diagnostics(self) -> None:
+        """Publish :meth:`diagnostic_status` on ``/diagnostics``."""
+        array = DiagnosticArray()
+        array.header.stamp = self.get_clock().now().to_msg()
+        array.status = [self.diagnostic_status()]
+        self._diagnostics_pub.publish(array)
+
+
+def _raise_keyboard_interrupt(signum: int, frame: FrameType | None) -> None:
+    # The safe stop that follows must not be cut short by a second signal.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    raise KeyboardInterrupt
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the amplifier node; return 0, 1 on a failed autostart or error, 2 on a bad parameter."""
+    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
+    handlers = {
+        signum: signal.signal(signum, _raise_keyboard_interrupt)
+        for signum in (signal.SIGINT, signal.SIGTERM)
+    }
+    logger = rclpy.logging.get_logger('amplifier')
+    node = None
+    try:
+        try:
+            node = AmplifierNode()
+        except ParameterException as exc:
+            logger.error(f'invalid parameter: {exc}')
+            return 2
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        executor.spin_until_future_complete(node.startup_failure)
+        logger.error(f'autostart failed, exiting: {node.startup_failure.result()}')
+        return 1
+    except KeyboardInterrupt:
+        return 0
+    except Exception:  # reported; the finally block still stops the motor
+        logger.fatal(f'unexpected error:\n{traceback.format_exc()}')
+        return 1
+    finally:
+        if node is not None:
+            node.finish()
+            node.destroy_node()
+        rclpy.try_shutdown()
+        for signum, handler in handlers.items():
+            signal.signal(signum, handler)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
+
+
+__all__ = ['AmplifierNode', 'main']

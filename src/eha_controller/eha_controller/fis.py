@@ -1,0 +1,494 @@
+"""Read and write Sugeno systems as MATLAB ``.fis`` text files and as YAML.
+
+The ``.fis`` format is the MATLAB Fuzzy Logic Toolbox text format: ``[System]``,
+``[Input<n>]``, ``[Output<n>]`` and ``[Rules]`` sections of ``key=value`` lines, membership
+functions written ``MF1='large':'gaussmf',[sigma c]`` and rules written
+``1 2, 1 (1) : 1`` (input set indices, output function indices, weight, connection 1 = AND,
+2 = OR; index 0 = not used, negative = NOT). ``ImpMethod`` and ``AggMethod`` do not enter
+Sugeno inference; they are accepted on reading and written as ``prod``/``sum``.
+
+The YAML form holds the same model with names instead of indices; it can also express rules
+with several terms on one input (the thesis floodlight example), which ``.fis`` cannot.
+"""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any, TypeVar
+
+import yaml
+
+from .fuzzy import (
+    InputVariable,
+    MembershipFunction,
+    OutputFunction,
+    OutputVariable,
+    Rule,
+    SugenoSystem,
+    Term,
+)
+
+PACKAGE = 'eha_controller'
+EHA_FIS = 'eha_fuzzy.fis'
+
+T = TypeVar('T')
+
+_SECTION = re.compile(r'^\[(?P<name>[A-Za-z]+)(?P<number>\d*)\]$')
+_KEY_VALUE = re.compile(r'^(?P<key>[A-Za-z]+)\s*=\s*(?P<value>.*)$')
+_MF = re.compile(
+    r"^MF(?P<number>\d+)\s*=\s*'(?P<name>[^']*)'\s*:\s*'(?P<kind>[^']*)'\s*,"
+    r'\s*\[(?P<params>[^\]]*)\]$'
+)
+_RULE = re.compile(
+    r'^(?P<antecedent>[-\d\s]+?)\s*,\s*(?P<consequent>[-\d\s]+?)\s*'
+    r'\(\s*(?P<weight>[^)]*?)\s*\)\s*:\s*(?P<connection>\d+)$'
+)
+
+
+class FisFormatError(ValueError):
+    """Malformed ``.fis`` or YAML fuzzy system; the message names the source and line."""
+
+
+def _fail(source: str, line: int | None, message: str) -> FisFormatError:
+    where = f'{source}:{line}' if line is not None else source
+    return FisFormatError(f'{where}: {message}')
+
+
+def _checked(source: str, line: int | None, build: Callable[[], T]) -> T:
+    """Run a model constructor, reporting its ValueError at ``source:line``."""
+    try:
+        return build()
+    except FisFormatError:
+        raise
+    except ValueError as error:
+        raise _fail(source, line, str(error)) from None
+
+
+class _Section:
+    def __init__(self, name: str, line: int) -> None:
+        self.name = name
+        self.line = line
+        self.values: dict[str, tuple[str, int]] = {}
+        self.mfs: list[tuple[re.Match[str], int]] = []
+        self.rules: list[tuple[str, int]] = []
+
+
+def _sections(text: str, source: str) -> Iterator[_Section]:
+    current: _Section | None = None
+    for number, raw in enumerate(text.splitlines(), start=1):
+        line = raw.strip()
+        if not line or line.startswith('%'):
+            continue
+        header = _SECTION.match(line)
+        if header:
+            if current is not None:
+                yield current
+            current = _Section(header['name'] + header['number'], number)
+            continue
+        if current is None:
+            raise _fail(source, number, f'text before the first [Section]: {line!r}')
+        if current.name == 'Rules':
+            current.rules.append((line, number))
+        elif line.startswith('MF') and (mf := _MF.match(line)):
+            current.mfs.append((mf, number))
+        elif kv := _KEY_VALUE.match(line):
+            if kv['key'] in current.values:
+                raise _fail(source, number, f'duplicate key {kv["key"]!r}')
+            current.values[kv['key']] = (kv['value'].strip(), number)
+        else:
+            raise _fail(source, number, f'cannot parse line in [{current.name}]: {line!r}')
+    if current is not None:
+        yield current
+
+
+def _get(section: _Section, key: str, source: str) -> tuple[str, int]:
+    if key not in section.values:
+        raise _fail(source, section.line, f'[{section.name}] lacks {key}=')
+    return section.values[key]
+
+
+def _string(section: _Section, key: str, source: str) -> str:
+    value, line = _get(section, key, source)
+    if len(value) < 2 or value[0] != "'" or value[-1] != "'":
+        raise _fail(source, line, f"{key} must be a quoted string like '...', got {value}")
+    return value[1:-1]
+
+
+def _integer(section: _Section, key: str, source: str) -> int:
+    value, line = _get(section, key, source)
+    try:
+        return int(value)
+    except ValueError:
+        raise _fail(source, line, f'{key} must be an integer, got {value!r}') from None
+
+
+def _numbers(text: str, source: str, line: int, what: str) -> tuple[float, ...]:
+    try:
+        return tuple(float(v) for v in text.replace(',', ' ').split())
+    except ValueError:
+        raise _fail(source, line, f'{what}: not a list of numbers: [{text}]') from None
+
+
+def _vector(section: _Section, key: str, source: str, length: int) -> tuple[float, ...]:
+    value, line = _get(section, key, source)
+    if not (value.startswith('[') and value.endswith(']')):
+        raise _fail(source, line, f'{key} must be a vector like [0 1], got {value}')
+    numbers = _numbers(value[1:-1], source, line, key)
+    if len(numbers) != length:
+        raise _fail(source, line, f'{key} needs {length} numbers, got {len(numbers)}')
+    return numbers
+
+
+def _variable_mfs(
+    section: _Section, source: str, build: Callable[[str, str, tuple[float, ...]], T]
+) -> tuple[T, ...]:
+    count = _integer(section, 'NumMFs', source)
+    if len(section.mfs) != count:
+        raise _fail(
+            source, section.line,
+            f'[{section.name}] declares NumMFs={count} but lists {len(section.mfs)} MF lines',
+        )
+    mfs = []
+    for expected, (match, line) in enumerate(section.mfs, start=1):
+        if int(match['number']) != expected:
+            raise _fail(source, line, f'expected MF{expected}, got MF{match["number"]}')
+        params = _numbers(match['params'], source, line, f'MF{expected} parameters')
+        mfs.append(
+            _checked(source, line, lambda m=match, p=params: build(m['name'], m['kind'], p))
+        )
+    return tuple(mfs)
+
+
+def _rule(
+    text: str, line: int, source: str, n_inputs: int, n_outputs: int
+) -> Rule:
+    match = _RULE.match(text)
+    if not match:
+        raise _fail(source, line, f"cannot parse rule {text!r}, expected like '1 2, 1 (1) : 1'")
+    try:
+        antecedent = [int(v) for v in match['antecedent'].split()]
+        consequent = [int(v) for v in match['consequent'].split()]
+        weight = float(match['weight'])
+    except ValueError:
+        raise _fail(source, line, f'rule {text!r}: indices must be integers') from None
+    if len(antecedent) != n_inputs:
+        raise _fail(source, line, f'rule has {len(antecedent)} input indices for {n_inputs} '
+                    'inputs')
+    if len(consequent) != n_outputs:
+        raise _fail(source, line, f'rule has {len(consequent)} output indices for {n_outputs} '
+                    'outputs')
+    if any(index < 0 for index in consequent):
+        raise _fail(source, line, 'negated outputs are not defined for Sugeno systems')
+    connection = {'1': 'and', '2': 'or'}.get(match['connection'])
+    if connection is None:
+        raise _fail(source, line, f'connection must be 1 (AND) or 2 (OR), got '
+                    f'{match["connection"]}')
+    terms = tuple(
+        Term(i, abs(index) - 1, index < 0) for i, index in enumerate(antecedent) if index != 0
+    )
+    return _checked(
+        source, line,
+        lambda: Rule(terms, tuple(i - 1 if i else None for i in consequent), weight, connection),
+    )
+
+
+def parse_fis(text: str, source: str = '<fis>') -> SugenoSystem:
+    """Parse MATLAB ``.fis`` text into a :class:`SugenoSystem`."""
+    sections: dict[str, _Section] = {}
+    for section in _sections(text, source):
+        if section.name in sections:
+            raise _fail(source, section.line, f'duplicate section [{section.name}]')
+        sections[section.name] = section
+    if 'System' not in sections:
+        raise _fail(source, 1, 'missing [System] section')
+    system = sections['System']
+    kind = _string(system, 'Type', source)
+    if kind.lower() != 'sugeno':
+        raise _fail(source, system.values['Type'][1],
+                    f"only Type='sugeno' systems are supported, got {kind!r}")
+    n_inputs = _integer(system, 'NumInputs', source)
+    n_outputs = _integer(system, 'NumOutputs', source)
+    n_rules = _integer(system, 'NumRules', source)
+    inputs = []
+    for i in range(1, n_inputs + 1):
+        if f'Input{i}' not in sections:
+            raise _fail(source, system.values['NumInputs'][1],
+                        f'NumInputs={n_inputs} but [Input{i}] is missing')
+        sec = sections[f'Input{i}']
+        inputs.append(_checked(source, sec.line, lambda s=sec: InputVariable(
+            _string(s, 'Name', source), _vector(s, 'Range', source, 2),
+            _variable_mfs(s, source, MembershipFunction),
+        )))
+    outputs = []
+    for i in range(1, n_outputs + 1):
+        if f'Output{i}' not in sections:
+            raise _fail(source, system.values['NumOutputs'][1],
+                        f'NumOutputs={n_outputs} but [Output{i}] is missing')
+        sec = sections[f'Output{i}']
+        outputs.append(_checked(source, sec.line, lambda s=sec: OutputVariable(
+            _string(s, 'Name', source), _vector(s, 'Range', source, 2),
+            _variable_mfs(s, source, OutputFunction),
+        )))
+    extra = sorted(set(sections) - {'System', 'Rules'}
+                   - {f'Input{i}' for i in range(1, n_inputs + 1)}
+                   - {f'Output{i}' for i in range(1, n_outputs + 1)})
+    if extra:
+        raise _fail(source, sections[extra[0]].line, f'unexpected section [{extra[0]}]')
+    rule_lines = sections['Rules'].rules if 'Rules' in sections else []
+    if len(rule_lines) != n_rules:
+        raise _fail(source, system.values['NumRules'][1],
+                    f'NumRules={n_rules} but {len(rule_lines)} rule lines follow')
+    rules = tuple(_rule(t, n, source, n_inputs, n_outputs) for t, n in rule_lines)
+    methods = {
+        key: _string(system, key, source).lower()
+        for key in ('AndMethod', 'OrMethod', 'DefuzzMethod')
+    }
+    return _checked(source, system.line, lambda: SugenoSystem(
+        _string(system, 'Name', source), tuple(inputs), tuple(outputs), rules,
+        methods['AndMethod'], methods['OrMethod'], methods['DefuzzMethod'],
+    ))
+
+
+def _number(value: float) -> str:
+    """Shortest text that reads back as exactly ``value``."""
+    return str(int(value)) if value.is_integer() and abs(value) < 1e15 else repr(value)
+
+
+def _vector_text(values: tuple[float, ...]) -> str:
+    return '[' + ' '.join(_number(v) for v in values) + ']'
+
+
+def _quoted(name: str, what: str) -> str:
+    if "'" in name:
+        raise ValueError(f'{what} {name!r} contains a quote, which .fis cannot hold')
+    return f"'{name}'"
+
+
+def format_fis(system: SugenoSystem) -> str:
+    """Return MATLAB ``.fis`` text for ``system``.
+
+    Raises ValueError for rules with more than one term on the same input.
+    """
+    lines = [
+        '[System]',
+        f'Name={_quoted(system.name, "system name")}',
+        "Type='sugeno'",
+        'Version=2.0',
+        f'NumInputs={len(system.inputs)}',
+        f'NumOutputs={len(system.outputs)}',
+        f'NumRules={len(system.rules)}',
+        f"AndMethod='{system.and_method}'",
+        f"OrMethod='{system.or_method}'",
+        "ImpMethod='prod'",
+        "AggMethod='sum'",
+        f"DefuzzMethod='{system.defuzz_method}'",
+    ]
+    for kind, variables in (('Input', system.inputs), ('Output', system.outputs)):
+        for i, var in enumerate(variables, start=1):
+            lines += ['', f'[{kind}{i}]', f'Name={_quoted(var.name, "variable name")}',
+                      f'Range={_vector_text(var.range)}', f'NumMFs={len(var.mfs)}']
+            lines += [
+                f'MF{j}={_quoted(mf.name, "set name")}:{_quoted(mf.kind, "type")},'
+                f'{_vector_text(mf.params)}'
+                for j, mf in enumerate(var.mfs, start=1)
+            ]
+    lines += ['', '[Rules]']
+    for number, rule in enumerate(system.rules, start=1):
+        indices = [0] * len(system.inputs)
+        for term in rule.antecedent:
+            if indices[term.input]:
+                raise ValueError(
+                    f'rule {number} has two terms on input '
+                    f'{system.inputs[term.input].name!r}; .fis holds one per input'
+                )
+            indices[term.input] = -(term.mf + 1) if term.negated else term.mf + 1
+        consequent = ' '.join(str(0 if i is None else i + 1) for i in rule.consequent)
+        connection = 1 if rule.connection == 'and' else 2
+        lines.append(f'{" ".join(map(str, indices))}, {consequent} '
+                     f'({_number(rule.weight)}) : {connection}')
+    return '\n'.join(lines) + '\n'
+
+
+def _yaml_float(value: Any, where: str) -> float:
+    try:
+        return float(value)
+    except (TypeError, ValueError):
+        raise FisFormatError(f'{where}: expected a number, got {value!r}') from None
+
+
+def _yaml_key(mapping: Any, key: str, where: str) -> Any:
+    if not isinstance(mapping, dict):
+        raise FisFormatError(f'{where}: expected a mapping, got {type(mapping).__name__}')
+    if key not in mapping:
+        raise FisFormatError(f'{where}: missing {key!r}')
+    return mapping[key]
+
+
+def _yaml_list(value: Any, where: str) -> list[Any]:
+    if not isinstance(value, list):
+        raise FisFormatError(f'{where}: expected a list, got {type(value).__name__}')
+    return value
+
+
+def _yaml_variable(
+    data: Any, where: str, var_type: type[T], mf_type: type[Any]
+) -> T:
+    name = str(_yaml_key(data, 'name', where))
+    span = _yaml_list(_yaml_key(data, 'range', where), f'{where}.range')
+    if len(span) != 2:
+        raise FisFormatError(f'{where}.range: needs [min, max]')
+    mfs = []
+    for j, mf in enumerate(_yaml_list(_yaml_key(data, 'mfs', where), f'{where}.mfs')):
+        at = f'{where}.mfs[{j}]'
+        params = tuple(
+            _yaml_float(p, f'{at}.params')
+            for p in _yaml_list(_yaml_key(mf, 'params', at), f'{at}.params')
+        )
+        mfs.append(_checked(at, None, lambda m=mf, a=at, p=params: mf_type(
+            str(_yaml_key(m, 'name', a)), str(_yaml_key(m, 'type', a)), p)))
+    return _checked(where, None, lambda: var_type(
+        name, tuple(_yaml_float(v, f'{where}.range') for v in span), tuple(mfs)))
+
+
+def _index(names: list[str], name: Any, where: str, what: str) -> int:
+    if name not in names:
+        raise FisFormatError(f'{where}: unknown {what} {name!r}, expected one of {names}')
+    return names.index(name)
+
+
+def parse_yaml(text: str, source: str = '<yaml>') -> SugenoSystem:
+    """Parse the YAML form (see :func:`format_yaml`) into a :class:`SugenoSystem`."""
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as error:
+        raise FisFormatError(f'{source}: invalid YAML: {error}') from None
+    kind = str(_yaml_key(data, 'type', source))
+    if kind != 'sugeno':
+        raise FisFormatError(f"{source}: only type 'sugeno' is supported, got {kind!r}")
+    inputs = [
+        _yaml_variable(v, f'{source}: inputs[{i}]', InputVariable, MembershipFunction)
+        for i, v in enumerate(_yaml_list(_yaml_key(data, 'inputs', source), 'inputs'))
+    ]
+    outputs = [
+        _yaml_variable(v, f'{source}: outputs[{i}]', OutputVariable, OutputFunction)
+        for i, v in enumerate(_yaml_list(_yaml_key(data, 'outputs', source), 'outputs'))
+    ]
+    input_names = [v.name for v in inputs]
+    output_names = [v.name for v in outputs]
+    rules = []
+    for r, rule in enumerate(_yaml_list(_yaml_key(data, 'rules', source), 'rules')):
+        where = f'{source}: rules[{r}]'
+        terms = []
+        for term in _yaml_list(_yaml_key(rule, 'if', where), f'{where}.if'):
+            i = _index(input_names, _yaml_key(term, 'input', f'{where}.if'), where, 'input')
+            mf_names = [mf.name for mf in inputs[i].mfs]
+            j = _index(mf_names, _yaml_key(term, 'mf', f'{where}.if'), where, 'set')
+            terms.append(Term(i, j, bool(term.get('not', False))))
+        then = _yaml_key(rule, 'then', where)
+        if not isinstance(then, dict):
+            raise FisFormatError(f'{where}.then: expected a mapping output: function')
+        for name in then:
+            _index(output_names, name, where, 'output')
+        consequent = tuple(
+            _index([f.name for f in out.mfs], then[out.name], where, 'output function')
+            if out.name in then else None
+            for out in outputs
+        )
+        weight = _yaml_float(rule.get('weight', 1.0), f'{where}.weight')
+        connection = str(rule.get('connection', 'and'))
+        rules.append(_checked(where, None, lambda t=tuple(terms), c=consequent, w=weight,
+                              k=connection: Rule(t, c, w, k)))
+    return _checked(source, None, lambda: SugenoSystem(
+        str(_yaml_key(data, 'name', source)), tuple(inputs), tuple(outputs), tuple(rules),
+        str(data.get('and_method', 'min')), str(data.get('or_method', 'max')),
+        str(data.get('defuzz_method', 'wtaver')),
+    ))
+
+
+def format_yaml(system: SugenoSystem) -> str:
+    """Return the YAML form of ``system``."""
+
+    def variable(var: InputVariable | OutputVariable) -> dict[str, Any]:
+        return {
+            'name': var.name,
+            'range': list(var.range),
+            'mfs': [{'name': mf.name, 'type': mf.kind, 'params': list(mf.params)}
+                    for mf in var.mfs],
+        }
+
+    rules = []
+    for rule in system.rules:
+        terms = []
+        for term in rule.antecedent:
+            entry: dict[str, Any] = {
+                'input': system.inputs[term.input].name,
+                'mf': system.inputs[term.input].mfs[term.mf].name,
+            }
+            if term.negated:
+                entry['not'] = True
+            terms.append(entry)
+        then = {
+            out.name: out.mfs[index].name
+            for out, index in zip(system.outputs, rule.consequent, strict=True)
+            if index is not None
+        }
+        rules.append({'if': terms, 'then': then, 'weight': rule.weight,
+                      'connection': rule.connection})
+    data = {
+        'name': system.name,
+        'type': 'sugeno',
+        'and_method': system.and_method,
+        'or_method': system.or_method,
+        'defuzz_method': system.defuzz_method,
+        'inputs': [variable(v) for v in system.inputs],
+        'outputs': [variable(v) for v in system.outputs],
+        'rules': rules,
+    }
+    return yaml.safe_dump(data, sort_keys=False, default_flow_style=None)
+
+
+def load_system(path: str | Path) -> SugenoSystem:
+    """Read a ``.fis`` or ``.yaml``/``.yml`` file."""
+    path = Path(path)
+    text = path.read_text(encoding='utf-8')
+    if path.suffix == '.fis':
+        return parse_fis(text, str(path))
+    if path.suffix in ('.yaml', '.yml'):
+        return parse_yaml(text, str(path))
+    raise ValueError(f'{path}: unknown fuzzy system file type, expected .fis, .yaml or .yml')
+
+
+def save_system(system: SugenoSystem, path: str | Path) -> None:
+    """Write ``system`` as ``.fis`` or YAML according to the file suffix."""
+    path = Path(path)
+    if path.suffix == '.fis':
+        text = format_fis(system)
+    elif path.suffix in ('.yaml', '.yml'):
+        text = format_yaml(system)
+    else:
+        raise ValueError(f'{path}: unknown fuzzy system file type, expected .fis, .yaml or .yml')
+    path.write_text(text, encoding='utf-8')
+
+
+def config_path(filename: str = EHA_FIS) -> Path:
+    """Return a shipped config file: the installed share directory, else the source tree.
+
+    The installed copy is found through ``ament_index_python`` when it is importable and the
+    package is on ``AMENT_PREFIX_PATH``; otherwise ``config/`` beside this package's source.
+    """
+    candidates = []
+    try:
+        from ament_index_python.packages import get_package_share_directory
+
+        candidates.append(Path(get_package_share_directory(PACKAGE)) / 'config' / filename)
+    except (ImportError, LookupError, OSError):
+        pass
+    candidates.append(Path(__file__).resolve().parents[1] / 'config' / filename)
+    for candidate in candidates:
+        if candidate.is_file():
+            return candidate
+    raise FileNotFoundError(
+        f'{filename} not found; looked in {", ".join(str(c) for c in candidates)}'
+    )

@@ -1,0 +1,140 @@
+"""The thesis's performance metrics (chapter 6), exactly as it defines them.
+
+- Settling time: from the step until the measured position stays within +-50 nm of its
+  steady-state value (section 6.1: "the time it took for the position measurement to reach
+  +-50 nm of its steady state value").
+- Percent overshoot: ``(peak - final reference) / step * 100`` with ``peak`` the furthest
+  excursion in the step's direction after the step; negative when the load never reaches the
+  reference (an undershoot, as in the thesis's proportional rows).
+- Steady-state error: ``|reference - mean(position)|`` over the last ``window`` seconds of
+  the run (default 1 s; the window is stated in every report).
+- Discrete error: a value rounded to the encoder's 50 nm increment, "any mean error that is
+  less than 25 nm from the nearest increment of 50 nm is rounded up to that increment".
+- Sine tests: the error magnitude at the peaks of the reference (Tables 6.7, 6.8, 6.13,
+  6.14: "errors evaluated at the sinusoidal peaks"), averaged over the peaks in the run.
+
+Every function takes time, measured position and reference as numpy arrays in SI units.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+ENCODER_INCREMENT = 50e-9
+"""Encoder resolution [m] and the thesis's settling band and discretisation step."""
+
+
+@dataclass(frozen=True)
+class StepMetrics:
+    """Metrics of one step response (SI units; percent for overshoot)."""
+
+    settle_s: float
+    overshoot_pct: float
+    error: float
+    window: float
+
+
+def _check(t: np.ndarray, x: np.ndarray) -> None:
+    if t.shape != x.shape or t.ndim != 1 or t.size < 2:
+        msg = f'time and position must be equal 1-D arrays of >= 2 samples: {t.shape}, {x.shape}'
+        raise ValueError(msg)
+
+
+def steady_state_value(t: np.ndarray, x: np.ndarray, window: float = 1.0) -> float:
+    """Mean of ``x`` over the last ``window`` seconds."""
+    _check(t, x)
+    if not 0 < window <= t[-1] - t[0]:
+        msg = f'window: {window} s must be positive and no longer than the run'
+        raise ValueError(msg)
+    return float(np.mean(x[t >= t[-1] - window]))
+
+
+def step_metrics(
+    t: np.ndarray,
+    x: np.ndarray,
+    step_time: float,
+    start_position: float,
+    amplitude: float,
+    window: float = 1.0,
+    band: float = ENCODER_INCREMENT,
+) -> StepMetrics:
+    """Settling time, percent overshoot and steady-state error of a step response.
+
+    Args:
+        t: Sample times [s].
+        x: Measured position [m].
+        step_time: When the reference stepped [s].
+        start_position: Reference before the step [m].
+        amplitude: Step size [m], signed.
+        window: Steady-state window at the end of the run [s].
+        band: Settling band around the steady-state value [m].
+
+    """
+    _check(t, x)
+    if amplitude == 0:
+        msg = 'amplitude: a step of 0 m has no settling time or overshoot'
+        raise ValueError(msg)
+    final_reference = start_position + amplitude
+    steady = steady_state_value(t, x, window)
+    after = t >= step_time
+    if not np.any(after):
+        msg = f'step_time: {step_time} s is after the end of the run'
+        raise ValueError(msg)
+    ta, xa = t[after], x[after]
+    outside = np.nonzero(np.abs(xa - steady) > band)[0]
+    if outside.size == 0:
+        settle = 0.0
+    elif outside[-1] + 1 < ta.size:
+        settle = float(ta[outside[-1] + 1] - step_time)
+    else:
+        settle = math.nan  # never settled within the run
+    direction = math.copysign(1.0, amplitude)
+    peak = float(np.max(direction * xa)) * direction
+    overshoot = (peak - final_reference) / amplitude * 100.0
+    return StepMetrics(settle, overshoot, abs(final_reference - steady), window)
+
+
+def sine_peak_error(
+    t: np.ndarray,
+    x: np.ndarray,
+    reference: np.ndarray,
+    frequency: float,
+    start_time: float,
+    settle_cycles: int = 1,
+) -> float:
+    """Mean error magnitude at the reference's peaks (maxima and minima) [m].
+
+    The first ``settle_cycles`` cycles after ``start_time`` are skipped (start-up
+    transient); each peak's error is read at the sample nearest the peak time of
+    ``bias + amplitude * sin(2 pi f (t - start_time))``.
+    """
+    _check(t, x)
+    if frequency <= 0:
+        msg = f'frequency: {frequency} Hz must be positive'
+        raise ValueError(msg)
+    period = 1.0 / frequency
+    first = start_time + settle_cycles * period + period / 4
+    peaks = np.arange(first, t[-1] + 1e-12, period / 2)
+    if peaks.size == 0:
+        msg = 'the run holds no sine peak after the settling cycles; make it longer'
+        raise ValueError(msg)
+    index = np.clip(np.searchsorted(t, peaks), 0, t.size - 1)
+    return float(np.mean(np.abs(reference[index] - x[index])))
+
+
+def discrete(value: float, increment: float = ENCODER_INCREMENT) -> float:
+    """Round ``value`` to the encoder's increment (half-way values round up)."""
+    return math.floor(value / increment + 0.5) * increment
+
+
+def mean_std(values: list[float] | np.ndarray) -> tuple[float, float]:
+    """Mean and sample standard deviation (ddof=1, as over the thesis's 10 runs)."""
+    arr = np.asarray(values, dtype=float)
+    arr = arr[np.isfinite(arr)]
+    if arr.size == 0:
+        return math.nan, math.nan
+    std = float(np.std(arr, ddof=1)) if arr.size > 1 else 0.0
+    return float(np.mean(arr)), std

@@ -1,0 +1,854 @@
+"""Rosbag2 recording, crash recovery and reading of EHA experiment runs (ROS-free core).
+
+Every run writes one rosbag2 bag (directory layout, ``metadata.yaml`` version 9, MCAP
+storage with ``ros2msg`` schemas and ``cdr`` messages, all written by ternaris/rosbags),
+so ``ros2 bag info``, rosbags' AnyReader and the ``mcap`` reader all open it.
+
+Crash safety: BagRecorder closes the pending MCAP chunk and flushes and fsyncs the file
+every ``flush_period`` of message time and of wall time, so a recorder killed with SIGKILL
+loses at most the last ``flush_period``. A killed recorder leaves an MCAP file without its
+summary and footer and no ``metadata.yaml``; ``recover_bag`` (the command
+``eha_bag recover BAG``) rewrites it into a complete bag from its complete chunks and the
+``recording.json`` sidecar written when the recording started.
+
+Run metadata (scenario, controller, parameters, seed, software version) goes into
+``metadata.yaml`` ``custom_data`` (one JSON string per key) and, as one JSON document, into
+the latched ``/eha/experiment/metadata`` std_msgs/String topic, the first message of the bag
+and part of its first flushed chunk.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+import struct
+import time
+from dataclasses import dataclass, field
+from functools import cache
+from importlib.metadata import PackageNotFoundError as DistributionNotFoundError
+from importlib.metadata import version as distribution_version
+from operator import attrgetter
+from pathlib import Path
+from typing import TYPE_CHECKING, NamedTuple
+
+import numpy as np
+import yaml
+from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
+from mcap.exceptions import EndOfFile
+from mcap.records import Channel, Message, Schema
+from mcap.stream_reader import StreamReader
+from rosbags.highlevel import AnyReader
+from rosbags.interfaces import (
+    Qos,
+    QosDurability,
+    QosHistory,
+    QosLiveliness,
+    QosReliability,
+    QosTime,
+)
+from rosbags.rosbag2 import StoragePlugin, Writer
+from rosbags.rosbag2.metadata import dump_qos_v9, parse_qos
+from rosbags.rosbag2.storage_mcap import McapWriter
+from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+from rosbags.typesys.base import Nodetype
+
+if TYPE_CHECKING:
+    from collections.abc import Iterator, Mapping, Sequence
+
+    from mcap.records import McapRecord
+    from rosbags.interfaces import Connection
+    from rosbags.typesys.store import Typestore
+
+ROSBAG2_VERSION = 9
+"""Version of metadata.yaml written (rosbag2 Jazzy)."""
+
+METADATA_TOPIC = '/eha/experiment/metadata'
+"""Latched std_msgs/String topic holding the run metadata as one JSON document."""
+
+SIDECAR_NAME = 'recording.json'
+"""File in the bag directory describing the recording, written when it starts."""
+
+MCAP_MAGIC = b'\x89MCAP0\r\n'
+_MCAP_FOOTER_OPCODE = 0x02
+_RECORD_PREFIX = struct.Struct('<BQ')
+
+_INFINITE = QosTime(9223372036, 854775807)
+"""How rosbag2 writes an unset (infinite) QoS duration."""
+
+
+def _qos(reliability: QosReliability, durability: QosDurability, depth: int) -> Qos:
+    return Qos(
+        QosHistory.KEEP_LAST, depth, reliability, durability, _INFINITE, _INFINITE,
+        QosLiveliness.AUTOMATIC, _INFINITE, False,
+    )
+
+
+SENSOR_DATA_QOS = _qos(QosReliability.BEST_EFFORT, QosDurability.VOLATILE, 10)
+"""Sensor-data QoS, depth 10 (the encoder reading)."""
+SENSOR_DATA_QOS_DEPTH_5 = _qos(QosReliability.BEST_EFFORT, QosDurability.VOLATILE, 5)
+"""rclpy's qos_profile_sensor_data (depth 5)."""
+RELIABLE_QOS = _qos(QosReliability.RELIABLE, QosDurability.VOLATILE, 10)
+"""Reliable, volatile, depth 10 (also the ROS default profile)."""
+LATCHED_QOS = _qos(QosReliability.RELIABLE, QosDurability.TRANSIENT_LOCAL, 1)
+"""Reliable, transient local, depth 1."""
+
+
+class TopicSpec(NamedTuple):
+    """Type and publisher QoS of a graph topic."""
+
+    msgtype: str
+    qos: Qos
+
+
+GRAPH_TOPICS: dict[str, TopicSpec] = {
+    '/eha/encoder/reading': TopicSpec('eha_msgs/msg/EncoderReading', SENSOR_DATA_QOS),
+    '/eha/sim/encoder_count': TopicSpec('eha_msgs/msg/EncoderCount', SENSOR_DATA_QOS_DEPTH_5),
+    '/eha/motor_command': TopicSpec('eha_msgs/msg/MotorCommand', RELIABLE_QOS),
+    '/eha/controller/state': TopicSpec('eha_msgs/msg/ControllerState', RELIABLE_QOS),
+    '/eha/reference': TopicSpec('eha_msgs/msg/Reference', RELIABLE_QOS),
+    '/eha/sim/truth': TopicSpec('eha_msgs/msg/PlantTruth', RELIABLE_QOS),
+    '/eha/sim/serial_port': TopicSpec('std_msgs/msg/String', LATCHED_QOS),
+    '/eha/amplifier/status': TopicSpec('eha_msgs/msg/AmplifierStatus', RELIABLE_QOS),
+    '/diagnostics': TopicSpec('diagnostic_msgs/msg/DiagnosticArray', RELIABLE_QOS),
+    METADATA_TOPIC: TopicSpec('std_msgs/msg/String', LATCHED_QOS),
+}
+"""Every topic of the graph (docs/architecture.md) with its type and publisher QoS."""
+
+CONTROLLER_STATE_TOPIC = '/eha/controller/state'
+REFERENCE_TOPIC = '/eha/reference'
+
+
+class IncompleteBagError(Exception):
+    """The bag has no metadata.yaml: its writer was killed or is still recording."""
+
+
+def _eha_msg_dir() -> Path:
+    """Directory of the eha_msgs .msg files: the installed share, else the source tree."""
+    try:
+        return Path(get_package_share_directory('eha_msgs')) / 'msg'
+    except PackageNotFoundError:
+        source = Path(__file__).resolve().parents[2] / 'eha_msgs' / 'msg'
+        if not source.is_dir():
+            msg = 'eha_msgs: not installed (ament index) and no source tree beside eha_sim'
+            raise FileNotFoundError(msg) from None
+        return source
+
+
+@cache
+def eha_typestore() -> Typestore:
+    """Return rosbags' ROS 2 Jazzy typestore with the eha_msgs types registered."""
+    typestore = get_typestore(Stores.ROS2_JAZZY)
+    types = {}
+    for path in sorted(_eha_msg_dir().glob('*.msg')):
+        types.update(get_types_from_msg(path.read_text(), f'eha_msgs/msg/{path.stem}'))
+    typestore.register(types)
+    return typestore
+
+
+def software_version() -> str:
+    """Return the installed eha_sim version, or 'source' when run from an uninstalled tree."""
+    try:
+        return distribution_version('eha_sim')
+    except DistributionNotFoundError:
+        return 'source'
+
+
+def _close_chunk_and_sync(writer: Writer) -> None:
+    """Write rosbags' pending MCAP chunk to the file, flush it and fsync it.
+
+    rosbags 0.11 has no public flush: the pending chunk lives in ``Writer.storage`` (an
+    McapWriter), ``McapWriter.close_chunk()`` appends it to ``McapWriter.bio``. This is the
+    one place that relies on those internals; test_bag checks it, so a rosbags release that
+    changes them fails loudly there.
+    """
+    storage = writer.storage
+    if not (
+        isinstance(storage, McapWriter)
+        and callable(getattr(storage, 'close_chunk', None))
+        and isinstance(getattr(storage, 'bio', None), io.BufferedIOBase)
+    ):
+        msg = (
+            'rosbags internals changed: Writer.storage is no McapWriter with close_chunk() '
+            'and bio; update eha_sim.bag._close_chunk_and_sync for this rosbags version'
+        )
+        raise RuntimeError(msg)
+    storage.close_chunk()
+    storage.bio.flush()
+    os.fsync(storage.bio.fileno())
+
+
+def _write_json_atomically(path: Path, document: object) -> None:
+    tmp = path.with_name(path.name + '.tmp')
+    with tmp.open('w', encoding='utf8') as stream:
+        json.dump(document, stream, indent=1, sort_keys=True)
+        stream.flush()
+        os.fsync(stream.fileno())
+    tmp.replace(path)
+
+
+def _custom_data(metadata: Mapping[str, object]) -> dict[str, str]:
+    return {key: json.dumps(value, sort_keys=True) for key, value in metadata.items()}
+
+
+def _numpy_dtype(ros_type: str) -> np.dtype | None:
+    """Numpy dtype of a numeric ROS primitive, None for string."""
+    table = {
+        'bool': np.bool_, 'byte': np.uint8, 'char': np.uint8, 'octet': np.uint8,
+        'int8': np.int8, 'uint8': np.uint8, 'int16': np.int16, 'uint16': np.uint16,
+        'int32': np.int32, 'uint32': np.uint32, 'int64': np.int64, 'uint64': np.uint64,
+        'float32': np.float32, 'float64': np.float64,
+    }
+    if ros_type == 'string':
+        return None
+    return np.dtype(table[ros_type])
+
+
+def leaf_fields(typestore: Typestore, msgtype: str) -> list[tuple[str, str]]:
+    """Return (dotted path, ROS primitive type) of every field outside arrays and sequences."""
+    leaves: list[tuple[str, str]] = []
+    for name, (nodetype, spec) in typestore.fielddefs[msgtype][1]:
+        if nodetype == Nodetype.NAME:
+            leaves += [(f'{name}.{path}', typ) for path, typ in leaf_fields(typestore, spec)]
+        elif nodetype == Nodetype.BASE:
+            leaves.append((name, spec[0]))
+    return leaves
+
+
+def _column_values(name: str, ros_type: str, column: object, count: int) -> list:
+    """Python values of one column (an array of ``count`` values or one scalar for all)."""
+    dtype = _numpy_dtype(ros_type)
+    if dtype is None:
+        if isinstance(column, str):
+            return [column] * count
+        values = list(column)  # type: ignore[call-overload]
+        if not all(isinstance(value, str) for value in values):
+            msg = f'columns[{name!r}]: string field needs str or a sequence of str'
+            raise ValueError(msg)
+    else:
+        array = np.asarray(column)
+        if dtype.kind in 'iub' and array.dtype.kind not in 'iub':
+            msg = f'columns[{name!r}]: {ros_type} field got {array.dtype} values'
+            raise ValueError(msg)
+        if array.ndim == 0:
+            return [array.astype(dtype).item()] * count
+        values = array.astype(dtype).tolist()
+    if len(values) != count:
+        msg = f'columns[{name!r}]: {len(values)} values for {count} timestamps'
+        raise ValueError(msg)
+    return values
+
+
+def _build_messages(
+    typestore: Typestore, msgtype: str, columns: Mapping[str, object], count: int,
+    prefix: str = '',
+) -> list[object]:
+    """Message objects of ``msgtype`` from columns keyed by dotted field path."""
+    cls = typestore.types[msgtype]
+    values = []
+    for name, (nodetype, spec) in typestore.fielddefs[msgtype][1]:
+        path = prefix + name
+        if nodetype == Nodetype.NAME:
+            values.append(_build_messages(typestore, spec, columns, count, path + '.'))
+        elif nodetype == Nodetype.BASE:
+            values.append(_column_values(path, spec[0], columns[path], count))
+        else:
+            msg = f'msgtype: {msgtype} field {path} is an array or sequence, not a column'
+            raise ValueError(msg)
+    return list(map(cls, *values))
+
+
+class BagRecorder:
+    """Writes one crash-safe rosbag2 (MCAP) bag of an experiment run.
+
+    Use as a context manager or call ``close()``; an exception inside the ``with`` block
+    still closes the bag, so everything written stays readable.
+
+    Attributes:
+        path: Bag directory.
+        metadata: Run metadata as stored (``software_version`` filled in when absent).
+        flush_period: Longest message or wall time between two flushes [s].
+        counts: Messages written per topic.
+        typestore: Types the recorder can serialize.
+
+    """
+
+    def __init__(
+        self,
+        path: Path | str,
+        metadata: Mapping[str, object],
+        flush_period: float = 1.0,
+        *,
+        start_time_ns: int | None = None,
+    ) -> None:
+        """Create the bag, its sidecar and the metadata message, and flush them.
+
+        Args:
+            path: Bag directory to create; it must not exist.
+            metadata: Run metadata (JSON-serializable values): scenario, controller,
+                parameters, seed; software_version defaults to the installed eha_sim.
+            flush_period: Longest message or wall time between flushes [s], > 0.
+            start_time_ns: Timestamp of the metadata message, default the wall clock.
+
+        Raises:
+            ValueError: A bad argument (named in the message).
+
+        """
+        if not flush_period > 0:
+            msg = f'flush_period: must be > 0 s (the most a kill may lose), got {flush_period}'
+            raise ValueError(msg)
+        self.path = Path(path)
+        if self.path.exists():
+            msg = f'path: {self.path} exists; a bag is never overwritten'
+            raise ValueError(msg)
+        self.metadata = {'software_version': software_version(), **metadata}
+        try:
+            metadata_json = json.dumps(self.metadata, sort_keys=True)
+        except TypeError as exc:
+            msg = f'metadata: values must be JSON-serializable ({exc})'
+            raise ValueError(msg) from None
+        self.flush_period = float(flush_period)
+        self.typestore = eha_typestore()
+        self.counts: dict[str, int] = {}
+        self._connections: dict[str, Connection] = {}
+        self._period_ns = round(flush_period * 1e9) if np.isfinite(flush_period) else 2**63
+        self._pending = 0
+        self._pending_first_ns = 0
+        self._last_flush = time.monotonic()
+        self._start_time_ns = time.time_ns() if start_time_ns is None else int(start_time_ns)
+
+        self._writer = Writer(
+            self.path, version=ROSBAG2_VERSION, storage_plugin=StoragePlugin.MCAP
+        )
+        self._writer.open()
+        self._write_sidecar()
+        self.add_topic(METADATA_TOPIC, 'std_msgs/msg/String')
+        string = self.typestore.types['std_msgs/msg/String']
+        self.write(METADATA_TOPIC, self._start_time_ns, string(metadata_json))
+        self.flush()
+
+    @property
+    def sidecar_path(self) -> Path:
+        """Path of recording.json."""
+        return self.path / SIDECAR_NAME
+
+    def _write_sidecar(self) -> None:
+        _write_json_atomically(self.sidecar_path, {
+            'format': 'eha_sim.bag/1',
+            'metadata': self.metadata,
+            'start_time_ns': self._start_time_ns,
+            'flush_period': self.flush_period,
+            'topics': [
+                {
+                    'name': connection.topic,
+                    'type': connection.msgtype,
+                    'offered_qos_profiles': dump_qos_v9(connection.ext.offered_qos_profiles),
+                }
+                for connection in self._connections.values()
+            ],
+        })
+
+    def add_topic(self, topic: str, msgtype: str, qos: Qos | None = None) -> Connection:
+        """Register a topic; return its connection (the existing one when already added).
+
+        Args:
+            topic: Topic name.
+            msgtype: Type as ``pkg/msg/Name``, known to the typestore.
+            qos: Offered QoS stored in the bag; default that of GRAPH_TOPICS, else reliable.
+
+        Raises:
+            ValueError: Unknown type, or the topic was added with another type.
+
+        """
+        if (connection := self._connections.get(topic)) is not None:
+            if connection.msgtype != msgtype:
+                msg = f'msgtype: {topic} is recorded as {connection.msgtype}, not {msgtype}'
+                raise ValueError(msg)
+            return connection
+        if msgtype not in self.typestore.types:
+            msg = f'msgtype: {msgtype!r} is not a known type (eha_msgs or ROS 2 Jazzy)'
+            raise ValueError(msg)
+        if qos is None:
+            spec = GRAPH_TOPICS.get(topic)
+            qos = spec.qos if spec is not None else RELIABLE_QOS
+        connection = self._writer.add_connection(
+            topic, msgtype, typestore=self.typestore, offered_qos_profiles=[qos]
+        )
+        self._connections[topic] = connection
+        self.counts[topic] = 0
+        self._write_sidecar()
+        return connection
+
+    def write(self, topic: str, timestamp_ns: int, message: object) -> None:
+        """Write one message: CDR bytes (e.g. from a raw subscription) or a message object.
+
+        Raises:
+            ValueError: The topic was not added.
+
+        """
+        connection = self._connections.get(topic)
+        if connection is None:
+            msg = f'topic: {topic} was not added (add_topic first)'
+            raise ValueError(msg)
+        if not isinstance(message, bytes | bytearray | memoryview):
+            message = self.typestore.serialize_cdr(message, connection.msgtype)
+        self._write(connection, timestamp_ns, message)
+
+    def _write(self, connection: Connection, timestamp_ns: int, data: bytes | memoryview) -> None:
+        self._writer.write(connection, timestamp_ns, data)
+        self.counts[connection.topic] += 1
+        if not self._pending:
+            self._pending_first_ns = timestamp_ns
+        self._pending += 1
+        if timestamp_ns - self._pending_first_ns >= self._period_ns:
+            self.flush()
+        else:
+            self.flush_if_due()
+
+    def write_columns(
+        self,
+        topic: str,
+        msgtype: str,
+        timestamps: np.ndarray | Sequence[int],
+        columns: Mapping[str, object],
+        qos: Qos | None = None,
+    ) -> int:
+        """Write one message per timestamp built from columns; return the count.
+
+        Args:
+            topic: Topic name (added when new).
+            msgtype: Message type; every field outside arrays/sequences needs a column.
+            timestamps: Log times [ns], integer array.
+            columns: Arrays (one value per timestamp) or scalars (same for all), keyed by
+                dotted field path (``position``, ``header.frame_id``); ``header.stamp.sec``
+                and ``header.stamp.nanosec`` default to the timestamps.
+            qos: Offered QoS when the topic is new (see add_topic).
+
+        Raises:
+            ValueError: Missing, unknown or mistyped columns, or length mismatch.
+
+        """
+        times = np.asarray(timestamps)
+        if times.ndim != 1 or times.dtype.kind not in 'iu':
+            msg = f'timestamps: need a 1-D integer array of ns, got {times.dtype} {times.shape}'
+            raise ValueError(msg)
+        connection = self.add_topic(topic, msgtype, qos)
+        fields = dict(leaf_fields(self.typestore, msgtype))
+        columns = dict(columns)
+        if 'header.stamp.sec' in fields and 'header.stamp.sec' not in columns:
+            columns['header.stamp.sec'], columns['header.stamp.nanosec'] = np.divmod(
+                times.astype(np.int64), 1_000_000_000
+            )
+        if missing := sorted(set(fields) - set(columns)):
+            msg = f'columns: {msgtype} needs {", ".join(missing)}'
+            raise ValueError(msg)
+        if unknown := sorted(set(columns) - set(fields)):
+            msg = f'columns: {msgtype} has no field {", ".join(unknown)}'
+            raise ValueError(msg)
+        messages = _build_messages(self.typestore, msgtype, columns, len(times))
+        serialize = self.typestore.serialize_cdr
+        for timestamp, message in zip(times.tolist(), messages, strict=True):
+            self._write(connection, timestamp, serialize(message, msgtype))
+        return len(times)
+
+    def flush(self) -> None:
+        """Put every message written so far into a complete chunk on disk (flushed, fsynced)."""
+        if self._pending:
+            _close_chunk_and_sync(self._writer)
+            self._pending = 0
+        self._last_flush = time.monotonic()
+
+    def flush_if_due(self) -> None:
+        """Flush when ``flush_period`` of wall time has passed since the last flush."""
+        if time.monotonic() - self._last_flush >= self.flush_period:
+            self.flush()
+
+    def close(self) -> None:
+        """Write the MCAP summary and footer and metadata.yaml (with custom_data)."""
+        if self._writer.storage is None:
+            return
+        for key, value in _custom_data(self.metadata).items():
+            self._writer.set_custom_data(key, value)
+        self._writer.close()
+
+    def __enter__(self) -> BagRecorder:
+        return self
+
+    def __exit__(self, *exc_info: object) -> None:
+        self.close()
+
+
+class _PrefixReader(io.RawIOBase):
+    """Raw reader of the first ``end`` bytes of a binary file."""
+
+    def __init__(self, stream: io.BufferedReader, end: int) -> None:
+        self._stream = stream
+        self._end = end
+
+    def readable(self) -> bool:
+        return True
+
+    def readinto(self, buffer: bytearray | memoryview) -> int:
+        size = min(len(buffer), self._end - self._stream.tell())
+        if size <= 0:
+            return 0
+        return self._stream.readinto(memoryview(buffer)[:size])
+
+
+def complete_length(mcap_path: Path | str) -> int:
+    """Return the length of an MCAP file's prefix made of complete records [bytes].
+
+    A killed writer leaves the file ending in the middle of a record (or with no footer):
+    everything after the last record that fits in the file is ignored.
+
+    Raises:
+        ValueError: The file does not start with the MCAP magic.
+
+    """
+    with Path(mcap_path).open('rb') as stream:
+        size = os.fstat(stream.fileno()).st_size
+        if stream.read(len(MCAP_MAGIC)) != MCAP_MAGIC:
+            msg = f'mcap_path: {mcap_path} is not an MCAP file (bad magic)'
+            raise ValueError(msg)
+        end = len(MCAP_MAGIC)
+        while end + _RECORD_PREFIX.size <= size:
+            stream.seek(end)
+            opcode, length = _RECORD_PREFIX.unpack(stream.read(_RECORD_PREFIX.size))
+            record_end = end + _RECORD_PREFIX.size + length
+            if opcode == 0 or record_end > size:
+                break
+            end = record_end
+            if opcode == _MCAP_FOOTER_OPCODE:
+                end = min(size, end + len(MCAP_MAGIC))
+                break
+    return end
+
+
+def complete_records(mcap_path: Path | str) -> Iterator[McapRecord]:
+    """Yield the records of the complete prefix of an MCAP file, chunks broken up.
+
+    Reads with the ``mcap`` library's streaming reader, so a file without summary and
+    footer (a killed writer) reads up to its last complete chunk.
+    """
+    end = complete_length(mcap_path)
+    with Path(mcap_path).open('rb') as stream:
+        reader = StreamReader(_PrefixReader(stream, end))
+        try:
+            yield from reader.records
+        except EndOfFile:
+            return
+
+
+@dataclass(frozen=True)
+class RecoveryReport:
+    """What recover_bag kept of a killed recording.
+
+    Attributes:
+        path: Bag directory, now complete.
+        message_counts: Messages kept per topic.
+        bytes_kept: Length of the damaged MCAP's complete prefix.
+        bytes_discarded: Bytes after it (the chunk being written at the kill).
+        end_time_ns: Log time of the last message kept, None when none.
+
+    """
+
+    path: Path
+    message_counts: dict[str, int]
+    bytes_kept: int
+    bytes_discarded: int
+    end_time_ns: int | None
+
+    @property
+    def message_count(self) -> int:
+        """Messages kept in total."""
+        return sum(self.message_counts.values())
+
+
+def _read_sidecar(path: Path) -> dict:
+    sidecar = path / SIDECAR_NAME
+    if not sidecar.exists():
+        return {}
+    return json.loads(sidecar.read_text(encoding='utf8'))
+
+
+def _schema_definition(schema: Schema) -> tuple[str, str]:
+    """Message definition and RIHS01 hash of an MCAP ``ros2msg`` schema."""
+    typestore = get_typestore(Stores.EMPTY)
+    typestore.register(get_types_from_msg(schema.data.decode(), schema.name))
+    return schema.data.decode(), typestore.hash_rihs01(schema.name)
+
+
+def recover_bag(path: Path | str) -> RecoveryReport:
+    """Rewrite a killed recording into a complete bag in place.
+
+    Keeps every message of the damaged MCAP's complete chunks, topics and metadata from the
+    sidecar (topics without a surviving message included), and writes a new MCAP with
+    summary and footer plus metadata.yaml. The damaged file is kept as
+    ``<name>.mcap.damaged`` until the new bag is complete; running again after an interrupted
+    recovery starts over from it.
+
+    Raises:
+        ValueError: The bag is already complete, or its MCAP file is not MCAP.
+        FileNotFoundError: No MCAP file in the bag directory.
+
+    """
+    path = Path(path)
+    if (path / 'metadata.yaml').exists():
+        msg = f'path: {path} has metadata.yaml, it is complete; nothing to recover'
+        raise ValueError(msg)
+    mcap_path = path / f'{path.name}.mcap'
+    damaged = mcap_path.with_name(mcap_path.name + '.damaged')
+    staging = path / path.name
+    if damaged.exists():
+        mcap_path.unlink(missing_ok=True)
+    elif mcap_path.exists():
+        mcap_path.replace(damaged)
+    else:
+        msg = f'path: {path} has no {mcap_path.name}'
+        raise FileNotFoundError(msg)
+    if staging.exists():
+        for child in staging.iterdir():
+            child.unlink()
+        staging.rmdir()
+
+    sidecar = _read_sidecar(path)
+    metadata: dict[str, object] = dict(sidecar.get('metadata', {}))
+    typestore = eha_typestore()
+    schemas: dict[int, Schema] = {}
+    channels: dict[int, Channel] = {}
+    connections: dict[int, Connection] = {}
+    counts: dict[str, int] = {}
+    end_time_ns = -1
+    writer = Writer(staging, version=ROSBAG2_VERSION, storage_plugin=StoragePlugin.MCAP)
+    writer.open()
+    for record in complete_records(damaged):
+        if isinstance(record, Schema):
+            schemas[record.id] = record
+        elif isinstance(record, Channel):
+            channels[record.id] = record
+        elif isinstance(record, Message):
+            if (connection := connections.get(record.channel_id)) is None:
+                channel = channels[record.channel_id]
+                msgdef, rihs01 = _schema_definition(schemas[channel.schema_id])
+                qos = parse_qos(channel.metadata.get('offered_qos_profiles', ''))
+                connection = writer.add_connection(
+                    channel.topic, schemas[channel.schema_id].name, msgdef=msgdef,
+                    rihs01=rihs01, serialization_format=channel.message_encoding,
+                    offered_qos_profiles=qos,
+                )
+                connections[record.channel_id] = connection
+                counts[channel.topic] = 0
+            writer.write(connection, record.log_time, record.data)
+            counts[connection.topic] += 1
+            end_time_ns = max(end_time_ns, record.log_time)
+            if connection.topic == METADATA_TOPIC and not metadata:
+                string = typestore.deserialize_cdr(record.data, 'std_msgs/msg/String')
+                metadata = json.loads(string.data)
+    for topic in sidecar.get('topics', []):
+        if topic['name'] not in counts:
+            writer.add_connection(
+                topic['name'], topic['type'], typestore=typestore,
+                offered_qos_profiles=parse_qos(topic['offered_qos_profiles']),
+            )
+            counts[topic['name']] = 0
+    kept = complete_length(damaged)
+    discarded = damaged.stat().st_size - kept
+    for key, value in _custom_data(metadata).items():
+        writer.set_custom_data(key, value)
+    writer.set_custom_data('eha_recovery', json.dumps({
+        'from': damaged.name, 'messages_kept': sum(counts.values()),
+        'bytes_kept': kept, 'bytes_discarded': discarded,
+    }, sort_keys=True))
+    writer.close()
+    (staging / mcap_path.name).replace(mcap_path)
+    (staging / 'metadata.yaml').replace(path / 'metadata.yaml')
+    staging.rmdir()
+    damaged.unlink()
+    return RecoveryReport(path, counts, kept, discarded, end_time_ns if end_time_ns >= 0 else None)
+
+
+def open_bag(path: Path | str) -> AnyReader:
+    """Return a rosbags AnyReader of a complete bag (use it as a context manager).
+
+    Raises:
+        IncompleteBagError: The bag has no metadata.yaml (recover it first).
+
+    """
+    path = Path(path)
+    if path.is_dir() and not (path / 'metadata.yaml').exists():
+        msg = (
+            f'{path} has no metadata.yaml: its recorder was killed or is still running; '
+            f'recover it with: eha_bag recover {path}'
+        )
+        raise IncompleteBagError(msg)
+    return AnyReader([path], default_typestore=eha_typestore())
+
+
+def _connections(reader: AnyReader, topic: str) -> list[Connection]:
+    connections = [x for x in reader.connections if x.topic == topic]
+    if not connections:
+        msg = f'topic: {topic} not in the bag (topics: {", ".join(sorted(reader.topics))})'
+        raise ValueError(msg)
+    return connections
+
+
+def read_topic(path: Path | str, topic: str) -> list[tuple[int, object]]:
+    """Return (log time [ns], message) of every message on ``topic``, in time order."""
+    with open_bag(path) as reader:
+        return [
+            (timestamp, reader.deserialize(data, connection.msgtype))
+            for connection, timestamp, data in reader.messages(_connections(reader, topic))
+        ]
+
+
+def topic_arrays(
+    path: Path | str, topic: str, fields: Sequence[str]
+) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """Return log times [ns] and one array per dotted field path of a topic's messages."""
+    getters = {name: attrgetter(name) for name in fields}
+    times: list[int] = []
+    values: dict[str, list] = {name: [] for name in fields}
+    with open_bag(path) as reader:
+        for connection, timestamp, data in reader.messages(_connections(reader, topic)):
+            message = reader.deserialize(data, connection.msgtype)
+            times.append(timestamp)
+            for name, getter in getters.items():
+                try:
+                    values[name].append(getter(message))
+                except AttributeError:
+                    msg = f'fields: {connection.msgtype} has no field {name}'
+                    raise ValueError(msg) from None
+    return np.asarray(times, dtype=np.int64), {k: np.asarray(v) for k, v in values.items()}
+
+
+def recorded_references(reader: AnyReader) -> Iterator[tuple[int, float]]:
+    """Yield (log time [ns], reference [m]) of the /eha/controller/state messages of a bag."""
+    connections = _connections(reader, CONTROLLER_STATE_TOPIC)
+    for connection, timestamp, data in reader.messages(connections):
+        yield timestamp, reader.deserialize(data, connection.msgtype).reference
+
+
+@dataclass(frozen=True)
+class TopicSummary:
+    """One topic of a bag."""
+
+    name: str
+    msgtype: str
+    message_count: int
+    serialization_format: str
+
+
+@dataclass(frozen=True)
+class BagSummary:
+    """What ``eha_bag info`` shows of a bag.
+
+    Attributes:
+        path: Bag directory.
+        complete: It has metadata.yaml; False for a killed (or running) recording, whose
+            counts are those of its complete chunks.
+        files: Storage files.
+        size_bytes: Total size of the storage files.
+        start_ns: Log time of the first message, None when empty.
+        end_ns: Log time of the last message, None when empty.
+        message_count: Messages in total.
+        topics: Topics with counts.
+        metadata: Run metadata (custom_data values JSON-decoded).
+        ros_distro: metadata.yaml ros_distro, empty when incomplete.
+
+    """
+
+    path: Path
+    complete: bool
+    files: list[str]
+    size_bytes: int
+    start_ns: int | None
+    end_ns: int | None
+    message_count: int
+    topics: list[TopicSummary]
+    metadata: dict[str, object] = field(default_factory=dict)
+    ros_distro: str = ''
+
+
+def _decode(value: str) -> object:
+    try:
+        return json.loads(value)
+    except json.JSONDecodeError:
+        return value
+
+
+def bag_summary(path: Path | str) -> BagSummary:
+    """Summarise a bag from its metadata.yaml, or a killed one from its complete chunks."""
+    path = Path(path)
+    if (metapath := path / 'metadata.yaml').exists():
+        info = yaml.safe_load(metapath.read_text(encoding='utf8'))['rosbag2_bagfile_information']
+        files = [Path(x).name for x in info['relative_file_paths']]
+        count = info['message_count']
+        start = info['starting_time']['nanoseconds_since_epoch']
+        topics = [
+            TopicSummary(
+                x['topic_metadata']['name'], x['topic_metadata']['type'], x['message_count'],
+                x['topic_metadata']['serialization_format'],
+            )
+            for x in info['topics_with_message_count']
+        ]
+        return BagSummary(
+            path, True, files, sum((path / x).stat().st_size for x in files),
+            start if count else None, start + info['duration']['nanoseconds'] if count else None,
+            count, topics, {k: _decode(v) for k, v in (info.get('custom_data') or {}).items()},
+            info.get('ros_distro', ''),
+        )
+    mcaps = sorted(path.glob('*.mcap')) or sorted(path.glob('*.mcap.damaged'))
+    if not mcaps:
+        msg = f'path: {path} has neither metadata.yaml nor an MCAP file'
+        raise FileNotFoundError(msg)
+    schemas: dict[int, str] = {}
+    channels: dict[int, tuple[str, str, str]] = {}
+    counts: dict[int, int] = {}
+    times: list[int] = []
+    for record in complete_records(mcaps[0]):
+        if isinstance(record, Schema):
+            schemas[record.id] = record.name
+        elif isinstance(record, Channel):
+            channels[record.id] = (record.topic, schemas.get(record.schema_id, ''),
+                                   record.message_encoding)
+        elif isinstance(record, Message):
+            counts[record.channel_id] = counts.get(record.channel_id, 0) + 1
+            times.append(record.log_time)
+    sidecar = _read_sidecar(path)
+    topics = [TopicSummary(t, m, counts.get(cid, 0), e) for cid, (t, m, e) in channels.items()]
+    seen = {x.name for x in topics}
+    topics += [
+        TopicSummary(x['name'], x['type'], 0, 'cdr')
+        for x in sidecar.get('topics', []) if x['name'] not in seen
+    ]
+    return BagSummary(
+        path, False, [mcaps[0].name], mcaps[0].stat().st_size, min(times, default=None),
+        max(times, default=None), len(times), topics, dict(sidecar.get('metadata', {})),
+    )
+
+
+__all__ = [
+    'GRAPH_TOPICS',
+    'LATCHED_QOS',
+    'METADATA_TOPIC',
+    'RELIABLE_QOS',
+    'SENSOR_DATA_QOS',
+    'SIDECAR_NAME',
+    'BagRecorder',
+    'BagSummary',
+    'IncompleteBagError',
+    'RecoveryReport',
+    'TopicSpec',
+    'TopicSummary',
+    'bag_summary',
+    'complete_length',
+    'complete_records',
+    'eha_typestore',
+    'leaf_fields',
+    'open_bag',
+    'read_topic',
+    'recorded_references',
+    'recover_bag',
+    'software_version',
+    'topic_arrays',
+]

@@ -1,0 +1,61 @@
+"""Stick-slip friction for the fixed-step plant integrator (thesis Fig. 2.10, appendix D 7).
+
+Friction is set-valued at zero velocity: while the body rests, any friction force up to
+the breakaway force holds it exactly still. The integrator treats it implicitly, in the
+manner of Moreau's time stepping: a step of length ``h`` solves
+
+    m (v+ - v) / h = F - d v+ - f,    f = sign(v+) F_k   if v+ != 0,
+                                       |f| <= F_s         if v+ == 0,
+
+for the new velocity ``v+``, where ``drive = m v / h + F`` collects the old momentum and
+all forces that do not depend on ``v+`` and ``den = m / h + d`` the inertia and the
+viscous terms. The solution rests (``v+ = 0``) whenever ``|drive| <= F_s``, so the body
+truly holds at any step size and there is no stick band to tune (unlike Karnopp's model).
+The kinetic level ``F_k`` is evaluated at the old speed (Stribeck curve), which keeps the
+step explicit in ``F_k`` and stable because ``F_k`` never exceeds the breakaway force.
+"""
+
+from __future__ import annotations
+
+import math
+
+from numba import njit
+
+
+@njit(cache=True)
+def stribeck_friction(speed: float, coulomb: float, static: float,
+                      stribeck_velocity: float) -> float:
+    """Return the kinetic friction level (N) at ``speed`` (m/s, >= 0).
+
+    ``F_k = F_c + (F_s - F_c) exp(-(speed / v_s)^2)``: the breakaway force ``F_s`` at rest,
+    decaying to the Coulomb level ``F_c`` above the Stribeck velocity ``v_s``.
+    """
+    ratio = speed / stribeck_velocity
+    return coulomb + (static - coulomb) * math.exp(-ratio * ratio)
+
+
+@njit(cache=True)
+def set_valued_friction(drive: float, den: float, velocity: float, stuck: bool,
+                        breakaway: float, kinetic: float) -> tuple[float, bool]:
+    """Return the new velocity and whether the body rests after one implicit step.
+
+    ``drive`` is ``m v / h + F`` (N), ``den`` is ``m / h + d`` (N s/m), ``velocity`` the
+    old velocity, ``stuck`` whether the body rested during the last step, ``breakaway`` the
+    static friction bound and ``kinetic`` the sliding friction level (both N, >= 0).
+    """
+    if stuck:
+        if abs(drive) <= breakaway:
+            return 0.0, True
+        return (drive - math.copysign(kinetic, drive)) / den, False
+    if velocity > 0.0:
+        sign = 1.0
+    elif velocity < 0.0:
+        sign = -1.0
+    else:
+        sign = 0.0
+    new_velocity = (drive - sign * kinetic) / den
+    if new_velocity * sign > 0.0:
+        return new_velocity, False
+    if abs(drive) <= breakaway:
+        return 0.0, True
+    return (drive - math.copysign(kinetic, drive)) / den, False

@@ -1,0 +1,279 @@
+r"""Recorder node: writes every topic of the graph into one crash-safe rosbag2 bag.
+
+Subscriptions are raw (``raw=True``): the serialized CDR bytes go straight into
+BagRecorder, stamped with the receive time, without deserialisation. Each subscription
+uses the reliability and durability of the topic's publishers (docs/architecture.md) and a
+deep queue, so a flush (fsync) does not overflow it.
+
+Every ``flush_period`` the bag's pending chunk is flushed to disk, so a recorder killed
+with SIGKILL loses at most that much; ``eha_bag recover BAG`` completes such a bag.
+SIGINT and SIGTERM close the bag properly. ``/diagnostics`` reports, per topic, messages
+received, written, lost before reception (the middleware's message-lost count) and failed
+writes.
+
+Example (``metadata_json`` quoted twice: ROS parses ``-p`` values as YAML)::
+
+    recorder --ros-args -p bag_path:=runs/step1 \
+        -p metadata_json:="'{\"scenario\": \"step\", \"seed\": 1}'"
+"""
+
+from __future__ import annotations
+
+import importlib
+import json
+import signal
+from dataclasses import dataclass
+from datetime import datetime
+from functools import partial
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
+from rclpy.event_handler import SubscriptionEventCallbacks
+from rclpy.exceptions import ParameterException
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
+
+from .bag import GRAPH_TOPICS, BagRecorder
+
+if TYPE_CHECKING:
+    from collections.abc import Sequence
+    from types import FrameType
+
+    from rclpy.parameter import Parameter
+    from rosbags.interfaces import Qos
+
+DIAGNOSTICS_TOPIC = '/diagnostics'
+SUBSCRIPTION_DEPTH = 1000
+"""Queue of every recorder subscription [messages]: seconds of the 1 kHz topics."""
+
+
+def message_class(msgtype: str) -> type:
+    """Return the rclpy message class of a ``pkg/msg/Name`` type."""
+    package, kind, name = msgtype.split('/')
+    return getattr(importlib.import_module(f'{package}.{kind}'), name)
+
+
+def qos_profile(qos: Qos, depth: int | None = None) -> QoSProfile:
+    """Return the rclpy profile of a rosbags QoS (history, depth, reliability, durability)."""
+    return QoSProfile(
+        history=HistoryPolicy[qos.history.name],
+        depth=qos.depth if depth is None else depth,
+        reliability=ReliabilityPolicy[qos.reliability.name],
+        durability=DurabilityPolicy[qos.durability.name],
+    )
+
+
+@dataclass
+class TopicCounters:
+    """Messages of one topic since the start.
+
+    Attributes:
+        received: Delivered to the recorder's callback.
+        written: Written to the bag.
+        lost: Lost by the middleware before delivery (message-lost event).
+        write_errors: Received but not written (storage error).
+
+    """
+
+    received: int = 0
+    written: int = 0
+    lost: int = 0
+    write_errors: int = 0
+
+
+def _descriptor(
+    description: str, floating: tuple[float, float] | None = None
+) -> ParameterDescriptor:
+    descriptor = ParameterDescriptor(description=description, read_only=True)
+    if floating is not None:
+        descriptor.floating_point_range = [
+            FloatingPointRange(from_value=floating[0], to_value=floating[1], step=0.0)
+        ]
+    return descriptor
+
+
+class RecorderNode(Node):
+    """Records the graph's topics into a bag.
+
+    Attributes:
+        recorder: The bag being written.
+        counters: Counters per topic.
+
+    """
+
+    def __init__(self, **kwargs: object) -> None:
+        """Declare the parameters, create the bag and subscribe.
+
+        Args:
+            kwargs: Passed to rclpy.node.Node (context, parameter_overrides, ...).
+
+        Raises:
+            rclpy.exceptions.ParameterException: A parameter is invalid.
+
+        """
+        super().__init__('recorder', **kwargs)
+        self.add_on_set_parameters_callback(self._check_parameters)
+        bag_path = self.declare_parameter('bag_path', '', _descriptor(
+            'bag directory to create; empty: eha_<date>-<time> in the working directory'
+        )).value
+        metadata_json = self.declare_parameter('metadata_json', '{}', _descriptor(
+            'run metadata as a JSON object (scenario, controller, parameters, seed)'
+        )).value
+        topics = self.declare_parameter('topics', list(GRAPH_TOPICS), _descriptor(
+            'topics to record, each one of the graph topics of docs/architecture.md'
+        )).value
+        flush_period = self.declare_parameter('flush_period', 1.0, _descriptor(
+            'longest time between flushes to disk, the most a kill loses [s]',
+            floating=(0.01, 60.0),
+        )).value
+        diagnostics_period = self.declare_parameter('diagnostics_period', 1.0, _descriptor(
+            'period of the status on /diagnostics [s]', floating=(0.01, 60.0)
+        )).value
+
+        path = Path(bag_path or f'eha_{datetime.now():%Y%m%d-%H%M%S}')
+        self.recorder = BagRecorder(path, json.loads(metadata_json), flush_period)
+        self.counters = {topic: TopicCounters() for topic in topics}
+        self._last_error = ''
+        self._received_at_last_report = 0
+        try:
+            for topic in topics:
+                spec = GRAPH_TOPICS[topic]
+                self.recorder.add_topic(topic, spec.msgtype, spec.qos)
+                self.create_subscription(
+                    message_class(spec.msgtype), topic, partial(self.receive, topic),
+                    qos_profile(spec.qos, SUBSCRIPTION_DEPTH), raw=True,
+                    event_callbacks=SubscriptionEventCallbacks(
+                        message_lost=partial(self._message_lost, topic)),
+                )
+        except BaseException:
+            self.recorder.close()
+            raise
+        self._diagnostics_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, 10)
+        self.create_timer(flush_period / 2, self.recorder.flush_if_due)
+        self.create_timer(diagnostics_period, self.publish_diagnostics)
+        self.get_logger().info(f'recording {len(topics)} topics into {path}')
+
+    def _check_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
+        """Check what the descriptors' ranges cannot express."""
+        for parameter in parameters:
+            if parameter.name == 'bag_path' and parameter.value and Path(parameter.value).exists():
+                return SetParametersResult(successful=False, reason=(
+                    f'bag_path: {parameter.value} exists; a bag is never overwritten'))
+            if parameter.name == 'metadata_json':
+                try:
+                    metadata = json.loads(parameter.value)
+                except json.JSONDecodeError as exc:
+                    return SetParametersResult(
+                        successful=False, reason=f'metadata_json: not JSON ({exc})')
+                if not isinstance(metadata, dict):
+                    return SetParametersResult(
+                        successful=False, reason='metadata_json: must be a JSON object')
+            if parameter.name == 'topics':
+                unknown = [x for x in parameter.value if x not in GRAPH_TOPICS]
+                if unknown:
+                    return SetParametersResult(successful=False, reason=(
+                        f'topics: {", ".join(unknown)} not graph topics (known: '
+                        f'{", ".join(GRAPH_TOPICS)})'))
+                if len(set(parameter.value)) != len(parameter.value):
+                    return SetParametersResult(
+                        successful=False, reason='topics: a topic is listed twice')
+        return SetParametersResult(successful=True)
+
+    def receive(self, topic: str, data: bytes) -> None:
+        """Write one serialized message, stamped with the receive time."""
+        counters = self.counters[topic]
+        counters.received += 1
+        try:
+            self.recorder.write(topic, self.get_clock().now().nanoseconds, data)
+        except OSError as exc:
+            counters.write_errors += 1
+            self._last_error = f'{topic}: {exc}'
+            return
+        counters.written += 1
+
+    def _message_lost(self, topic: str, status: object) -> None:
+        self.counters[topic].lost = status.total_count
+
+    def diagnostic_status(self) -> DiagnosticStatus:
+        """Summarise the recording; lost messages or failed writes make it an error."""
+        status = DiagnosticStatus()
+        status.name = f'{self.get_name()}: bag {self.recorder.path.name}'
+        status.hardware_id = str(self.recorder.path)
+        totals = TopicCounters(*(sum(getattr(c, f) for c in self.counters.values())
+                                 for f in ('received', 'written', 'lost', 'write_errors')))
+        dropped = totals.lost + totals.write_errors
+        if dropped:
+            status.level = DiagnosticStatus.ERROR
+            status.message = (f'{dropped} messages dropped ({totals.lost} lost before '
+                              f'reception, {totals.write_errors} failed writes)')
+            if self._last_error:
+                status.message += f'; last error: {self._last_error}'
+        else:
+            status.level = DiagnosticStatus.OK
+            recent = totals.received - self._received_at_last_report
+            status.message = f'{totals.written} messages written, {recent} since last report'
+        self._received_at_last_report = totals.received
+        status.values = [
+            KeyValue(key=f'{topic} received/written/lost/write_errors',
+                     value=f'{c.received}/{c.written}/{c.lost}/{c.write_errors}')
+            for topic, c in self.counters.items()
+        ]
+        return status
+
+    def publish_diagnostics(self) -> None:
+        """Publish the recorder's status on /diagnostics."""
+        array = DiagnosticArray()
+        array.header.stamp = self.get_clock().now().to_msg()
+        array.status = [self.diagnostic_status()]
+        self._diagnostics_pub.publish(array)
+
+    def destroy_node(self) -> None:
+        """Close the bag (summary, footer, metadata.yaml) and destroy the node."""
+        self.recorder.close()
+        super().destroy_node()
+
+
+def _raise_keyboard_interrupt(signum: int, frame: FrameType | None) -> None:
+    raise KeyboardInterrupt
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the recorder; return 0, 1 on an unexpected error, 2 on a bad parameter."""
+    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
+    handlers = {
+        signum: signal.signal(signum, _raise_keyboard_interrupt)
+        for signum in (signal.SIGINT, signal.SIGTERM)
+    }
+    logger = rclpy.logging.get_logger('recorder')
+    node = None
+    try:
+        try:
+            node = RecorderNode()
+        except (ParameterException, ValueError) as exc:
+            logger.error(f'invalid parameter: {exc}')
+            return 2
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        executor.spin()
+    except KeyboardInterrupt:
+        return 0
+    except Exception as exc:  # noqa: BLE001 - reported, then the bag is closed
+        logger.fatal(f'unexpected error: {type(exc).__name__}: {exc}')
+        return 1
+    finally:
+        for signum in handlers:  # a second signal must not interrupt closing the bag
+            signal.signal(signum, signal.SIG_IGN)
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+        for signum, handler in handlers.items():
+            signal.signal(signum, handler)
+    return 0
+
+
+__all__ = ['RecorderNode', 'TopicCounters', 'main', 'message_class', 'qos_profile']

@@ -1,0 +1,411 @@
+"""Tests of the nonlinear plant against the thesis, python-control and physics limits."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import control as ct
+import numpy as np
+import pytest
+import yaml
+
+from eha_sim.plant import (
+    DEFAULT_CONFIG,
+    ENCODER_MODULUS,
+    RPM_PER_VOLT,
+    Plant,
+    PlantParameters,
+)
+
+DEFAULTS = PlantParameters()
+MID = DEFAULTS.stroke / 2
+TICK = 1e-3
+FRICTIONLESS = {'coulomb_friction': 0.0, 'static_friction': 0.0, 'tooth_dip_compliance': 0.0,
+                'pump_flow_ripple': 0.0}
+NO_SPREAD = {'static_friction_spread_run': 0.0, 'static_friction_spread_event': 0.0}
+
+
+def make(**changes: object) -> PlantParameters:
+    return replace(DEFAULTS, **changes)
+
+
+def linear_models(p: PlantParameters) -> dict[str, ct.TransferFunction]:
+    """Appendix D Eqs. 2, 4 and 6 assembled with python-control from the same parameters."""
+    s = ct.tf('s')
+    pressure = 1 / (p.volume / (2 * p.bulk_modulus) * s + p.cross_port_leakage + p.leakage / 2)
+    load = 1 / (p.mass * s + p.viscous_friction)
+    gv = ct.tf([p.gv_numerator_s, p.motor_gain], [p.gv_denominator_s2, p.gv_denominator_s, 1])
+    x_per_flow = ct.feedback(pressure * p.area * load, p.area) / s
+    x_per_force = ct.feedback(load, p.area * pressure * p.area) / s
+    return {'G_V': gv, 'G_H': x_per_flow, 'X/U': p.pump_displacement * gv * x_per_flow,
+            'X/F': x_per_force}
+
+
+def run(plant: Plant, demands_rpm: np.ndarray) -> np.ndarray:
+    """Return the true positions after each 1 ms tick."""
+    return plant.advance_many(TICK, np.asarray(demands_rpm, dtype=float))[1]
+
+
+# Parameters and configuration.
+
+def test_config_file_holds_the_defaults_with_sources() -> None:
+    assert PlantParameters.from_yaml(DEFAULT_CONFIG) == DEFAULTS
+    text = DEFAULT_CONFIG.read_text(encoding='utf-8')
+    keys = [line for line in text.splitlines() if line and line[0].isalpha()]
+    assert len(keys) == len(DEFAULTS.to_mapping())
+    assert all('#' in line for line in keys)
+
+
+def test_yaml_round_trip(tmp_path) -> None:
+    params = make(input_mode='analog', spring_attached=True, pump_tooth_count=9,
+                  static_friction=30.0, encoder_preset=123456)
+    path = tmp_path / 'plant.yaml'
+    path.write_text(params.to_yaml(), encoding='utf-8')
+    assert PlantParameters.from_yaml(path) == params
+
+
+@pytest.mark.parametrize(('changes', 'name'), [
+    ({'mass': -1.0}, 'mass'),
+    ({'leakage': float('nan')}, 'leakage'),
+    ({'static_friction': 1.0}, 'static_friction'),
+    ({'input_mode': 'serial'}, 'input_mode'),
+    ({'initial_position': 0.2}, 'initial_position'),
+    ({'pump_tooth_count': 12.5}, 'pump_tooth_count'),
+    ({'spring_attached': 'yes'}, 'spring_attached'),
+    ({'time_step': 0.01}, 'time_step'),
+    ({'initial_pressure': 1e5}, 'initial_pressure'),
+    ({'volume': 1e-5}, 'volume'),
+    ({'static_friction_spread_event': 1.5}, 'static_friction_spread_event'),
+])
+def test_invalid_parameters_name_the_field(changes: dict, name: str) -> None:
+    with pytest.raises(ValueError, match=name):
+        make(**changes)
+
+
+def test_mapping_errors() -> None:
+    with pytest.raises(ValueError, match='unknown plant parameter.*bulk_modulos'):
+        PlantParameters.from_mapping({'bulk_modulos': 2e8})
+    with pytest.raises(ValueError, match='mapping'):
+        PlantParameters.from_mapping(yaml.safe_load('[1, 2]'))
+    assert PlantParameters.from_mapping({'mass': 25}).mass == 25.0
+
+
+# Small-signal behaviour against the linear model (appendix D Eqs. 2-7, appendix E Eq. 4).
+
+def _linear_error(params: PlantParameters, drive: str) -> float:
+    """Largest deviation from python-control over 0.5 s, relative to the response's peak."""
+    models = linear_models(params)
+    time = np.arange(0, 501) * TICK
+    plant = Plant(params)
+    if drive == 'flow':
+        flow = params.pump_displacement * 2.0
+        plant.set_flow_disturbance(flow)
+        sim = run(plant, np.zeros(500)) - MID
+        ref = ct.step_response(flow * models['G_H'], time).outputs[1:]
+    elif drive == 'demand':
+        sim = run(plant, np.full(500, 0.1 * RPM_PER_VOLT)) - MID
+        ref = ct.step_response(0.1 * models['X/U'], time).outputs[1:]
+    elif drive == 'speed':
+        sim = []
+        for _ in range(500):
+            plant.advance(TICK, 0.1 * RPM_PER_VOLT)
+            sim.append(plant.truth().pump_speed)
+        ref = ct.step_response(0.1 * models['G_V'], time).outputs[1:]
+    else:
+        plant.add_force_pulse(0.0, 0.01, 40.0)
+        sim = run(plant, np.zeros(500)) - MID
+        fine = np.arange(0, 500001) * 1e-6
+        ref = ct.forced_response(models['X/F'], fine, np.where(fine < 0.01, 40.0, 0.0))
+        ref = ref.outputs[::1000][1:]
+    return float(np.max(np.abs(np.asarray(sim) - ref)) / np.max(np.abs(ref)))
+
+
+@pytest.mark.parametrize(('drive', 'tolerance'), [
+    ('flow', 1e-3), ('demand', 1e-3), ('speed', 5e-3), ('force', 1e-2)])
+def test_small_signal_response_matches_linear_model(drive: str, tolerance: float) -> None:
+    params = make(**FRICTIONLESS)
+    error = _linear_error(params, drive)
+    assert error < tolerance
+    # The remaining difference is the integrator's: it halves with the step.
+    halved = _linear_error(replace(params, time_step=params.time_step / 2), drive)
+    assert 1.6 < error / halved < 2.4
+
+
+def test_open_loop_dc_velocity_gain() -> None:
+    # Appendix E section 5: 0.0136 m/s/V; the model's is Dp Km / A = 0.013590 m/s/V less the
+    # leakage driven by the friction pressure (< 0.1 %). Default friction is on.
+    plant = Plant()
+    x = run(plant, np.full(1000, 1.0 * RPM_PER_VOLT))
+    gain = (x[-1] - x[499]) / 0.5
+    p = DEFAULTS
+    assert gain == pytest.approx(0.0136, rel=0.01)
+    assert gain == pytest.approx(p.pump_displacement * p.motor_gain / p.area, rel=2e-3)
+
+
+# Friction.
+
+def test_tiny_demand_stays_stuck_until_breakaway() -> None:
+    params = make(**NO_SPREAD)
+    bit = 4000 / 32767  # rpm per bit of the speed word
+    # One bit: the pump's flow would need ~1000 s to raise the friction's 8 N.
+    plant = Plant(params)
+    assert np.all(run(plant, np.full(3000, bit)) == MID)
+    plant = Plant(params)
+    breakaway_pressure = None
+    for _ in range(3000):
+        plant.advance(TICK, 3 * bit)
+        truth = plant.truth()
+        if truth.position != MID:
+            break
+        breakaway_pressure = truth.pressure_difference
+    else:
+        pytest.fail('the load never broke away')
+    # Held exactly still while A (p1 - p2) stayed below the breakaway force.
+    assert params.area * breakaway_pressure == pytest.approx(params.static_friction, rel=0.02)
+    assert plant.time > 0.1
+
+
+def test_stuck_load_holds_a_force_below_breakaway() -> None:
+    plant = Plant(make(**NO_SPREAD))
+    plant.set_external_force(0.75 * DEFAULTS.static_friction)
+    positions = run(plant, np.zeros(2000))
+    assert np.all(positions == MID)
+    assert plant.truth().friction_force == pytest.approx(-0.75 * DEFAULTS.static_friction)
+
+
+def test_breakaway_force_spread_per_run() -> None:
+    values = []
+    for seed in range(300):
+        plant = Plant(seed=seed)
+        values.append(plant.get_state()['breakaway_force'])
+    values = np.array(values) / DEFAULTS.static_friction
+    expected = math.hypot(DEFAULTS.static_friction_spread_run,
+                          DEFAULTS.static_friction_spread_event)
+    assert np.mean(values) == pytest.approx(1.0, abs=0.03)
+    assert np.std(values) == pytest.approx(expected, rel=0.2)
+
+
+# External loads, leakage and disturbances (section 6.2, appendix D Eqs. 14-15).
+
+@pytest.mark.parametrize(('position', 'force'), [
+    (0.01, 87.4), (0.02, 186.2), (0.03, 285.0), (0.0005, 0.0), (0.0, 0.0)])
+def test_spring_force(position: float, force: float) -> None:
+    plant = Plant(make(spring_attached=True))
+    plant.reset(initial_position=position)
+    # Section 6.2: Force = 9.88 X_mm - 11.4 N, pushing the load back (towards -x).
+    assert plant.truth().external_force == pytest.approx(-force, abs=1e-9)
+
+
+def test_leakage_sets_the_pump_speed_that_holds_a_load() -> None:
+    p = make(**FRICTIONLESS)
+    force = -200.0
+    dp = -force / p.area
+    leak = (2 * p.cross_port_leakage + p.leakage) / 2 * dp
+    hold_rpm = leak / p.pump_displacement / p.motor_gain * RPM_PER_VOLT
+    drift = {}
+    for demand in (0.0, hold_rpm):
+        plant = Plant(p)
+        plant.set_external_force(force)
+        x = run(plant, np.full(3000, demand))
+        drift[demand] = (x[-1] - x[999]) / 2.0
+    assert drift[0.0] == pytest.approx(-leak / p.area, rel=0.02)
+    assert abs(drift[hold_rpm]) < 0.01 * leak / p.area
+
+
+def test_proportional_loop_error_under_force_is_appendix_d_eq15() -> None:
+    # Eq. 15: 1000 N with Kp = 585 V/m leaves E_ss = 1000 / (22950 * 585) = 74 um.
+    p = make(**FRICTIONLESS)
+    plant = Plant(p)
+    plant.set_external_force(-1000.0)
+    for _ in range(3000):
+        error = MID - plant.truth().position
+        plant.advance(TICK, 585.0 * error * RPM_PER_VOLT)
+    eq14 = 1000.0 * (2 * p.cross_port_leakage + p.leakage) / (
+        2 * p.area * p.pump_displacement * p.motor_gain * 585.0)
+    assert error == pytest.approx(eq14, rel=1e-3)
+    assert error == pytest.approx(74e-6, abs=0.5e-6)
+    assert plant.truth().p2 > p.accumulator_pressure
+
+
+def test_tooth_dips_scale_with_pressure() -> None:
+    p = make(coulomb_friction=0.0, static_friction=0.0)
+    slips = {}
+    for force in (90.0, 280.0):
+        moved = {}
+        for compliance in (0.0, p.tooth_dip_compliance):
+            plant = Plant(replace(p, tooth_dip_compliance=compliance))
+            plant.set_external_force(-force)
+            x = run(plant, np.full(10000, 4.0))
+            angle = plant.get_state()['pump_angle']
+            moved[compliance] = x[-1]
+        openings = math.floor(angle * p.pump_tooth_count / (2 * math.pi))
+        slips[force] = (moved[0.0] - moved[p.tooth_dip_compliance]) / openings
+        # Chamber 1 loses c dP; the rod gives back half of it, the mean pressure the rest.
+        assert slips[force] == pytest.approx(
+            p.tooth_dip_compliance * force / (2 * p.area**2), rel=0.05)
+    # Section 6.2: roughly 0.5 um per tooth at 90 N, more at 280 N.
+    assert slips[90.0] == pytest.approx(0.5e-6, rel=0.1)
+    assert slips[280.0] > 2.5 * slips[90.0]
+
+
+def test_hammer_pulse_is_applied_during_its_window() -> None:
+    plant = Plant()
+    plant.add_force_pulse(0.1, 0.02, 40.0)
+    forces = []
+    for _ in range(200):
+        plant.advance(TICK, 0.0)
+        forces.append(plant.truth().external_force)
+    forces = np.array(forces)
+    assert np.all(forces[100:119] == 40.0)
+    assert np.all(forces[:99] == 0.0) and np.all(forces[121:] == 0.0)
+    assert plant.truth().position != MID  # 40 N exceeds the breakaway force
+    plant.clear_force_pulses()
+    with pytest.raises(ValueError, match='duration'):
+        plant.add_force_pulse(0.0, 0.0, 40.0)
+
+
+def test_end_stops_hold_and_relief_caps_pressure() -> None:
+    for start, demand, stop in ((0.005, -1000.0, 0.0), (0.115, 1000.0, DEFAULTS.stroke)):
+        plant = Plant()
+        plant.reset(initial_position=start)
+        x = run(plant, np.full(2000, demand))
+        assert np.all((x >= 0.0) & (x <= DEFAULTS.stroke))
+        assert x[-1] == stop and plant.truth().velocity == 0.0
+        assert abs(plant.truth().pressure_difference) <= DEFAULTS.relief_pressure * (1 + 1e-9)
+
+
+def test_chambers_never_fall_below_accumulator_pressure() -> None:
+    p = make(initial_pressure=DEFAULTS.accumulator_pressure)
+    plant = Plant(p)
+    lowest = math.inf
+    for k in range(1500):
+        plant.advance(TICK, 800.0 if k < 500 else -800.0)
+        truth = plant.truth()
+        lowest = min(lowest, truth.p1, truth.p2)
+    assert lowest == pytest.approx(p.accumulator_pressure, rel=1e-12)
+
+
+# Input noise (section 3.1, Fig. 6.1) and randomness.
+
+def test_digital_zero_input_shows_no_motion() -> None:
+    plant = Plant()
+    x = run(plant, np.zeros(10000))
+    assert np.max(np.abs(x - MID)) < 50e-9
+
+
+def test_analog_noise_moves_the_load_about_a_micrometre() -> None:
+    excursions = []
+    for seed in range(5):
+        plant = Plant(make(input_mode='analog'), seed=seed)
+        excursions.append(np.max(np.abs(run(plant, np.zeros(10000)) - MID)))
+    excursions = np.array(excursions)
+    assert 0.3e-6 < np.median(excursions) < 3e-6
+    assert np.sum(excursions > 50e-9) >= 3
+    assert np.max(excursions) < 10e-6
+
+
+def test_same_seed_reproduces_and_seeds_differ() -> None:
+    params = make(input_mode='analog', pressure_noise=1e3)
+    demands = np.full(2000, 2.0)
+    runs = []
+    for seed in (7, 7, 8):
+        plant = Plant(params, seed=seed)
+        counts, x = plant.advance_many(TICK, demands)
+        runs.append((counts, x, plant.measured_pressure_difference()))
+    assert np.array_equal(runs[0][0], runs[1][0]) and np.array_equal(runs[0][1], runs[1][1])
+    assert runs[0][2] == runs[1][2]
+    assert not np.array_equal(runs[0][1], runs[2][1])
+
+
+def test_sensor_noise_statistics_and_no_feedback_on_motion() -> None:
+    plant = Plant(seed=3)
+    reference = Plant(seed=3)
+    plant.set_external_force(-6.0)
+    reference.set_external_force(-6.0)
+    run(plant, np.full(300, 50.0))
+    run(reference, np.full(300, 50.0))
+    pressures = np.array([plant.measured_pressure_difference() for _ in range(4000)])
+    speeds = np.array([plant.measured_motor_speed() for _ in range(4000)])
+    truth = plant.truth()
+    assert np.mean(pressures) == pytest.approx(truth.pressure_difference, abs=150.0)
+    assert np.std(pressures) == pytest.approx(DEFAULTS.pressure_noise, rel=0.05)
+    assert np.mean(speeds) == pytest.approx(truth.pump_speed, abs=0.02)
+    assert np.std(speeds) == pytest.approx(DEFAULTS.speed_noise, rel=0.05)
+    # Reading sensors draws from its own stream: the motion is unchanged.
+    assert np.array_equal(run(plant, np.full(300, -50.0)), run(reference, np.full(300, -50.0)))
+
+
+# Integration.
+
+def test_halving_the_step_converges() -> None:
+    # 1 cm move (400 rpm for 0.736 s), then stop and let friction hold the load.
+    demands = np.r_[np.full(736, 400.0), np.zeros(1000)]
+    finals = []
+    for step in (1e-4, 5e-5, 2.5e-5):
+        plant = Plant(make(time_step=step, **NO_SPREAD), seed=1)
+        finals.append(run(plant, demands)[-1])
+        assert plant.truth().velocity == 0.0
+    assert finals[0] - MID == pytest.approx(0.01, abs=2e-5)
+    first, second = abs(finals[0] - finals[1]), abs(finals[1] - finals[2])
+    assert second < first < 50e-9
+
+
+def test_advance_many_equals_advance_and_partial_steps() -> None:
+    demands = 300.0 * np.sin(np.arange(500) / 40.0)
+    one = Plant(seed=5)
+    counts_one = [one.advance(TICK, d) for d in demands]
+    many = Plant(seed=5)
+    counts_many, _ = many.advance_many(TICK, demands)
+    assert counts_one == counts_many.tolist()
+    assert one.get_state() == many.get_state()
+    one.advance(0.00105, 0.0)
+    assert one.time == pytest.approx(0.50105, abs=1e-12)
+    with pytest.raises(ValueError):
+        one.advance(-1e-3, 0.0)
+    with pytest.raises(ValueError):
+        one.advance(1e-3, float('nan'))
+
+
+def test_encoder_counter_preset_and_wrap() -> None:
+    preset = ENCODER_MODULUS - 5
+    plant = Plant(make(encoder_preset=preset))
+    for position in (0.06, 7.3e-7, 0.0):
+        plant.reset(initial_position=position)
+        expected = (preset + math.floor(position / 50e-9)) % ENCODER_MODULUS
+        assert plant.encoder_count() == expected
+    noisy = Plant(make(encoder_noise=0.5))
+    noisy.reset(initial_position=0.06 + 25e-9)
+    counts = {noisy.encoder_count() for _ in range(200)}
+    assert counts <= {1199999, 1200000, 1200001, 1200002} and len(counts) > 1
+
+
+def test_motor_friction_makes_small_inputs_slower() -> None:
+    # Appendix E Table 1: below 0.35 V RMS the response is slower and its gain lower.
+    def gain_and_lag(params: PlantParameters, rms: float) -> tuple[float, float]:
+        t = np.arange(1, 2001) * TICK
+        demand = rms * math.sqrt(2) * np.sin(2 * math.pi * 10.0 * t)
+        v = np.gradient(run(Plant(params), demand * RPM_PER_VOLT), TICK)
+        late = t > 1.0
+        basis = np.c_[np.sin(2 * math.pi * 10.0 * t[late]), np.cos(2 * math.pi * 10.0 * t[late])]
+        a, b = np.linalg.lstsq(basis, v[late], rcond=None)[0]
+        return math.hypot(a, b) / (rms * math.sqrt(2)), math.atan2(b, a)
+
+    linear = make(**FRICTIONLESS)
+    small, large = gain_and_lag(linear, 0.1), gain_and_lag(linear, 1.0)
+    assert small == pytest.approx(large, rel=1e-3, abs=1e-4)
+    sticky = make(motor_static_friction=0.05, motor_coulomb_friction=0.03, **FRICTIONLESS)
+    small, large = gain_and_lag(sticky, 0.1), gain_and_lag(sticky, 1.0)
+    assert small[0] < 0.97 * large[0]
+    assert small[1] < large[1] - math.radians(3)
+
+
+def test_state_access() -> None:
+    plant = Plant()
+    plant.set_state(position=0.05, velocity=0.001, load_stuck=0.0)
+    state = plant.get_state()
+    assert state['position'] == 0.05 and state['velocity'] == 0.001
+    with pytest.raises(ValueError, match='unknown state'):
+        plant.set_state(speed=1.0)
+    with pytest.raises(ValueError, match='seed'):
+        plant.reset(seed=-1)
