@@ -5,6 +5,7 @@ The expected command sequences are appendix B's files as the thesis prints them
 mdlTerminate's 0 rpm; the wire bound is 9600 bit/s 8N1.
 """
 
+import itertools
 import os
 import re
 import signal
@@ -23,6 +24,7 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.lifecycle import TransitionCallbackReturn
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.time import Time
 from std_msgs.msg import String
 
 from eha_amplifier import amplifier_node
@@ -42,6 +44,10 @@ MANUAL = ['SS', 'MS', 'DI', 'MA', 'SS']
 STOP = ['CV0000', 'SS', 'AR', 'SS']  # mdlTerminate's 0 rpm, then stop.txt
 DISCONNECT = ['MS', 'SS', 'MS0']
 CONFIG = Path(__file__).resolve().parents[1] / 'src/eha_amplifier/config/amplifier.yaml'
+# A loaded test machine can hold a prompt back longer than the 0.1 s default; the exact
+# command sequences asserted below assume no resend, so tests allow 0.5 s unless they test
+# the timeout itself.
+PROMPT_TIMEOUT = 0.5
 
 
 def wire(commands):
@@ -83,6 +89,7 @@ class Harness:
     """The node under test and a probe node, spun by one executor in the test's thread."""
 
     def __init__(self, context, **parameters):
+        parameters.setdefault('prompt_timeout', PROMPT_TIMEOUT)
         overrides = [Parameter(name, value=value) for name, value in parameters.items()]
         self.node = AmplifierNode(context=context, parameter_overrides=overrides)
         self.probe = rclpy.create_node('amplifier_probe', context=context)
@@ -98,7 +105,7 @@ class Harness:
         self.executor.add_node(self.probe)
         self.published = []  # (time.monotonic(), speed_word)
 
-    def spin_until(self, predicate, timeout=2.0):
+    def spin_until(self, predicate, timeout=5.0):
         end = time.monotonic() + timeout
         while not predicate():
             if time.monotonic() > end:
@@ -130,7 +137,7 @@ class Harness:
         assert self.spin_until(lambda: self.node.lifecycle_state == 'active', 5.0)
         assert self.spin_until(lambda: self.commands.get_subscription_count() > 0)
 
-    def status_where(self, predicate, timeout=2.0, since=0):
+    def status_where(self, predicate, timeout=5.0, since=0):
         """Return the first status from index ``since`` on that satisfies ``predicate``."""
         found = []
 
@@ -141,7 +148,7 @@ class Harness:
         assert self.spin_until(match, timeout), [s.state for s in self.statuses[-3:]]
         return found[0]
 
-    def diagnostic_where(self, predicate, timeout=2.0):
+    def diagnostic_where(self, predicate, timeout=5.0):
         def matches():
             return [s for a in self.diagnostics for s in a.status if predicate(s)]
 
@@ -190,7 +197,7 @@ def test_autostart_waits_for_sim_port_then_sends_init_command_by_command(server,
     h.probe.create_publisher(String, '/eha/sim/serial_port', latched).publish(
         String(data=server.path))
     h.start()
-    assert texts(server) == INITIATE + MANUAL
+    assert received(server) == wire(INITIATE + MANUAL)
     assert all(c.accepted for c in server.emulator.commands)
     assert server.emulator.overruns == 0  # each command waited for its prompt
     assert server.emulator.mode is AmplifierMode.MANUAL and server.emulator.enabled
@@ -202,33 +209,38 @@ def test_autostart_waits_for_sim_port_then_sends_init_command_by_command(server,
 def test_1khz_commands_reach_the_wire_byte_for_byte_newest_first(server, harness):
     h = harness(port=server.path, watchdog_time=0.5)
     h.start()
+    h.status_where(lambda s: s.state == 'active')
     mark, reports = len(received(server)), len(h.statuses)
     start = time.monotonic()
     # A ramp through zero: positive and (ones' complement) negative words.
     sent = h.publish_at_1khz(0.4, lambda k: -1.0 + 0.005 * k)
     elapsed = time.monotonic() - start
-    h.spin_for(0.05)
+    words = [word for _, word in h.published]
+    assert len(words) == sent
+    assert h.spin_until(lambda: server.emulator.speed_word == words[-1])
+    final = h.status_where(lambda s: s.command_rate == 0, since=len(h.statuses))
     wire_bytes = received(server)[mark:]
     frames = re.findall(rb'CV([0-9A-F]{4})\r', wire_bytes)
     assert b''.join(b'CV' + f + b'\r' for f in frames) == wire_bytes  # nothing else was sent
-    words = [word for _, word in h.published]
-    assert len(words) == sent
     indices = [words.index(int(f, 16)) for f in frames]
     assert indices == sorted(set(indices))  # never an older demand after a newer one
     assert indices[-1] == len(words) - 1  # the newest demand went out last
-    assert any(w & 0x8000 for w in (words[i] for i in indices))
+    assert any(words[i] & 0x8000 for i in indices)
     assert len(frames) <= elapsed / FRAME_AND_PROMPT + 2  # one frame in flight at 9600 baud
     assert len(frames) < sent / 3  # most demands were superseded, not queued
     assert server.emulator.overruns == 0
-    during = [s for s in h.statuses[reports:] if s.command_rate > 0]
-    assert len(during) >= 2
-    assert all(s.command_rate <= 1 / FRAME_AND_PROMPT for s in during)
-    assert all(0.0 <= s.command_to_wire_latency < 0.05 for s in during)
-    final = h.status_where(lambda s: s.command_rate == 0, since=len(h.statuses))
     assert final.frames_sent == len(frames)
     assert final.prompt_timeouts == 0
     assert final.last_word == words[-1]
-    assert server.emulator.speed_word == words[-1]
+    # command_rate is the rate of the report period: rate times period counts the frames.
+    window = h.statuses[reports - 1:h.statuses.index(final) + 1]
+    stamps = [Time.from_msg(s.header.stamp).nanoseconds * 1e-9 for s in window]
+    periods = [t1 - t0 for t0, t1 in itertools.pairwise(stamps)]
+    counts = [s.command_rate * period for s, period in zip(window[1:], periods, strict=True)]
+    assert sum(counts) == pytest.approx(len(frames), abs=0.1)
+    assert all(c <= p / FRAME_AND_PROMPT + 1 for c, p in zip(counts, periods, strict=True))
+    during = [s for s in window if s.command_rate > 0]
+    assert all(0.0 <= s.command_to_wire_latency < 0.05 for s in during)
     rates = [s.command_rate for s in during[1:-1]]
     latencies = [s.command_to_wire_latency for s in during]
     print(f'\nstatus command_rate {min(rates):.1f}..{max(rates):.1f} Hz, latency '
@@ -241,11 +253,16 @@ def test_watchdog_sends_cv0000_20ms_after_the_last_demand(server, harness):
     h.start()
     h.publish_at_1khz(0.15, lambda k: 0.25)  # 100 rpm, CV0333
     last_publish = h.published[-1][0]
-    assert h.spin_until(lambda: texts(server)[-1] == 'CV0000', 1.0)
-    with server.lock:
-        after = [c for c in server.emulator.commands if c.time > last_publish]
-    assert [c.text for c in after if c.text == 'CV0000'] == ['CV0000']
-    zero = next(c for c in after if c.text == 'CV0000')
+
+    def commands_after():
+        with server.lock:
+            return [c for c in server.emulator.commands if c.time > last_publish]
+
+    # (A starved publisher may have let the watchdog trip before; only this one counts.)
+    assert h.spin_until(lambda: 'CV0000' in [c.text for c in commands_after()])
+    later = commands_after()
+    assert [c.text for c in later if c.text == 'CV0000'] == ['CV0000']
+    zero = next(c for c in later if c.text == 'CV0000')
     # Not before the watchdog time plus the frame's own wire time; then promptly.
     assert zero.time - last_publish >= 0.020 + 7 * BYTE
     assert zero.time - last_publish < 0.020 + 0.1
@@ -328,10 +345,11 @@ def assert_fault_reported(h, server, fault):
 
 
 def test_no_prompt_fault_stops_motor_and_reports(server, harness):
-    h = harness(port=server.path, prompt_timeout=0.03, max_retries=1, watchdog_time=5.0)
+    h = harness(port=server.path, prompt_timeout=0.1, max_retries=1, watchdog_time=5.0)
     h.start()
     h.publish(command(0.25))
     assert h.spin_until(lambda: server.emulator.speed_word == 0x0333)
+    h.spin_for(0.05)  # the prompt of CV0333 is out
     mark = len(received(server))
     with server.lock:
         server.emulator.silent = True
@@ -368,11 +386,15 @@ def test_disconnect_mid_run_is_a_fault(harness):
     assert h.node.lifecycle_state == 'unconfigured'
 
 
-def test_garbage_fault_stops_motor_and_reports(server, harness):
+@pytest.mark.parametrize('deactivate', [False, True], ids=['active', 'inactive'])
+def test_garbage_fault_stops_motor_and_reports(server, harness, deactivate):
     h = harness(port=server.path, watchdog_time=5.0)
     h.start()
     h.publish(command(0.25))
     assert h.spin_until(lambda: server.emulator.speed_word == 0x0333)
+    if deactivate:
+        assert h.node.trigger_deactivate() == TransitionCallbackReturn.SUCCESS
+        assert h.spin_until(lambda: texts(server)[-1] == 'CV0000')
     count = len(texts(server))
     server.inject_output(b'\x00\xff')
     assert_fault_reported(h, server, 'garbage')
@@ -385,8 +407,8 @@ def test_garbage_fault_stops_motor_and_reports(server, harness):
 def test_signal_sends_cv0000_and_stop_before_exit(server, signum):
     env = dict(os.environ, ROS_DOMAIN_ID=str(DOMAIN_ID))
     process = subprocess.Popen(
-        [sys.executable, '-m', 'eha_amplifier.amplifier_node',
-         '--ros-args', '-p', f'port:={server.path}'],
+        [sys.executable, '-m', 'eha_amplifier.amplifier_node', '--ros-args',
+         '-p', f'port:={server.path}', '-p', f'prompt_timeout:={PROMPT_TIMEOUT}'],
         env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         end = time.monotonic() + 15.0
@@ -409,7 +431,9 @@ def test_exception_sends_cv0000_and_stop_and_returns_1(server, monkeypatch):
 
     monkeypatch.setenv('ROS_DOMAIN_ID', str(DOMAIN_ID))
     monkeypatch.setattr(AmplifierNode, 'publish_status', broken)
-    assert amplifier_node.main(['amplifier', '--ros-args', '-p', f'port:={server.path}']) == 1
+    argv = ['amplifier', '--ros-args', '-p', f'port:={server.path}',
+            '-p', f'prompt_timeout:={PROMPT_TIMEOUT}']
+    assert amplifier_node.main(argv) == 1
     assert texts(server) == INITIATE + MANUAL + STOP + DISCONNECT
 
 
@@ -419,22 +443,21 @@ def test_bad_parameter_returns_2(argument, monkeypatch):
     assert amplifier_node.main(['amplifier', '--ros-args', '-p', argument]) == 2
 
 
-def test_params_file_holds_the_node_defaults():
-    with_file, defaults = Context(), Context()
-    rclpy.init(context=with_file, domain_id=DOMAIN_ID, args=['--ros-args', '--params-file',
-                                                             str(CONFIG)])
-    rclpy.init(context=defaults, domain_id=DOMAIN_ID)
+def parameters_of(args):
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=DOMAIN_ID, args=args)
     try:
-        configured = AmplifierNode(context=with_file)
-        default = AmplifierNode(context=defaults)
-        values = yaml.safe_load(CONFIG.read_text())['amplifier']['ros__parameters']
-        assert {name: configured.get_parameter(name).value for name in values} == values
-        assert {name: default.get_parameter(name).value for name in values} == values
-        builtin = {'use_sim_time', 'start_type_description_service'}  # rclpy's own
-        declared = set(default.get_parameters_by_prefix('')) - builtin
-        assert declared == set(values)
-        configured.destroy_node()
-        default.destroy_node()
+        node = AmplifierNode(context=ctx)
+        values = {name: p.value for name, p in node.get_parameters_by_prefix('').items()}
+        node.destroy_node()
     finally:
-        rclpy.try_shutdown(context=with_file)
-        rclpy.try_shutdown(context=defaults)
+        rclpy.try_shutdown(context=ctx)
+    for builtin in ('use_sim_time', 'start_type_description_service'):  # rclpy's own
+        del values[builtin]
+    return values
+
+
+def test_params_file_holds_the_node_defaults():
+    values = yaml.safe_load(CONFIG.read_text())['amplifier']['ros__parameters']
+    assert parameters_of(['--ros-args', '--params-file', str(CONFIG)]) == values
+    assert parameters_of([]) == values

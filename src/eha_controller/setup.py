@@ -14,7 +14,8 @@ setup(
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
         ('share/' + package_name + '/launch', glob('launch/*.launch.py')),
-        ('share/' + package_name + '/config', glob('config/*.fis') + glob('config/*.yaml')),
+        ('share/' + package_name + '/config',
+         glob('config/*.fis') + glob('config/*.yaml') + ['config/README.md']),
     ],
     install_requires=['setuptools'],
     zip_safe=True,
@@ -25,6 +26,8 @@ setup(
     tests_require=['pytest'],
     entry_points={
         'console_scripts': [
+            'fis_view = eha_controller.fis_view:main',
+            'fuzzy_benchmark = eha_controller.fuzzy_benchmark:main',
         ],
     },
 )

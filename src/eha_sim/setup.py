@@ -28,6 +28,9 @@ setup(
         'console_scripts': [
             'linear_model = eha_sim.linear_model:main',
             'link_benchmark = eha_sim.link_benchmark:main',
+            'recorder = eha_sim.recorder_node:main',
+            'replay = eha_sim.replay_node:main',
+            'eha_bag = eha_sim.bag_tool:main',
         ],
     },
 )

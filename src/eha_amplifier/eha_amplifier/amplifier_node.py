@@ -33,7 +33,20 @@ reports faults from its own threads; the node only records them there and
 handles them in the executor thread through a guard condition.
 
 The watchdog is the link's: a demand older than ``watchdog_time`` is replaced by
-0 rpm. SIGINT, SIGTERM and an unexpected exception end ``main`` through a
+0 rpm. MotorCommand's ``speed_word`` is sent as is; when it is not the word
+``demand_volts`` gives under ``negative_encoding``, a warning is logged once per
+configure.
+
+Status (``status_rate``, in every state): ``command_rate`` is the number of ``CV``
+demand frames written since the previous report over its period,
+``command_to_wire_latency`` their mean time from the MotorCommand's arrival to the
+write, ``frames_sent`` and ``prompt_timeouts`` count since ``configure``,
+``errors`` counts link faults and rejected (``?``) commands since start.
+``last_word`` is the newest word demanded of the link (0 after a watchdog trip,
+``deactivate`` or a safe stop): SerialLink does not report the word it last wrote,
+which is this one or, while this one waits for its prompt, the one before.
+
+SIGINT, SIGTERM and an unexpected exception end ``main`` through a
 ``finally`` block that shuts the node down, which sends ``CV0000`` and
 ``stop.txt`` before the port closes.
 """
@@ -458,8 +471,9 @@ class AmplifierNode(LifecycleNode):
     def _last_word(self) -> int:
         """Newest word demanded of the link, 0 once its watchdog has replaced it."""
         config = self._link_config
-        watchdog = None if config is None else config.scheduler.watchdog_time
-        if watchdog is not None and time.monotonic() - self._demand_time >= watchdog:
+        if config is not None and time.monotonic() - self._demand_time >= (
+            config.scheduler.watchdog_time
+        ):
             return 0
         return self._demand_word
 

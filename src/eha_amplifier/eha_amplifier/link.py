@@ -235,7 +235,7 @@ class CommandScheduler:
 
         Ignored unless the scheduler is running.
         """
-        speed_frame(word)
+        _check_word(word)
         if self._state is not SchedulerState.RUNNING:
             return
         if self._demand_fresh:

@@ -9,16 +9,16 @@ inputs:
   mfs:
   - name: large
     type: gauss2mf
-    params: [0.000233125, 0.001, 0.12, 0.12]
+    params: [0.000231551, 0.001, 0.12, 0.12]
   - name: medium
     type: gaussmf
-    params: [8.83428e-05, 0.000333493]
+    params: [8.88917e-05, 0.000334979]
   - name: small
     type: gaussmf
-    params: [2.38168e-05, 0.000101015]
+    params: [2.37619e-05, 0.000101186]
   - name: verysmall
     type: gaussmf
-    params: [2.50228e-05, 0.0]
+    params: [2.49952e-05, 0.0]
 outputs:
 - name: Kp
   range: [585.0, 1250.0]

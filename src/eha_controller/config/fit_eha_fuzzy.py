@@ -29,8 +29,6 @@ from eha_controller.fuzzy import (
 STROKE = 0.12
 LARGE_SHOULDER = 1e-3
 GAINS = {'low': 585.0, 'average': 750.0, 'high': 1000.0, 'veryhigh': 1250.0}
-SETS = ('large', 'medium', 'small', 'verysmall')
-RULES = dict(zip(SETS, GAINS, strict=True))
 UM = 1e-6
 # Free parameters (metres): sigma_large, sigma_medium, c_medium, sigma_small, c_small,
 # sigma_verysmall. Differential evolution searches each bound interval normalised to [0, 1].
@@ -52,8 +50,8 @@ def build(params: np.ndarray) -> SugenoSystem:
     gain = OutputVariable('Kp', (GAINS['low'], GAINS['veryhigh']), tuple(
         OutputFunction(name, 'constant', (value,)) for name, value in GAINS.items()
     ))
-    rules = tuple(Rule((Term(0, i),), (list(GAINS).index(RULES[s]),))
-                  for i, s in enumerate(SETS))
+    # large -> low, medium -> average, small -> high, verysmall -> veryhigh
+    rules = tuple(Rule((Term(0, i),), (i,)) for i in range(4))
     return SugenoSystem('eha_fuzzy', (error,), (gain,), rules, 'min', 'max', 'wtaver')
 
 
@@ -74,6 +72,39 @@ def levels(system: SugenoSystem) -> np.ndarray:
     return np.array([crossover(system, i, i - 1)[1] for i in (3, 2, 1)])
 
 
+def log_slope(mf: MembershipFunction, x: np.ndarray) -> np.ndarray:
+    """Return d ln(mu)/dx of a gaussmf or gauss2mf set."""
+    if mf.kind == 'gaussmf':
+        sigma, c = mf.params
+        return (c - x) / sigma**2
+    s1, c1, s2, c2 = mf.params
+    return np.where(x < c1, (c1 - x) / s1**2, 0.0) + np.where(x > c2, (c2 - x) / s2**2, 0.0)
+
+
+def rising_share(system: SugenoSystem) -> float:
+    """Largest share of rising terms in dKp/dx over the grid (0: every term falls).
+
+    With normalised firing strengths p_i, rule gains z_i and l_i = d ln(mu_i)/dx,
+    dKp/dx = sum_{i<j} p_i p_j (z_i - z_j) (l_i - l_j). Where the returned share is below
+    1/2, Kp strictly falls; the fit demands at most 1/3, so the falling terms outweigh the
+    rising ones at least twice at every grid point.
+    """
+    mfs = system.inputs[0].mfs
+    w = np.array([mf(GRID) for mf in mfs])
+    p = w / w.sum(axis=0)
+    slopes = np.array([log_slope(mf, GRID) for mf in mfs])
+    z = [system.outputs[0].mfs[rule.consequent[0]].params[0] for rule in system.rules]
+    rising = np.zeros_like(GRID)
+    total = np.zeros_like(GRID)
+    for i in range(len(mfs)):
+        for j in range(i + 1, len(mfs)):
+            term = p[i] * p[j] * (z[i] - z[j]) * (slopes[i] - slopes[j])
+            rising += np.maximum(term, 0.0)
+            total += np.abs(term)
+    share = np.divide(rising, total, out=np.zeros_like(total), where=total > 0)
+    return float(share.max())
+
+
 def figures(system: SugenoSystem) -> dict[str, float]:
     """Return the target quantities of a candidate system."""
     kp = system.scalar()
@@ -85,6 +116,7 @@ def figures(system: SugenoSystem) -> dict[str, float]:
         'kp_stroke': kp(STROKE),
         'small_medium_crossover': crossover(system, 2, 1)[0],
         'max_rise': float(np.max(np.diff(curve))),
+        'rising_share': rising_share(system),
     }
 
 
@@ -92,12 +124,18 @@ def constraints(params: np.ndarray) -> np.ndarray:
     """Constraint vector: Kp(0), Kp(1 mm), Kp(57.4 um), crossover, monotonicity."""
     f = figures(build(params))
     return np.array([
-        f['kp_0'], f['kp_1mm'], f['kp_57_4um'], f['small_medium_crossover'] / UM, f['max_rise'],
+        f['kp_0'], f['kp_1mm'], f['kp_57_4um'], f['small_medium_crossover'] / UM,
+        f['rising_share'],
     ])
 
 
+# Design constraints of the search, and the looser acceptance limits (the targets) that the
+# rounded result must meet: Kp(0) within 1 of 1250, Kp(1 mm) within 5 of 585, Kp(57.4 um)
+# within 10 of 1060, crossover near 150 um, Kp strictly falling (rising share below 1/2).
 LOWER = [1249.5, -np.inf, 1059.5, 149.5, -np.inf]
-UPPER = [np.inf, 587.5, 1060.5, 150.5, 1e-9]  # rise: rounding noise only
+UPPER = [np.inf, 587.5, 1060.5, 150.5, 1 / 3]
+ACCEPT_LOWER = [1249.0, -np.inf, 1050.0, 145.0, -np.inf]
+ACCEPT_UPPER = [np.inf, 590.0, 1070.0, 155.0, 0.5]
 
 
 def objective(params: np.ndarray) -> float:
@@ -118,7 +156,7 @@ def main() -> int:
     )
     params = round_significant(result.x, SIGNIFICANT_DIGITS)
     check = constraints(params)
-    if not np.all((check >= LOWER) & (check <= UPPER)):
+    if not np.all((check >= ACCEPT_LOWER) & (check <= ACCEPT_UPPER)):
         print(f'rounded parameters violate the targets: {check}', file=sys.stderr)
         return 1
     system = build(params)

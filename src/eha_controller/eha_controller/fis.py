@@ -162,7 +162,7 @@ def _variable_mfs(
 
 
 def _rule(
-    text: str, line: int, source: str, n_inputs: int, n_outputs: int
+    text: str, line: int, source: str, input_sizes: list[int], output_sizes: list[int]
 ) -> Rule:
     match = _RULE.match(text)
     if not match:
@@ -173,14 +173,20 @@ def _rule(
         weight = float(match['weight'])
     except ValueError:
         raise _fail(source, line, f'rule {text!r}: indices must be integers') from None
-    if len(antecedent) != n_inputs:
-        raise _fail(source, line, f'rule has {len(antecedent)} input indices for {n_inputs} '
-                    'inputs')
-    if len(consequent) != n_outputs:
-        raise _fail(source, line, f'rule has {len(consequent)} output indices for {n_outputs} '
-                    'outputs')
+    if len(antecedent) != len(input_sizes):
+        raise _fail(source, line, f'rule has {len(antecedent)} input indices for '
+                    f'{len(input_sizes)} inputs')
+    if len(consequent) != len(output_sizes):
+        raise _fail(source, line, f'rule has {len(consequent)} output indices for '
+                    f'{len(output_sizes)} outputs')
     if any(index < 0 for index in consequent):
         raise _fail(source, line, 'negated outputs are not defined for Sugeno systems')
+    for kind, indices, sizes in (('Input', antecedent, input_sizes),
+                                 ('Output', consequent, output_sizes)):
+        for k, (index, size) in enumerate(zip(indices, sizes, strict=True), start=1):
+            if abs(index) > size:
+                raise _fail(source, line, f'rule refers to membership function {abs(index)} '
+                            f'of [{kind}{k}], which has {size}')
     connection = {'1': 'and', '2': 'or'}.get(match['connection'])
     if connection is None:
         raise _fail(source, line, f'connection must be 1 (AND) or 2 (OR), got '
@@ -240,7 +246,8 @@ def parse_fis(text: str, source: str = '<fis>') -> SugenoSystem:
     if len(rule_lines) != n_rules:
         raise _fail(source, system.values['NumRules'][1],
                     f'NumRules={n_rules} but {len(rule_lines)} rule lines follow')
-    rules = tuple(_rule(t, n, source, n_inputs, n_outputs) for t, n in rule_lines)
+    sizes = [len(v.mfs) for v in inputs], [len(v.mfs) for v in outputs]
+    rules = tuple(_rule(t, n, source, *sizes) for t, n in rule_lines)
     methods = {
         key: _string(system, key, source).lower()
         for key in ('AndMethod', 'OrMethod', 'DefuzzMethod')

@@ -12,8 +12,9 @@ for Sugeno systems (thesis sections 5.5 and 5.6):
 3. defuzzification: ``wtaver`` is the firing-strength weighted average of the rule outputs
    (Eq. 5.7), ``wtsum`` their weighted sum.
 
-When no rule fires (total firing strength zero), every output is the mean of its range, the
-value MATLAB's ``evalfis`` returns in that case.
+When no rule acting on an output fires (their total firing strength is zero), that output is
+the mean of its range, as in MATLAB's ``evalfis`` ("No rules fired for Output k. Defuzzified
+output value set to its mean range value").
 
 Scalar evaluation is precompiled into plain-Python closures (no numpy per call);
 :meth:`SugenoSystem.evaluate_array` is the vectorised numpy path for grids.
@@ -463,6 +464,8 @@ class SugenoSystem:
 
     def evaluate_array(self, x: Sequence[ArrayLike], output: int = 0) -> NDArray[np.float64]:
         """Evaluate one output on broadcast arrays, one array per input (numpy path)."""
+        if not 0 <= output < len(self.outputs):
+            raise ValueError(f'output index {output} out of range')
         arrays = np.broadcast_arrays(*[np.asarray(v, dtype=float) for v in x])
         strengths = self._firing_arrays(arrays)
         num = np.zeros(arrays[0].shape)

@@ -612,7 +612,14 @@ class ISC3NDriver:
             ISC3NReadError: The count could not be read.
 
         """
-        raw = self.read_counts()
+        return self.unwrap_counts(self.read_counts())
+
+    def unwrap_counts(self, raw: int) -> int:
+        """Return the signed, unwrapped position in counts for a raw 32-bit count.
+
+        The arithmetic half of :meth:`read_position_counts`, for a count that was read
+        already (the batch simulator hands the plant's counter straight to it).
+        """
         if self._previous_raw is None:
             self._position_counts = to_signed32(raw)
         else:

@@ -230,6 +230,11 @@ def _column_values(name: str, ros_type: str, column: object, count: int) -> list
         if dtype.kind in 'iub' and array.dtype.kind not in 'iub':
             msg = f'columns[{name!r}]: {ros_type} field got {array.dtype} values'
             raise ValueError(msg)
+        if dtype.kind in 'iu' and array.size and (
+            array.min() < np.iinfo(dtype).min or array.max() > np.iinfo(dtype).max
+        ):
+            msg = f'columns[{name!r}]: values outside the range of {ros_type}'
+            raise ValueError(msg)
         if array.ndim == 0:
             return [array.astype(dtype).item()] * count
         values = array.astype(dtype).tolist()
@@ -287,7 +292,8 @@ class BagRecorder:
             path: Bag directory to create; it must not exist.
             metadata: Run metadata (JSON-serializable values): scenario, controller,
                 parameters, seed; software_version defaults to the installed eha_sim.
-            flush_period: Longest message or wall time between flushes [s], > 0.
+            flush_period: Longest message or wall time between flushes [s], > 0;
+                ``math.inf`` flushes only at close (no crash safety, fewest fsyncs).
             start_time_ns: Timestamp of the metadata message, default the wall clock.
 
         Raises:
@@ -621,45 +627,49 @@ def recover_bag(path: Path | str) -> RecoveryReport:
     end_time_ns = -1
     writer = Writer(staging, version=ROSBAG2_VERSION, storage_plugin=StoragePlugin.MCAP)
     writer.open()
-    for record in complete_records(damaged):
-        if isinstance(record, Schema):
-            schemas[record.id] = record
-        elif isinstance(record, Channel):
-            channels[record.id] = record
-        elif isinstance(record, Message):
-            if (connection := connections.get(record.channel_id)) is None:
-                channel = channels[record.channel_id]
-                msgdef, rihs01 = _schema_definition(schemas[channel.schema_id])
-                qos = parse_qos(channel.metadata.get('offered_qos_profiles', ''))
-                connection = writer.add_connection(
-                    channel.topic, schemas[channel.schema_id].name, msgdef=msgdef,
-                    rihs01=rihs01, serialization_format=channel.message_encoding,
-                    offered_qos_profiles=qos,
+    try:
+        for record in complete_records(damaged):
+            if isinstance(record, Schema):
+                schemas[record.id] = record
+            elif isinstance(record, Channel):
+                channels[record.id] = record
+            elif isinstance(record, Message):
+                if (connection := connections.get(record.channel_id)) is None:
+                    channel = channels[record.channel_id]
+                    msgdef, rihs01 = _schema_definition(schemas[channel.schema_id])
+                    qos = parse_qos(channel.metadata.get('offered_qos_profiles', ''))
+                    connection = writer.add_connection(
+                        channel.topic, schemas[channel.schema_id].name, msgdef=msgdef,
+                        rihs01=rihs01, serialization_format=channel.message_encoding,
+                        offered_qos_profiles=qos,
+                    )
+                    connections[record.channel_id] = connection
+                    counts[channel.topic] = 0
+                writer.write(connection, record.log_time, record.data)
+                counts[connection.topic] += 1
+                end_time_ns = max(end_time_ns, record.log_time)
+                if connection.topic == METADATA_TOPIC and not metadata:
+                    string = typestore.deserialize_cdr(record.data, 'std_msgs/msg/String')
+                    metadata = json.loads(string.data)
+        for topic in sidecar.get('topics', []):
+            if topic['name'] not in counts:
+                writer.add_connection(
+                    topic['name'], topic['type'], typestore=typestore,
+                    offered_qos_profiles=parse_qos(topic['offered_qos_profiles']),
                 )
-                connections[record.channel_id] = connection
-                counts[channel.topic] = 0
-            writer.write(connection, record.log_time, record.data)
-            counts[connection.topic] += 1
-            end_time_ns = max(end_time_ns, record.log_time)
-            if connection.topic == METADATA_TOPIC and not metadata:
-                string = typestore.deserialize_cdr(record.data, 'std_msgs/msg/String')
-                metadata = json.loads(string.data)
-    for topic in sidecar.get('topics', []):
-        if topic['name'] not in counts:
-            writer.add_connection(
-                topic['name'], topic['type'], typestore=typestore,
-                offered_qos_profiles=parse_qos(topic['offered_qos_profiles']),
-            )
-            counts[topic['name']] = 0
-    kept = complete_length(damaged)
-    discarded = damaged.stat().st_size - kept
-    for key, value in _custom_data(metadata).items():
-        writer.set_custom_data(key, value)
-    writer.set_custom_data('eha_recovery', json.dumps({
-        'from': damaged.name, 'messages_kept': sum(counts.values()),
-        'bytes_kept': kept, 'bytes_discarded': discarded,
-    }, sort_keys=True))
-    writer.close()
+                counts[topic['name']] = 0
+        kept = complete_length(damaged)
+        discarded = damaged.stat().st_size - kept
+        for key, value in _custom_data(metadata).items():
+            writer.set_custom_data(key, value)
+        writer.set_custom_data('eha_recovery', json.dumps({
+            'from': damaged.name, 'messages_kept': sum(counts.values()),
+            'bytes_kept': kept, 'bytes_discarded': discarded,
+        }, sort_keys=True))
+        writer.close()
+    except BaseException:
+        writer.abort()
+        raise
     (staging / mcap_path.name).replace(mcap_path)
     (staging / 'metadata.yaml').replace(path / 'metadata.yaml')
     staging.rmdir()

@@ -548,6 +548,30 @@ def _advance_many(buf: np.ndarray, tick: float,
     return counts, positions
 
 
+TRUTH_FIELDS = ('time', 'position', 'velocity', 'p1', 'p2', 'pressure_difference',
+                'pump_speed', 'friction_force', 'external_force', 'flow_disturbance')
+"""Columns :meth:`Plant.advance_recording` writes, in order (the :class:`PlantTruth` fields)."""
+
+
+@njit(cache=True)
+def _advance_recording(buf: np.ndarray, duration: float, demand_rpm: float,
+                       out: np.ndarray, row: int) -> int:
+    count = _advance(buf, duration, demand_rpm)
+    t = buf[_S_TIME]
+    x = buf[_S_X]
+    out[row, 0] = t
+    out[row, 1] = x
+    out[row, 2] = buf[_S_V]
+    out[row, 3] = buf[_S_P1]
+    out[row, 4] = buf[_S_P2]
+    out[row, 5] = buf[_S_P1] - buf[_S_P2]
+    out[row, 6] = buf[_S_W]
+    out[row, 7] = buf[_S_FRICTION]
+    out[row, 8] = _external_force(buf, t, x)
+    out[row, 9] = buf[_S_QDIS]
+    return count
+
+
 @njit(cache=True)
 def _with_sensor_noise(buf: np.ndarray, value: float, noise: float) -> float:
     if noise > 0.0:
@@ -664,6 +688,15 @@ class Plant:
         if demands.ndim != 1:
             raise ValueError(f'motor_speed_rpm must be one-dimensional, got {demands.shape}')
         return _advance_many(self._buf, float(tick), demands)
+
+    def advance_recording(self, duration: float, motor_speed_rpm: float,
+                          out: np.ndarray, row: int) -> int:
+        """Like :meth:`advance`, and write the truth after it into ``out[row]``.
+
+        ``out`` is a float64 array of shape ``(n, len(TRUTH_FIELDS))``; one call per tick
+        costs about as much as :meth:`advance` (the batch runner's recording path).
+        """
+        return _advance_recording(self._buf, duration, motor_speed_rpm, out, row)
 
     def encoder_count(self) -> int:
         """Return the ISC3N count ``(preset + floor(x / resolution + noise)) mod 2^32``."""

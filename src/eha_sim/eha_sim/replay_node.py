@@ -11,8 +11,9 @@ with the time it is published.
 
 A timer every millisecond publishes every message that is due: message ``k`` is due
 ``(t_k - t_0) / rate`` after the start (``rate`` 1 = recorded timing, 0 = as fast as
-possible, at most ``FAST_BATCH`` messages per tick). ``start_delay`` leaves subscribers
-time to match before the first message. Without ``loop`` the node ends after the last one.
+possible, at most ``FAST_BATCH`` messages per tick; a subscriber slower than that loses
+the oldest samples of its queue). ``start_delay`` leaves subscribers time to match before
+the first message. Without ``loop`` the node ends after the last one.
 
 Usage: ``replay BAG [--rate R] [--loop] [--reference-only] [--topics T ...]`` or the same
 as ROS parameters (``--ros-args -p bag_path:=BAG -p rate:=2.0``).
@@ -135,7 +136,8 @@ class ReplayNode(Node):
         self._t0_ns = 0 if self._next is None else self._next[0]
         self._start_ns = time.monotonic_ns() + round(start_delay * 1e9)
         self._timer = self.create_timer(TICK, self.tick)
-        mode = 'reference only' if self.reference_only else f'{len(self._replay_publishers)} topics'
+        topics = len(self._replay_publishers)
+        mode = 'reference only' if self.reference_only else f'{topics} topics'
         self.get_logger().info(f'replaying {bag_path} ({mode}) at rate {self.rate:g}')
 
     def _create_replay_publisher(self, connection: Connection) -> Publisher:

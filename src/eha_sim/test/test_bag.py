@@ -173,6 +173,8 @@ def test_write_columns_decodes_with_rclpy(tmp_path: Path) -> None:
      'uint32 field got float64'),
     ({'header.frame_id': '', 'position': np.zeros(2), 'raw_count': 1, 'resolution': 1.0},
      '2 values for 3 timestamps'),
+    ({'header.frame_id': '', 'position': 0.0, 'raw_count': -1, 'resolution': 1.0},
+     'outside the range of uint32'),
 ])
 def test_write_columns_rejects_bad_columns(tmp_path: Path, columns: dict, match: str) -> None:
     with BagRecorder(tmp_path / 'b', {}) as recorder, pytest.raises(ValueError, match=match):

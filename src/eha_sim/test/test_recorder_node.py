@@ -22,7 +22,7 @@ from rclpy.qos import qos_profile_sensor_data
 
 import eha_sim
 from eha_msgs.msg import ControllerState, EncoderReading
-from eha_sim.bag import METADATA_TOPIC, bag_summary, open_bag, read_topic
+from eha_sim.bag import GRAPH_TOPICS, METADATA_TOPIC, bag_summary, open_bag, read_topic
 from eha_sim.recorder_node import RecorderNode
 
 DOMAIN_ID = random.Random(os.getpid()).randrange(120, 200)
@@ -114,8 +114,12 @@ def test_sigterm_closes_the_bag(tmp_path: Path) -> None:
         'sys.exit(main(sys.argv))', '--ros-args', '-p', f'bag_path:={path}',
         '-p', 'metadata_json:=\'{"seed": 5}\'',  # quoted: a YAML string, not a map
     ], env=env, stderr=subprocess.PIPE)
+    def topics_added() -> int:  # recording.json lists each topic as it is added
+        sidecar = path / 'recording.json'
+        return len(json.loads(sidecar.read_text())['topics']) if sidecar.exists() else 0
+
     deadline = time.monotonic() + 15.0
-    while not (path / 'recording.json').exists() and time.monotonic() < deadline:
+    while topics_added() < len(GRAPH_TOPICS) and time.monotonic() < deadline:
         assert child.poll() is None, child.stderr.read().decode()
         time.sleep(0.05)
     time.sleep(0.3)
@@ -124,4 +128,4 @@ def test_sigterm_closes_the_bag(tmp_path: Path) -> None:
     summary = bag_summary(path)
     assert summary.complete
     assert summary.metadata['seed'] == 5
-    assert '/diagnostics' in {x.name for x in summary.topics}
+    assert {x.name for x in summary.topics} == set(GRAPH_TOPICS)

@@ -90,7 +90,7 @@ def test_reference_only_replays_the_recorded_reference(context: rclpy.Context, b
     listener.create_subscription(Reference, '/eha/reference', references.append,
                                  QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
     replay = ReplayNode(context=context, parameter_overrides=[
-        Parameter('bag_path', value=str(bag)), Parameter('rate', value=0.0),
+        Parameter('bag_path', value=str(bag)), Parameter('rate', value=1.0),  # recorded timing
         Parameter('reference_only', value=True), Parameter('loop', value=True),
     ])
     _run(context, replay, listener, lambda: len(references) >= 2 * N)

@@ -1,0 +1,400 @@
+"""Outer-loop position control laws of the EHA (thesis chapters 4 and 5, appendix D 7).
+
+Every law maps the position error ``e = reference - position`` [m] to the amplifier demand
+``u = Kp(e) * e`` [V], clamped to the +-10 V demand range (400 rpm per volt, 4000 rpm full
+scale). The laws:
+
+- ``proportional``: ``Kp = kp`` (585 V/m, section 4.1);
+- ``switched_gain``: ``kp`` while ``|e| >= switched_gain_threshold``, ``kp + switched_gain``
+  inside it (585 and 3585 V/m around 5 um, section 4.2);
+- ``fuzzy``: ``Kp`` from a one-input Sugeno system evaluated at ``|e|`` (sections 5.7, 5.8);
+- ``nonlinear_pi``: ``kp * e`` plus an integrator that integrates only while
+  ``|e| < integrator_threshold`` (appendix D 7.2).
+
+Each law can apply the motor-speed threshold of section 5.8 (:func:`apply_motor_speed_threshold`);
+it is on (1 rpm) by default for ``fuzzy`` only.
+"""
+
+from __future__ import annotations
+
+import math
+from abc import ABC, abstractmethod
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any, Protocol
+
+from .fis import config_path, load_system
+from .fuzzy import SugenoSystem
+
+VOLTS_LIMIT = 10.0
+"""Magnitude limit of the amplifier demand [V] (analog input range of the SMT-BD1, section 3.1)."""
+RPM_PER_VOLT = 400.0
+"""Motor speed per volt of demand: 4000 rpm at 10 V."""
+KP_MAX = 5000.0
+"""Upper bound on any proportional gain [V/m]. The linear EHA model (appendix E, Eq. 4) has
+26 dB gain margin at Kp = 585 and 10 dB at 3585 (appendix D 7.3); 5000 V/m keeps 7 dB."""
+THRESHOLD_MIN = 50e-9
+"""Smallest error threshold [m]: one encoder increment."""
+THRESHOLD_MAX = 1e-3
+"""Largest error threshold [m]: the start of the 'large error' range (section 5.7)."""
+MOTOR_SPEED_THRESHOLD_MAX = 40.0
+"""Largest motor-speed threshold [rpm]: 1 % of the 4000 rpm full scale."""
+KI_MAX = 5000.0
+"""Largest integral gain [V/(m s)], above the 500 to 1500 tried in appendix D 7.2."""
+
+
+@dataclass(frozen=True)
+class ControlOutput:
+    """Result of one control step."""
+
+    volts: float
+    """Amplifier demand [V], within +-VOLTS_LIMIT."""
+    gain: float
+    """Proportional gain used in this step [V/m]."""
+    clamped: bool
+    """True if the demand was limited to +-VOLTS_LIMIT."""
+    threshold_raised: bool
+    """True if the motor-speed threshold raised the demand."""
+    integral: float = 0.0
+    """Integrator contribution [V] included in ``volts`` (``nonlinear_pi``; else 0)."""
+
+
+@dataclass(frozen=True)
+class ParameterSpec:
+    """Machine-readable description of one law parameter (for ROS ParameterDescriptors)."""
+
+    name: str
+    description: str
+    default: float | str
+    minimum: float | None
+    maximum: float | None
+    unit: str
+
+
+def _param(
+    default: float | str,
+    description: str,
+    minimum: float | None = None,
+    maximum: float | None = None,
+    unit: str = '',
+) -> Any:
+    meta = {'description': description, 'minimum': minimum, 'maximum': maximum, 'unit': unit}
+    return field(default=default, metadata=meta)
+
+
+def _validate(params: Any) -> None:
+    """Coerce numeric fields to float and check them against their documented range."""
+    for f in fields(params):
+        value = getattr(params, f.name)
+        if isinstance(f.default, str):
+            if not isinstance(value, str):
+                raise ValueError(f'{f.name} must be a string, got {value!r}')
+            continue
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise ValueError(f'{f.name} must be a number, got {value!r}')
+        value = float(value)
+        if not math.isfinite(value):
+            raise ValueError(f'{f.name} must be finite, got {value}')
+        low, high, unit = f.metadata['minimum'], f.metadata['maximum'], f.metadata['unit']
+        if not low <= value <= high:
+            raise ValueError(
+                f'{f.name} = {value:g} {unit} is outside its valid range [{low:g}, {high:g}] '
+                f'{unit} ({f.metadata["description"]})'
+            )
+        object.__setattr__(params, f.name, value)
+
+
+def _kp() -> Any:
+    return _param(585.0, 'proportional gain K_P', 1.0, KP_MAX, 'V/m')
+
+
+def _motor_speed_threshold(default: float) -> Any:
+    return _param(
+        default,
+        'motor-speed threshold: a non-zero demand below it is raised to it (0 = off)',
+        0.0, MOTOR_SPEED_THRESHOLD_MAX, 'rpm',
+    )
+
+
+@dataclass(frozen=True)
+class ProportionalParameters:
+    """Parameters of the ``proportional`` law."""
+
+    kp: float = _kp()
+    motor_speed_threshold: float = _motor_speed_threshold(0.0)
+
+    def __post_init__(self) -> None:
+        _validate(self)
+
+
+@dataclass(frozen=True)
+class SwitchedGainParameters:
+    """Parameters of the ``switched_gain`` law."""
+
+    kp: float = _kp()
+    switched_gain: float = _param(
+        3000.0, 'gain added to kp while |error| < switched_gain_threshold', 0.0, KP_MAX, 'V/m'
+    )
+    switched_gain_threshold: float = _param(
+        5e-6, 'error magnitude below which switched_gain is added', THRESHOLD_MIN,
+        THRESHOLD_MAX, 'm',
+    )
+    motor_speed_threshold: float = _motor_speed_threshold(0.0)
+
+    def __post_init__(self) -> None:
+        _validate(self)
+        if self.kp + self.switched_gain > KP_MAX:
+            raise ValueError(
+                f'kp + switched_gain = {self.kp + self.switched_gain:g} V/m exceeds '
+                f'{KP_MAX:g} V/m (gain margin of the linear model)'
+            )
+
+
+@dataclass(frozen=True)
+class FuzzyParameters:
+    """Parameters of the ``fuzzy`` law."""
+
+    fis_path: str = _param(
+        '', 'Sugeno system file (.fis or .yaml); empty: the shipped config/eha_fuzzy.fis'
+    )
+    motor_speed_threshold: float = _motor_speed_threshold(1.0)
+
+    def __post_init__(self) -> None:
+        _validate(self)
+
+
+@dataclass(frozen=True)
+class NonlinearPIParameters:
+    """Parameters of the ``nonlinear_pi`` law."""
+
+    kp: float = _kp()
+    ki: float = _param(
+        500.0, 'integral gain K_I, integrating only while |error| < integrator_threshold',
+        0.0, KI_MAX, 'V/(m s)',
+    )
+    integrator_threshold: float = _param(
+        5e-6, 'error magnitude below which the integrator integrates', THRESHOLD_MIN,
+        THRESHOLD_MAX, 'm',
+    )
+    motor_speed_threshold: float = _motor_speed_threshold(0.0)
+
+    def __post_init__(self) -> None:
+        _validate(self)
+
+
+def apply_motor_speed_threshold(
+    volts: float, error: float, threshold_rpm: float
+) -> tuple[float, bool]:
+    """Raise a non-zero demand below ``threshold_rpm`` to the threshold (section 5.8).
+
+    The raised demand takes the sign of ``error`` (of ``volts`` if the error is exactly
+    zero). A zero demand and a threshold of 0 leave ``volts`` unchanged. Returns the demand
+    and whether it was raised.
+    """
+    floor = threshold_rpm / RPM_PER_VOLT
+    if volts == 0.0 or abs(volts) >= floor:
+        return volts, False
+    return math.copysign(floor, error if error != 0.0 else volts), True
+
+
+def clamp_volts(volts: float) -> tuple[float, bool]:
+    """Limit ``volts`` to +-VOLTS_LIMIT; return the demand and whether it was limited."""
+    if volts > VOLTS_LIMIT:
+        return VOLTS_LIMIT, True
+    if volts < -VOLTS_LIMIT:
+        return -VOLTS_LIMIT, True
+    return volts, False
+
+
+def _check_step(error: float, dt: float) -> None:
+    if not math.isfinite(error):
+        raise ValueError(f'error must be finite, got {error}')
+    if not (math.isfinite(dt) and dt >= 0.0):
+        raise ValueError(f'dt must be finite and >= 0, got {dt}')
+
+
+class _GainLaw(ABC):
+    """Memoryless law ``u = gain(e) * e`` with threshold and clamp."""
+
+    name = ''
+
+    def __init__(self, motor_speed_threshold: float) -> None:
+        self._threshold = motor_speed_threshold
+
+    @abstractmethod
+    def gain(self, error: float) -> float:
+        """Return the proportional gain [V/m] at ``error`` [m]."""
+
+    def update(self, error: float, dt: float) -> ControlOutput:
+        """Return the demand for ``error`` [m]; ``dt`` [s] is unused by memoryless laws."""
+        _check_step(error, dt)
+        gain = self.gain(error)
+        volts, raised = apply_motor_speed_threshold(gain * error, error, self._threshold)
+        volts, clamped = clamp_volts(volts)
+        return ControlOutput(volts, gain, clamped, raised)
+
+    def reset(self) -> None:
+        """Forget internal state: memoryless laws have none."""
+        return None
+
+
+class ProportionalLaw(_GainLaw):
+    """``proportional``: constant gain ``kp`` (thesis 4.1)."""
+
+    name = 'proportional'
+
+    def __init__(self, params: ProportionalParameters | None = None) -> None:
+        self.params = params or ProportionalParameters()
+        super().__init__(self.params.motor_speed_threshold)
+
+    def gain(self, error: float) -> float:
+        """Return ``kp``."""
+        return self.params.kp
+
+
+class SwitchedGainLaw(_GainLaw):
+    """``switched_gain``: ``kp + switched_gain`` inside the threshold, else ``kp`` (4.2)."""
+
+    name = 'switched_gain'
+
+    def __init__(self, params: SwitchedGainParameters | None = None) -> None:
+        self.params = params or SwitchedGainParameters()
+        super().__init__(self.params.motor_speed_threshold)
+        self._inner = self.params.kp + self.params.switched_gain
+
+    def gain(self, error: float) -> float:
+        """Return ``kp`` for ``|e| >= switched_gain_threshold``, else the raised gain."""
+        if abs(error) >= self.params.switched_gain_threshold:
+            return self.params.kp
+        return self._inner
+
+
+class FuzzyLaw(_GainLaw):
+    """``fuzzy``: gain from a one-input, one-output Sugeno system of ``|e|`` (5.7, 5.8)."""
+
+    name = 'fuzzy'
+
+    def __init__(
+        self, params: FuzzyParameters | None = None, system: SugenoSystem | None = None
+    ) -> None:
+        """Use ``system`` if given, else load ``params.fis_path`` (default: shipped FIS)."""
+        self.params = params or FuzzyParameters()
+        super().__init__(self.params.motor_speed_threshold)
+        if system is None:
+            path = Path(self.params.fis_path) if self.params.fis_path else config_path()
+            system = load_system(path)
+        if len(system.inputs) != 1 or len(system.outputs) != 1:
+            raise ValueError(
+                f'fis_path: the fuzzy law needs a one-input, one-output system, '
+                f'{system.name!r} has {len(system.inputs)} inputs and '
+                f'{len(system.outputs)} outputs'
+            )
+        self.system = system
+        self._kp = system.scalar()
+
+    def gain(self, error: float) -> float:
+        """Return ``Kp(|error|)``."""
+        return self._kp(abs(error))
+
+
+class NonlinearPILaw:
+    """``nonlinear_pi``: ``kp * e`` plus an integrator active only near the target (D 7.2).
+
+    The integrator input is zero while ``|e| >= integrator_threshold`` (its output holds).
+    Anti-windup by clamping: after each forward-Euler step the integrator contribution
+    ``u_i`` is limited so that ``kp * e + u_i`` lies within +-VOLTS_LIMIT. If a change of the
+    proportional term has already put ``u_i`` outside that band, ``u_i`` may move back
+    toward it but not further out, so it never winds up past what saturates the demand.
+    """
+
+    name = 'nonlinear_pi'
+
+    def __init__(self, params: NonlinearPIParameters | None = None) -> None:
+        self.params = params or NonlinearPIParameters()
+        self._integral_volts = 0.0
+
+    @property
+    def integral_volts(self) -> float:
+        """Integrator contribution ``u_i`` [V]."""
+        return self._integral_volts
+
+    def gain(self, error: float) -> float:
+        """Return ``kp``."""
+        return self.params.kp
+
+    def update(self, error: float, dt: float) -> ControlOutput:
+        """Integrate (if inside the threshold) and return the demand for ``error`` [m]."""
+        _check_step(error, dt)
+        p = self.params
+        proportional = p.kp * error
+        if abs(error) < p.integrator_threshold:
+            low = -VOLTS_LIMIT - proportional
+            high = VOLTS_LIMIT - proportional
+            ui = self._integral_volts
+            candidate = ui + p.ki * error * dt
+            self._integral_volts = min(max(candidate, min(low, ui)), max(high, ui))
+        volts, raised = apply_motor_speed_threshold(
+            proportional + self._integral_volts, error, p.motor_speed_threshold
+        )
+        volts, clamped = clamp_volts(volts)
+        return ControlOutput(volts, p.kp, clamped, raised, self._integral_volts)
+
+    def reset(self) -> None:
+        """Zero the integrator."""
+        self._integral_volts = 0.0
+
+
+class ControlLaw(Protocol):
+    """Interface shared by the laws."""
+
+    name: str
+
+    def gain(self, error: float) -> float:
+        """Return the proportional gain [V/m] at ``error`` [m]."""
+        ...
+
+    def update(self, error: float, dt: float) -> ControlOutput:
+        """Return the demand for ``error`` [m] after ``dt`` [s] since the previous update."""
+        ...
+
+    def reset(self) -> None:
+        """Forget internal state."""
+        ...
+
+
+_LAWS: dict[str, tuple[type, type]] = {
+    'proportional': (ProportionalLaw, ProportionalParameters),
+    'switched_gain': (SwitchedGainLaw, SwitchedGainParameters),
+    'fuzzy': (FuzzyLaw, FuzzyParameters),
+    'nonlinear_pi': (NonlinearPILaw, NonlinearPIParameters),
+}
+LAW_NAMES: tuple[str, ...] = tuple(_LAWS)
+"""Names accepted by :func:`make_law`."""
+
+
+def _law_entry(name: str) -> tuple[type, type]:
+    if name not in _LAWS:
+        raise ValueError(f'unknown control law {name!r}, expected one of {list(LAW_NAMES)}')
+    return _LAWS[name]
+
+
+def parameter_specs(name: str) -> tuple[ParameterSpec, ...]:
+    """Return the parameters of law ``name`` with description, range, default and unit."""
+    _, params_type = _law_entry(name)
+    return tuple(
+        ParameterSpec(
+            f.name, f.metadata['description'], f.default, f.metadata['minimum'],
+            f.metadata['maximum'], f.metadata['unit'],
+        )
+        for f in fields(params_type)
+    )
+
+
+def make_law(name: str, **params: float | str) -> ControlLaw:
+    """Build law ``name`` from keyword parameters (see :func:`parameter_specs`)."""
+    law_type, params_type = _law_entry(name)
+    known = [f.name for f in fields(params_type)]
+    unknown = sorted(set(params) - set(known))
+    if unknown:
+        raise ValueError(f'unknown parameter(s) {unknown} for law {name!r}, expected {known}')
+    return law_type(params_type(**params))

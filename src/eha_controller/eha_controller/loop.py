@@ -1,0 +1,147 @@
+"""One controller tick, shared by the 1 kHz node and the batch simulator.
+
+Every tick: take the newest encoder position, compute the reference, run the control law,
+turn its volts into the SMT-BD1 speed word (the amplifier's own protocol code) and report
+everything the controller-state and motor-command messages carry. Safety (issue: "no
+encoder reading for longer than a timeout, or a NaN or infinite reading, commands 0 V and
+latches a fault ... until reset") lives here too, so the simulator exercises it as well.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING
+
+from eha_amplifier.protocol import (
+    RPM_PER_VOLT,
+    NegativeEncoding,
+    clamp_volts,
+    volts_to_speed_word,
+)
+
+if TYPE_CHECKING:
+    from eha_controller.laws import ControlLaw
+    from eha_controller.reference import Reference
+
+DEFAULT_ENCODER_TIMEOUT = 0.005
+"""Longest accepted age of the newest encoder reading [s] (issue: default 5 ms)."""
+
+
+class TickState:
+    """What one tick computed (mutable, reused every tick: the loop runs at 1 kHz)."""
+
+    __slots__ = (
+        'time', 'reference', 'position', 'error', 'gain', 'integral', 'volts', 'speed_rpm',
+        'speed_word', 'clamped', 'threshold_raised', 'fault', 'fault_reason',
+    )
+
+    def __init__(self) -> None:
+        self.time = 0.0
+        self.reference = 0.0
+        self.position = math.nan
+        self.error = 0.0
+        self.gain = 0.0
+        self.integral = 0.0
+        self.volts = 0.0
+        self.speed_rpm = 0.0
+        self.speed_word = 0
+        self.clamped = False
+        self.threshold_raised = False
+        self.fault = False
+        self.fault_reason = ''
+
+
+class ControllerLoop:
+    """The controller's tick: reference, law, speed word, encoder watchdog and fault latch.
+
+    Args:
+        law: The control law (``eha_controller.laws``).
+        reference: The reference generator, or None to follow :meth:`set_reference_value`.
+        encoder_timeout: Longest accepted age of the newest reading [s].
+        negative_encoding: How negative speed words are encoded (appendix A's default).
+
+    """
+
+    def __init__(
+        self,
+        law: ControlLaw,
+        reference: Reference | None,
+        encoder_timeout: float = DEFAULT_ENCODER_TIMEOUT,
+        negative_encoding: NegativeEncoding = NegativeEncoding.ONES_COMPLEMENT,
+    ) -> None:
+        if not 0 < encoder_timeout <= 1.0:
+            msg = f'encoder_timeout: {encoder_timeout} s must be in (0, 1] s'
+            raise ValueError(msg)
+        self.law = law
+        self.reference = reference
+        self.encoder_timeout = encoder_timeout
+        self.negative_encoding = NegativeEncoding(negative_encoding)
+        self.state = TickState()
+        self._position = math.nan
+        self._position_time = -math.inf
+        self._reference_value = math.nan
+        self._last_time: float | None = None
+
+    def on_position(self, t: float, position: float) -> None:
+        """Take an encoder reading [m] made at time ``t`` [s]."""
+        self._position = position
+        self._position_time = t
+
+    def set_reference_value(self, position: float) -> None:
+        """Set the reference [m] when it comes from outside (reference topic, replay)."""
+        self._reference_value = position
+
+    def reset_fault(self) -> None:
+        """Clear a latched fault and restart the law's state (integrator)."""
+        self.state.fault = False
+        self.state.fault_reason = ''
+        self.law.reset()
+        self._last_time = None
+
+    def latch_fault(self, reason: str) -> None:
+        """Latch a fault: the output stays at 0 V until :meth:`reset_fault`."""
+        if not self.state.fault:
+            self.state.fault = True
+            self.state.fault_reason = reason
+
+    def tick(self, t: float) -> TickState:
+        """Run one tick at time ``t`` [s]; the returned state is reused by the next tick."""
+        s = self.state
+        s.time = t
+        dt = 0.0 if self._last_time is None else t - self._last_time
+        self._last_time = t
+        ref = self.reference.value(t) if self.reference is not None else self._reference_value
+        s.reference = ref
+        position = self._position
+        s.position = position
+        if not s.fault:
+            if not math.isfinite(position):
+                if self._position_time == -math.inf:
+                    self.latch_fault('no encoder reading yet')
+                else:
+                    self.latch_fault(f'encoder reading is not finite ({position})')
+            elif t - self._position_time > self.encoder_timeout:
+                age = (t - self._position_time) * 1e3
+                self.latch_fault(f'no encoder reading for {age:.1f} ms '
+                                 f'(timeout {self.encoder_timeout * 1e3:g} ms)')
+            elif not math.isfinite(ref):
+                self.latch_fault('no reference received')
+        if s.fault:
+            s.error = ref - position if math.isfinite(position) else 0.0
+            s.gain = 0.0
+            s.integral = 0.0
+            s.volts = 0.0
+            s.clamped = False
+            s.threshold_raised = False
+        else:
+            s.error = ref - position
+            out = self.law.update(s.error, dt)
+            s.gain = out.gain
+            s.integral = out.integral
+            s.volts = out.volts
+            s.clamped = out.clamped
+            s.threshold_raised = out.threshold_raised
+        volts = clamp_volts(s.volts)
+        s.speed_rpm = volts * RPM_PER_VOLT
+        s.speed_word = volts_to_speed_word(volts, self.negative_encoding)
+        return s

@@ -1,0 +1,103 @@
+import numpy as np
+import pytest
+from matplotlib.image import imread
+
+from eha_controller.fis import config_path, format_fis, load_system
+from eha_controller.fis_view import main
+
+TWO_INPUT_FIS = """\
+[System]
+Name='plant'
+Type='sugeno'
+NumInputs=2
+NumOutputs=2
+NumRules=2
+AndMethod='prod'
+OrMethod='probor'
+DefuzzMethod='wtaver'
+
+[Input1]
+Name='x'
+Range=[0 10]
+NumMFs=2
+MF1='low':'trimf',[-5 0 5]
+MF2='high':'trapmf',[2 8 10 12]
+
+[Input2]
+Name='y'
+Range=[-1 1]
+NumMFs=1
+MF1='pos':'gbellmf',[0.5 2 1]
+
+[Output1]
+Name='u'
+Range=[-10 10]
+NumMFs=2
+MF1='flat':'constant',[2.5]
+MF2='ramp':'linear',[1 -2 0.5]
+
+[Output2]
+Name='v'
+Range=[0 1]
+NumMFs=1
+MF1='one':'constant',[1]
+
+[Rules]
+1 1, 2 1 (1) : 1
+2 -1, 1 0 (0.5) : 2
+"""
+
+
+def check_png(path):
+    assert path.is_file()
+    assert path.stat().st_size > 5000
+    image = imread(path)
+    assert image.shape[0] > 200 and image.shape[1] > 400
+    # Drawn content, not a blank canvas.
+    assert np.std(image[..., :3]) > 0.05
+
+
+def test_default_system_figures(tmp_path, capsys):
+    assert main(['--out', str(tmp_path)]) == 0
+    for kind in ('inputs', 'outputs', 'surface'):
+        check_png(tmp_path / f'eha_fuzzy_{kind}.png')
+    assert 'wrote' in capsys.readouterr().out
+
+
+def test_eval_prints_gain_and_rule_firing(tmp_path, capsys):
+    assert main(['--eval', '57.4e-6']) == 0
+    lines = capsys.readouterr().out.splitlines()
+    system = load_system(config_path())
+    kp = float(lines[0].removeprefix('Kp='))
+    assert lines[0].startswith('Kp=')
+    assert abs(kp - 1060) <= 10
+    assert kp == pytest.approx(system.scalar()(57.4e-6), rel=1e-6)
+    strengths = system.firing_strengths((57.4e-6,))
+    assert len(lines) == 1 + len(strengths)
+    assert lines[3].startswith('rule 3: if error is small then Kp is high: firing=')
+    for line, w in zip(lines[1:], strengths, strict=True):
+        assert float(line.rsplit('=', 1)[1]) == pytest.approx(w, rel=1e-5)
+    assert not list(tmp_path.iterdir())
+
+
+def test_two_input_system_with_rule_viewer(tmp_path, capsys):
+    fis = tmp_path / 'plant.fis'
+    fis.write_text(TWO_INPUT_FIS)
+    assert main([str(fis), '--out', str(tmp_path / 'png'), '--eval', '3,0.2']) == 0
+    out = capsys.readouterr().out
+    system = load_system(fis)
+    u, v = system.evaluate((3.0, 0.2))
+    assert f'u={u:.9g}' in out and f'v={v:.9g}' in out
+    for kind in ('inputs', 'outputs', 'surface', 'rules'):
+        check_png(tmp_path / 'png' / f'plant_{kind}.png')
+
+
+def test_bad_input(tmp_path, capsys):
+    assert main([str(tmp_path / 'none.fis')]) == 1
+    assert 'fis_view: error' in capsys.readouterr().err
+    bad = tmp_path / 'bad.fis'
+    bad.write_text(format_fis(load_system(config_path())).replace('NumMFs=4', 'NumMFs=5', 1))
+    assert main([str(bad)]) == 1
+    assert 'bad.fis:' in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(['--eval', '1,2'])

@@ -1,0 +1,25 @@
+# Parameters of the simulated graph, by node name: read by launch/sim.launch.py and by the
+# `graph` command (eha_sim/graph.py), which start the same nodes with these names. Values
+# not given here are the nodes' defaults; arguments after --ros-args override this file.
+plant:
+  ros__parameters:
+    # plant_config (default): share/eha_sim/config/plant.yaml, the plant's physics.
+    seed: 0                      # seed of the plant's random streams
+    initial_position: 0.06       # load position at start [m], mid-stroke
+    spring: false                # section 6.2 coil spring on the load
+    spring_contact_position: 0.06  # where the spring starts to be compressed [m]
+    link: digital                # RS232 speed word (section 3.1); analog: the +-10 V line
+    tick: 0.001                  # real-time tick [s], the thesis's 1 kHz
+    external_force: 0.0          # constant force on the load [N] (run time)
+    flow_disturbance: 0.0        # Q_dis [m^3/s] (run time)
+    hammer_force: 40.0           # ~/hammer blow [N] (run time)
+    hammer_duration: 0.01        # ~/hammer blow duration [s] (run time)
+encoder:
+  ros__parameters:
+    backend: sim                 # counter from /eha/sim/encoder_count
+    sample_rate: 1000.0          # readings per second [Hz]
+    stale_timeout: 0.005         # a count older than this is stale [s]
+amplifier:
+  ros__parameters:
+    port: ''                     # empty: the pty path the plant publishes
+    autostart: true              # configure and activate at start-up

@@ -1,0 +1,393 @@
+"""Batch simulator: one scenario run in-process, much faster than real time.
+
+The run uses the live graph's own code for everything but the transport: the controller's
+:class:`~eha_controller.loop.ControllerLoop` and control laws, the amplifier's
+:class:`~eha_amplifier.link.CommandScheduler` (one frame in flight, newest demand, watchdog)
+talking byte by byte, in virtual time at 9600 baud, to the SMT-BD1 emulator, and the ISC3N
+driver reading the plant's counter through the card's register emulator. Per 1 ms tick:
+
+1. the plant advances one tick with the speed demand the emulator has in effect;
+2. the encoder driver reads the card's counter (register sequence of appendix A);
+3. the controller ticks on the newest position and offers its speed word to the link;
+4. the link writes the next frame when the ':' prompt has come back.
+
+Every tick is recorded as columns (the topics of the live graph) for the bag and the
+analysis.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from eha_amplifier.link import CommandScheduler, SchedulerConfig
+from eha_amplifier.protocol import (
+    ANALOG_SPEED_CONTROL,
+    SERIAL_SPEED_CONTROL,
+    NegativeEncoding,
+    clamp_volts,
+    sequence_frames,
+)
+from eha_controller.laws import LAW_NAMES, make_law
+from eha_controller.loop import ControllerLoop
+from eha_controller.reference import Reference, make_reference
+from eha_encoder.isc3n import ISC3NDriver, ISC3NEmulator
+from eha_sim.plant import TRUTH_FIELDS, Plant, PlantParameters
+from eha_sim.smtbd1 import SMTBD1Emulator
+
+CONFIG_DIR = Path(__file__).resolve().parent.parent / 'config'
+DEFAULT_SCENARIOS = CONFIG_DIR / 'scenarios' / 'thesis.yaml'
+OPEN_LOOP = 'open_loop'
+"""Pseudo-controller of Fig. 6.1: zero input to the amplifier, no position feedback."""
+CONTROLLERS = (*LAW_NAMES, OPEN_LOOP)
+LINKS = ('digital', 'analog')
+METRIC_KINDS = ('step', 'sine', 'drift', 'disturbance')
+TICK = 1e-3
+"""Control period [s] (the thesis's 1000 Hz)."""
+
+CONTROL_FIELDS = ('reference', 'position', 'error', 'gain', 'integral', 'volts', 'speed_rpm',
+                  'speed_word', 'clamped', 'threshold_raised', 'fault')
+"""Controller columns recorded every tick (besides ``time`` and the plant truth)."""
+
+
+def _installed_config_dir() -> Path:
+    try:
+        from ament_index_python.packages import get_package_share_directory
+    except ImportError:
+        return CONFIG_DIR
+    try:
+        return Path(get_package_share_directory('eha_sim')) / 'config'
+    except LookupError:
+        return CONFIG_DIR
+
+
+def default_scenarios_path() -> Path:
+    """Return the shipped thesis scenarios file (source tree, else installed share/)."""
+    return DEFAULT_SCENARIOS if DEFAULT_SCENARIOS.exists() else (
+        _installed_config_dir() / 'scenarios' / 'thesis.yaml')
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One test of the matrix (see the header of ``config/scenarios/thesis.yaml``)."""
+
+    name: str
+    title: str
+    controllers: tuple[str, ...]
+    start_position: float
+    reference: Mapping[str, Any]
+    duration: float
+    metrics: Mapping[str, Any]
+    table: str | None = None
+    load: Mapping[str, Any] = field(default_factory=dict)
+    plant: Mapping[str, Any] = field(default_factory=dict)
+    link: str = 'digital'
+    disturbances: tuple[Mapping[str, Any], ...] = ()
+    controller_parameters: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
+    controller_sweep: Mapping[str, Mapping[str, list[Any]]] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        """Check the scenario; a bad entry raises ``ValueError`` naming it."""
+        where = f'scenario {self.name!r}'
+        for name in self.controllers:
+            if name not in CONTROLLERS:
+                msg = f'{where}: unknown controller {name!r} (known: {", ".join(CONTROLLERS)})'
+                raise ValueError(msg)
+        if self.link not in LINKS:
+            msg = f'{where}: link must be one of {LINKS}, got {self.link!r}'
+            raise ValueError(msg)
+        if not 0 < self.duration <= 3600:
+            msg = f'{where}: duration {self.duration} s must be in (0, 3600] s'
+            raise ValueError(msg)
+        if self.metrics.get('kind') not in METRIC_KINDS:
+            msg = f'{where}: metrics.kind must be one of {METRIC_KINDS}'
+            raise ValueError(msg)
+        for pulse in self.disturbances:
+            if pulse.get('kind') != 'force_pulse':
+                msg = f'{where}: disturbance kind must be force_pulse, got {pulse.get("kind")!r}'
+                raise ValueError(msg)
+        # Building the parts validates reference, load and plant overrides.
+        self.plant_parameters(PlantParameters())
+        self.make_reference()
+
+    def make_reference(self) -> Reference:
+        """Build the reference generator of this scenario (``hold``: the start position)."""
+        spec = dict(self.reference)
+        kind = spec.pop('kind', None)
+        if kind == 'hold':
+            spec.setdefault('position', self.start_position)
+        elif kind == 'step':
+            spec.setdefault('start_position', self.start_position)
+        try:
+            return make_reference(kind, **spec)
+        except ValueError as exc:
+            msg = f'scenario {self.name!r}: reference: {exc}'
+            raise ValueError(msg) from exc
+
+    def plant_parameters(self, base: PlantParameters) -> PlantParameters:
+        """Return ``base`` with this scenario's start, load, link and plant overrides."""
+        values = dict(self.plant)
+        values['initial_position'] = self.start_position
+        values['input_mode'] = self.link
+        load = dict(self.load)
+        if load.pop('spring', False):
+            values['spring_attached'] = True
+            values['spring_contact_position'] = load.pop('spring_contact_position',
+                                                         self.start_position)
+        if 'bias_force' in load:
+            values['bias_force'] = load.pop('bias_force')
+        if load:
+            msg = f'scenario {self.name!r}: unknown load keys {sorted(load)}'
+            raise ValueError(msg)
+        try:
+            return replace(base, **values)
+        except TypeError as exc:
+            msg = f'scenario {self.name!r}: bad plant override: {exc}'
+            raise ValueError(msg) from exc
+
+    def runs(self) -> list[tuple[str, dict[str, Any]]]:
+        """Return the (controller, parameters) pairs this scenario runs, sweeps expanded."""
+        out: list[tuple[str, dict[str, Any]]] = []
+        for name in self.controllers:
+            params = dict(self.controller_parameters.get(name, {}))
+            sweep = self.controller_sweep.get(name, {})
+            if not sweep:
+                out.append((name, params))
+                continue
+            (key, values), *rest = sweep.items()
+            if rest:
+                msg = f'scenario {self.name!r}: sweep one parameter per controller'
+                raise ValueError(msg)
+            out.extend((name, {**params, key: value}) for value in values)
+        return out
+
+
+def load_scenarios(path: str | Path | None = None) -> dict[str, Scenario]:
+    """Read scenarios from YAML (default: the thesis's test matrix)."""
+    path = Path(path) if path is not None else default_scenarios_path()
+    try:
+        data = yaml.safe_load(path.read_text())
+    except OSError as exc:
+        msg = f'cannot read scenarios file {path}: {exc.strerror}'
+        raise ValueError(msg) from exc
+    if not isinstance(data, dict) or not isinstance(data.get('scenarios'), dict):
+        msg = f'{path}: expected a mapping with a "scenarios" mapping'
+        raise ValueError(msg)
+    out = {}
+    for name, entry in data['scenarios'].items():
+        if not isinstance(entry, dict):
+            msg = f'{path}: scenario {name!r} must be a mapping'
+            raise ValueError(msg)
+        entry = dict(entry)
+        entry['controllers'] = tuple(entry.get('controllers', ()))
+        entry['disturbances'] = tuple(entry.get('disturbances', ()))
+        try:
+            out[name] = Scenario(name=name, **entry)
+        except TypeError as exc:
+            msg = f'{path}: scenario {name!r}: {exc}'
+            raise ValueError(msg) from exc
+    return out
+
+
+@dataclass
+class RunRecord:
+    """Everything one run produced: per-tick columns and the run's metadata."""
+
+    metadata: dict[str, Any]
+    time: np.ndarray
+    control: dict[str, np.ndarray]
+    truth: dict[str, np.ndarray]
+    frames: list[tuple[float, bytes]]
+    link: dict[str, float]
+    wall_time: float
+
+
+def simulate(
+    scenario: Scenario,
+    controller: str,
+    seed: int,
+    controller_parameters: Mapping[str, Any] | None = None,
+    plant_parameters: PlantParameters | None = None,
+    negative_encoding: NegativeEncoding = NegativeEncoding.ONES_COMPLEMENT,
+    progress: Callable[[float], None] | None = None,
+) -> RunRecord:
+    """Run ``scenario`` once with ``controller`` and ``seed``; return the record."""
+    if controller not in CONTROLLERS:
+        msg = f'controller: unknown {controller!r} (known: {", ".join(CONTROLLERS)})'
+        raise ValueError(msg)
+    params = scenario.plant_parameters(plant_parameters or PlantParameters())
+    controller_parameters = dict(controller_parameters or {})
+    wall_start = time.perf_counter()
+
+    plant = Plant(params, seed=seed)
+    for pulse in scenario.disturbances:
+        plant.add_force_pulse(pulse['start'], pulse['duration'], pulse['force'])
+
+    card = ISC3NEmulator()
+    card.set_count(0, plant.encoder_count())
+    driver = ISC3NDriver(card, metres_per_count=params.encoder_resolution,
+                         preset_counts=params.encoder_preset)
+    driver.start()
+    card.set_count(0, plant.encoder_count())
+
+    loop = None
+    if controller != OPEN_LOOP:
+        law = make_law(controller, **controller_parameters)
+        loop = ControllerLoop(law, scenario.make_reference(),
+                              negative_encoding=negative_encoding)
+
+    amplifier = SMTBD1Emulator()
+    scheduler = CommandScheduler(SchedulerConfig())
+    digital = scenario.link == 'digital'
+    # The amplifier is set up before the experiment starts (section 3.1): the command files
+    # go out over the same line in virtual time before t = 0, the plant at rest meanwhile.
+    setup_start = -10.0
+    scheduler.queue_commands(sequence_frames(
+        SERIAL_SPEED_CONTROL if digital else ANALOG_SPEED_CONTROL))
+    t_setup = setup_start
+    while not scheduler.idle and t_setup < 0:
+        frame = scheduler.poll(t_setup)
+        if frame:
+            amplifier.receive(frame, t_setup)
+        scheduler.on_bytes(amplifier.pending_output(t_setup), t_setup)
+        t_setup += TICK
+    if not scheduler.idle:
+        msg = 'the amplifier set-up sequence did not complete in 10 s of virtual time'
+        raise RuntimeError(msg)
+
+    n = round(scenario.duration / TICK)
+    times = np.arange(1, n + 1) * TICK
+    truth = np.empty((n, len(TRUTH_FIELDS)))
+    control = np.zeros((n, len(CONTROL_FIELDS)))
+    frames: list[tuple[float, bytes]] = []
+    speed_rpm = amplifier.speed_rpm
+    advance = plant.advance_recording
+    set_count = card.set_count
+    read_position = driver.read_position
+    offer, poll, on_bytes = scheduler.offer, scheduler.poll, scheduler.on_bytes
+    receive, pending = amplifier.receive, amplifier.pending_output
+    next_output = amplifier.next_output_time
+    report_every = max(1, n // 20)
+    t = 0.0
+    for k in range(n):
+        count = advance(TICK, speed_rpm(t), truth, k)
+        t = times[k]
+        set_count(0, count)
+        position = read_position()
+        if loop is None:
+            volts = 0.0
+            row = (math.nan, position, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0, 0, 0)
+            word = 0
+        else:
+            loop.on_position(t, position)
+            s = loop.tick(t)
+            volts = s.volts
+            word = s.speed_word
+            row = (s.reference, position, s.error, s.gain, s.integral, volts, s.speed_rpm,
+                   word, s.clamped, s.threshold_raised, s.fault)
+        control[k] = row
+        if digital:
+            offer(word, t)
+            frame = poll(t)
+            if frame:
+                receive(frame, t)
+                frames.append((t, frame))
+            due = next_output()
+            if due is not None and due <= t:
+                on_bytes(pending(t), t)
+        else:
+            amplifier.set_analog_input(clamp_volts(volts), t)
+        if progress is not None and (k + 1) % report_every == 0:
+            progress((k + 1) / n)
+
+    stats = scheduler.stats()
+    wall = time.perf_counter() - wall_start
+    metadata = {
+        'scenario': scenario.name,
+        'table': scenario.table,
+        'title': scenario.title,
+        'controller': controller,
+        'controller_parameters': controller_parameters,
+        'seed': seed,
+        'mode': 'batch',
+        'link': scenario.link,
+        'negative_encoding': str(negative_encoding),
+        'plant_parameters': params.to_mapping(),
+        'scenario_definition': {
+            'start_position': scenario.start_position, 'reference': dict(scenario.reference),
+            'duration': scenario.duration, 'metrics': dict(scenario.metrics),
+            'load': dict(scenario.load), 'disturbances': [dict(d) for d in scenario.disturbances],
+        },
+    }
+    return RunRecord(
+        metadata=metadata,
+        time=times,
+        control={name: control[:, i] for i, name in enumerate(CONTROL_FIELDS)},
+        truth={name: truth[:, i] for i, name in enumerate(TRUTH_FIELDS)},
+        frames=frames,
+        link={'command_rate_hz': stats.command_rate_hz, 'frames': stats.speed_frames,
+              'timeouts': stats.timeouts, 'latency_p50_s': stats.latency_p50,
+              'latency_p99_s': stats.latency_p99},
+        wall_time=wall,
+    )
+
+
+def write_bag(record: RunRecord, path: str | Path) -> Path:
+    """Write a run as a rosbag2 bag with the live graph's topics and message types.
+
+    Topics: the encoder reading, the controller state, the motor command and the plant
+    truth at every tick, the amplifier's frames as link status, and the run's metadata.
+    Stamps are simulated time from 0.
+    """
+    from eha_sim.bag import BagRecorder
+
+    path = Path(path)
+    c, tr = record.control, record.truth
+    stamps = np.round(record.time * 1e9).astype(np.int64)
+    resolution = record.metadata['plant_parameters']['encoder_resolution']
+    with BagRecorder(path, record.metadata, flush_period=math.inf, start_time_ns=0) as bag:
+        position = c['position']
+        raw = np.round(position / resolution).astype(np.int64) % (1 << 32)
+        bag.write_columns('/eha/encoder/reading', 'eha_msgs/msg/EncoderReading', stamps, {
+            'header.frame_id': 'eha_load', 'position': position,
+            'raw_count': raw.astype(np.uint32), 'resolution': resolution})
+        name = record.metadata['controller']
+        fault = c['fault'].astype(bool)
+        bag.write_columns('/eha/controller/state', 'eha_msgs/msg/ControllerState', stamps, {
+            'header.frame_id': 'eha_load', 'controller': name,
+            'reference': c['reference'], 'position': position, 'error': c['error'],
+            'gain': c['gain'], 'integral': c['integral'], 'output': c['volts'],
+            'fault': fault, 'fault_reason': ''})
+        bag.write_columns('/eha/motor_command', 'eha_msgs/msg/MotorCommand', stamps, {
+            'header.frame_id': '', 'demand_volts': c['volts'], 'speed_rpm': c['speed_rpm'],
+            'speed_word': c['speed_word'].astype(np.uint16),
+            'clamped': c['clamped'].astype(bool),
+            'threshold_raised': c['threshold_raised'].astype(bool)})
+        bag.write_columns('/eha/sim/truth', 'eha_msgs/msg/PlantTruth', stamps, {
+            'header.frame_id': 'eha_load', 'position': tr['position'],
+            'velocity': tr['velocity'], 'pressure_1': tr['p1'], 'pressure_2': tr['p2'],
+            'pressure_difference': tr['pressure_difference'], 'pump_speed': tr['pump_speed'],
+            'motor_speed_demand_rpm': c['speed_rpm'], 'friction_force': tr['friction_force'],
+            'external_force': tr['external_force'],
+            'flow_disturbance': tr['flow_disturbance']})
+        if record.frames:
+            times = np.array([t for t, _ in record.frames])
+            words = np.array([int(f[2:6], 16) if f.startswith(b'CV') else 0
+                              for _, f in record.frames], dtype=np.uint16)
+            n = len(times)
+            bag.write_columns('/eha/amplifier/status', 'eha_msgs/msg/AmplifierStatus',
+                              np.round(times * 1e9).astype(np.int64), {
+                'header.frame_id': '', 'port': 'batch', 'state': 'active',
+                'command_rate': record.link['command_rate_hz'], 'last_word': words,
+                'command_to_wire_latency': record.link['latency_p50_s'],
+                'frames_sent': np.arange(1, n + 1, dtype=np.uint32),
+                'prompt_timeouts': np.uint32(record.link['timeouts']), 'errors': np.uint32(0),
+                'last_error': ''})
+    return path

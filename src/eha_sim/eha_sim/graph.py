@@ -1,0 +1,403 @@
+r"""Start the simulated graph without ``ros2 launch``: plant, encoder, amplifier, controller.
+
+The same graph as ``launch/sim.launch.py``, as subprocesses of the installed executables
+(``<prefix>/lib/<package>/<executable>``), each named as in the launch file and reading
+its parameters from ``share/eha_sim/config/sim.yaml``::
+
+    graph [--controller fuzzy|proportional|switched_gain|nonlinear_pi] [--record BAG]
+          [--duration S] [--ros-args ...]
+
+Everything from ``--ros-args`` on is passed to every node after ``sim.yaml``, so it
+overrides the file; ``-p <node>:<name>:=<value>`` targets one node (e.g.
+``-p plant:seed:=3``). ``--record BAG`` also runs the ``recorder`` of eha_sim into ``BAG``
+(skipped with a message while it is not installed).
+
+Start-up goes in stages, each waiting for the previous one to work: (recorder,) plant
+until its pty path is on ``/eha/sim/serial_port``, encoder until a reading arrives,
+amplifier until ``/eha/amplifier/status`` says ``active``, controller until its first
+motor command. ``--duration`` counts from there. Stopping (``--duration`` elapsed,
+SIGINT, SIGTERM, or a node that exits by itself) goes in reverse order, one node at a
+time, with the signal that stopped the graph (SIGINT otherwise): the controller first so
+that it sends its zero command, then the amplifier, which sends ``CV0000`` and the stop
+file while the plant still serves the pty. A node that does not exit within
+``--stop-timeout`` is killed. The children run in their own process group, so a terminal's
+Ctrl-C reaches this process only, and die with it (Linux parent-death signal). The exit
+status is 0 only when every node started and exited with 0.
+"""
+
+from __future__ import annotations
+
+import argparse
+import ctypes
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import rclpy
+from ament_index_python.packages import (
+    PackageNotFoundError,
+    get_package_prefix,
+    get_package_share_directory,
+)
+from rclpy.node import Node
+from rclpy.qos import (
+    DurabilityPolicy,
+    HistoryPolicy,
+    QoSProfile,
+    ReliabilityPolicy,
+    qos_profile_sensor_data,
+)
+from rclpy.signals import SignalHandlerOptions
+from std_msgs.msg import String
+
+from eha_msgs.msg import AmplifierStatus, EncoderReading, MotorCommand
+
+if TYPE_CHECKING:
+    from collections.abc import Callable, Sequence
+    from types import FrameType
+
+CONTROLLERS = ('fuzzy', 'proportional', 'switched_gain', 'nonlinear_pi')
+"""Controller executables of eha_controller the graph can run (thesis chapters 4 and 5)."""
+
+SERIAL_PORT_TOPIC = '/eha/sim/serial_port'
+READING_TOPIC = '/eha/encoder/reading'
+STATUS_TOPIC = '/eha/amplifier/status'
+COMMAND_TOPIC = '/eha/motor_command'
+
+_RELIABLE = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE
+)
+_LATCHED = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
+_POLL = 0.05
+"""Seconds between two checks of the children while waiting."""
+
+
+@dataclass(frozen=True)
+class GraphNode:
+    """A node of the graph: its name (key in ``sim.yaml``) and installed executable."""
+
+    name: str
+    package: str
+    executable: str
+
+
+def graph_nodes(controller: str, record: bool = False) -> list[GraphNode]:
+    """Return the graph's nodes in start order (``sim.launch.py`` lists the same)."""
+    if controller not in CONTROLLERS:
+        msg = f'controller: must be one of {", ".join(CONTROLLERS)}, got {controller!r}'
+        raise ValueError(msg)
+    nodes = [GraphNode('recorder', 'eha_sim', 'recorder')] if record else []
+    return [
+        *nodes,
+        GraphNode('plant', 'eha_sim', 'plant'),
+        GraphNode('encoder', 'eha_encoder', 'encoder'),
+        GraphNode('amplifier', 'eha_amplifier', 'amplifier'),
+        GraphNode('controller', 'eha_controller', controller),
+    ]
+
+
+def executable_path(node: GraphNode) -> Path | None:
+    """Return ``<prefix>/lib/<package>/<executable>``, or None when it is not installed."""
+    try:
+        prefix = Path(get_package_prefix(node.package))
+    except PackageNotFoundError:
+        return None
+    path = prefix / 'lib' / node.package / node.executable
+    return path if os.access(path, os.X_OK) else None
+
+
+def parameters_file() -> Path:
+    """Return the installed ``share/eha_sim/config/sim.yaml``."""
+    return Path(get_package_share_directory('eha_sim')) / 'config' / 'sim.yaml'
+
+
+def _yaml_string(text: str) -> str:
+    """Quote ``text`` as a YAML string (``-p`` values are parsed as YAML)."""
+    return "'" + text.replace("'", "''") + "'"
+
+
+def _parent_death_signal() -> Callable[[], None] | None:
+    """Return a pre-exec function that makes a child get SIGTERM when we die (Linux)."""
+    try:
+        prctl = ctypes.CDLL(None, use_errno=True).prctl
+    except (AttributeError, OSError):
+        return None
+    pr_set_pdeathsig = 1
+
+    def set_signal() -> None:
+        prctl(pr_set_pdeathsig, int(signal.SIGTERM))
+
+    return set_signal
+
+
+def say(text: str) -> None:
+    """Print a progress line."""
+    print(f'[graph] {text}', flush=True)
+
+
+@dataclass
+class Child:
+    """A started node process."""
+
+    node: GraphNode
+    process: subprocess.Popen
+    stopped: bool = False
+    killed: bool = False
+
+
+class Graph:
+    """Starts, watches and stops the graph's processes (see the module docstring)."""
+
+    def __init__(self, ros_args: Sequence[str], startup_timeout: float,
+                 stop_timeout: float) -> None:
+        self.ros_args = list(ros_args)
+        self.startup_timeout = startup_timeout
+        self.stop_timeout = stop_timeout
+        self.children: list[Child] = []
+        self.signal: int | None = None
+        self._preexec = _parent_death_signal()
+        self._params = parameters_file()
+        self._node: Node | None = None
+        self.serial_port = ''
+        self.readings = 0
+        self.amplifier_state = ''
+        self.commands = 0
+
+    def on_signal(self, signum: int, frame: FrameType | None) -> None:
+        """Record SIGINT/SIGTERM; the loops then stop the graph."""
+        if self.signal is None:
+            say(f'{signal.Signals(signum).name} received')
+        self.signal = signum
+
+    def open_probe(self) -> None:
+        """Create the node that watches the graph's topics (after ``rclpy.init``)."""
+        node = Node('graph')
+        node.create_subscription(String, SERIAL_PORT_TOPIC, self._on_port, _LATCHED)
+        node.create_subscription(EncoderReading, READING_TOPIC, self._on_reading,
+                                 qos_profile_sensor_data)
+        node.create_subscription(AmplifierStatus, STATUS_TOPIC, self._on_status, _RELIABLE)
+        node.create_subscription(MotorCommand, COMMAND_TOPIC, self._on_command, _RELIABLE)
+        self._node = node
+
+    def close_probe(self) -> None:
+        """Destroy the watching node."""
+        if self._node is not None:
+            self._node.destroy_node()
+            self._node = None
+
+    def node_names(self) -> list[str]:
+        """Return the names of the nodes discovered so far."""
+        return self._node.get_node_names() if self._node is not None else []
+
+    def _on_port(self, msg: String) -> None:
+        self.serial_port = msg.data
+
+    def _on_reading(self, msg: EncoderReading) -> None:
+        self.readings += 1
+
+    def _on_status(self, msg: AmplifierStatus) -> None:
+        self.amplifier_state = msg.state
+
+    def _on_command(self, msg: MotorCommand) -> None:
+        self.commands += 1
+
+    def start(self, node: GraphNode, path: Path, extra: Sequence[str] = ()) -> None:
+        """Start one node with ``sim.yaml``, the extra and the user's ROS arguments."""
+        command = [str(path), '--ros-args', '-r', f'__node:={node.name}',
+                   '--params-file', str(self._params), *extra, *self.ros_args]
+        say(f'starting {node.name}: {path}')
+        process = subprocess.Popen(command, process_group=0, preexec_fn=self._preexec)
+        self.children.append(Child(node, process))
+
+    def exited(self) -> Child | None:
+        """Return a child that has exited by itself, if any."""
+        for child in self.children:
+            if not child.stopped and child.process.poll() is not None:
+                return child
+        return None
+
+    def wait_for(self, what: str, ready: Callable[[], bool],
+                 timeout: float | None = None) -> bool:
+        """Spin until ``ready()``; False on a signal, an exited child or the timeout."""
+        timeout = self.startup_timeout if timeout is None else timeout
+        deadline = time.monotonic() + timeout
+        while not ready():
+            if self.signal is not None:
+                return False
+            if (child := self.exited()) is not None:
+                say(f'{child.node.name} exited with {child.process.returncode} while '
+                    f'waiting for {what}')
+                return False
+            if time.monotonic() > deadline:
+                say(f'timed out after {timeout:g} s waiting for {what}')
+                return False
+            rclpy.spin_once(self._node, timeout_sec=_POLL)
+        return True
+
+    def run_for(self, duration: float | None) -> bool:
+        """Watch the graph for ``duration`` s (None: until a signal); False when a node exits."""
+        deadline = None if duration is None else time.monotonic() + duration
+        while deadline is None or time.monotonic() < deadline:
+            if self.signal is not None:
+                return True
+            if (child := self.exited()) is not None:
+                say(f'{child.node.name} exited with {child.process.returncode}')
+                return False
+            rclpy.spin_once(self._node, timeout_sec=_POLL)
+        say(f'{duration:g} s elapsed')
+        return True
+
+    def stop(self) -> None:
+        """Stop the children in reverse start order, each before the next; kill stragglers."""
+        signum = self.signal if self.signal is not None else signal.SIGINT
+        for child in reversed(self.children):
+            process = child.process
+            if process.poll() is None:
+                say(f'stopping {child.node.name} ({signal.Signals(signum).name})')
+                process.send_signal(signum)
+                try:
+                    process.wait(self.stop_timeout)
+                except subprocess.TimeoutExpired:
+                    say(f'{child.node.name} did not exit within {self.stop_timeout:g} s: '
+                        'killing it')
+                    process.kill()
+                    process.wait()
+                    child.killed = True
+            child.stopped = True
+            say(f'{child.node.name} exited with {process.returncode}')
+
+    def failed(self) -> list[Child]:
+        """Return the children that exited non-zero or had to be killed."""
+        return [c for c in self.children if c.killed or c.process.returncode != 0]
+
+
+def _parse(argv: Sequence[str]) -> tuple[argparse.Namespace, list[str]]:
+    args = list(argv[1:])
+    ros_args = args[args.index('--ros-args'):] if '--ros-args' in args else []
+    own = args[:len(args) - len(ros_args)]
+    parser = argparse.ArgumentParser(
+        prog=Path(argv[0]).name if argv else 'graph',
+        description='Run the simulated EHA graph: plant, encoder, amplifier, controller.',
+        epilog='Arguments from --ros-args on go to every node (after config/sim.yaml); '
+        '-p <node>:<name>:=<value> targets one node.')
+    parser.add_argument('--controller', choices=CONTROLLERS, default='fuzzy',
+                        help='controller executable of eha_controller (default: fuzzy)')
+    parser.add_argument('--record', metavar='BAG',
+                        help='also run the recorder of eha_sim into the bag directory BAG')
+    parser.add_argument('--duration', type=_positive, metavar='S',
+                        help='stop S seconds after the graph runs (default: until Ctrl-C)')
+    parser.add_argument('--startup-timeout', type=_positive, default=60.0, metavar='S',
+                        help='longest wait for each start-up stage (default: 60 s)')
+    parser.add_argument('--stop-timeout', type=_positive, default=10.0, metavar='S',
+                        help='longest wait for each node to exit (default: 10 s)')
+    return parser.parse_args(own), ros_args
+
+
+def _positive(text: str) -> float:
+    value = float(text)
+    if not value > 0:
+        msg = f'must be a positive number of seconds, got {text}'
+        raise argparse.ArgumentTypeError(msg)
+    return value
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the graph; return 0 when every node ran and exited with 0, else 1 (2: usage)."""
+    argv = list(sys.argv if argv is None else argv)
+    try:
+        options, ros_args = _parse(argv)
+    except SystemExit as exc:
+        return int(exc.code or 0)
+    nodes = graph_nodes(options.controller, record=options.record is not None)
+    paths: dict[str, Path] = {}
+    for node in nodes:
+        path = executable_path(node)
+        if path is not None:
+            paths[node.name] = path
+        elif node.name == 'recorder':
+            say(f'--record: the recorder of eha_sim is not installed yet; not recording '
+                f'{options.record}')
+        else:
+            say(f'{node.executable} of {node.package} is not installed (no executable in '
+                '<prefix>/lib/<package>/); build the workspace first (scripts/setup)')
+            return 1
+    nodes = [node for node in nodes if node.name in paths]
+
+    graph = Graph(ros_args, options.startup_timeout, options.stop_timeout)
+    handlers = {signum: signal.signal(signum, graph.on_signal)
+                for signum in (signal.SIGINT, signal.SIGTERM)}
+    rclpy.init(args=[argv[0], *ros_args], signal_handler_options=SignalHandlerOptions.NO)
+    ok = False
+    try:
+        graph.open_probe()
+        ok = _start(graph, nodes, paths, options)
+        if not ok and graph.signal is not None:
+            ok = True  # stopped on request during start-up
+        elif ok:
+            limit = 'Ctrl-C stops' if options.duration is None else f'{options.duration:g} s'
+            say(f'running ({limit})')
+            ok = graph.run_for(options.duration)
+    finally:
+        graph.stop()
+        graph.close_probe()
+        rclpy.try_shutdown()
+        for signum, handler in handlers.items():
+            signal.signal(signum, handler)
+    failed = graph.failed()
+    if failed:
+        say('failed: ' + ', '.join(f'{c.node.name} ({c.process.returncode})' for c in failed))
+        return 1
+    if not ok:
+        return 1
+    say('done')
+    return 0
+
+
+def _start(graph: Graph, nodes: list[GraphNode], paths: dict[str, Path],
+           options: argparse.Namespace) -> bool:
+    """Start the nodes stage by stage; False when a stage failed or a signal came."""
+    stages: dict[str, tuple[str, Callable[[], bool]]] = {
+        'recorder': ('the recorder to join the graph',
+                     lambda: 'recorder' in graph.node_names()),
+        'plant': (f'the pty path on {SERIAL_PORT_TOPIC}', lambda: bool(graph.serial_port)),
+        'encoder': (f'a reading on {READING_TOPIC}', lambda: graph.readings > 0),
+        'amplifier': (f'the amplifier to be active ({STATUS_TOPIC})',
+                      lambda: graph.amplifier_state == 'active'),
+        'controller': (f'a motor command on {COMMAND_TOPIC}', lambda: graph.commands > 0),
+    }
+    reports = {
+        'recorder': lambda: f'recorder writing {options.record}',
+        'plant': lambda: f'plant serves the SMT-BD1 on {graph.serial_port}',
+        'encoder': lambda: 'encoder publishing readings',
+        'amplifier': lambda: f'amplifier active on {graph.serial_port}',
+        'controller': lambda: f'controller {options.controller} commanding the motor',
+    }
+    for node in nodes:
+        extra: list[str] = []
+        if node.name == 'recorder':
+            metadata = json.dumps({'controller': options.controller, 'launcher': 'graph'})
+            extra = ['-p', f'bag_path:={options.record}',
+                     '-p', f'metadata_json:={_yaml_string(metadata)}']
+        graph.start(node, paths[node.name], extra)
+        what, ready = stages[node.name]
+        if not graph.wait_for(what, ready):
+            return False
+        say(reports[node.name]())
+    return True
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
+
+
+__all__ = ['CONTROLLERS', 'Graph', 'GraphNode', 'executable_path', 'graph_nodes', 'main',
+           'parameters_file']

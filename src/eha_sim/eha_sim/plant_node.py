@@ -1,0 +1,530 @@
+r"""Plant node: the nonlinear EHA plant in real time behind an emulated SMT-BD1 on a pty.
+
+The node plays the hardware of thesis chapter 2 and section 3.1 for the rest of the graph:
+
+- a dedicated thread advances :class:`~eha_sim.plant.Plant` on absolute deadlines every
+  ``tick`` (1 ms; the plant integrates internally at its 0.1 ms step). Each tick advances
+  the plant by the time that actually elapsed since the previous tick (late ticks are
+  integrated exactly, not rounded), with the speed demand the emulated amplifier had in
+  effect at the start of that interval, then publishes the ISC3N count on
+  ``/eha/sim/encoder_count`` (for the encoder node's ``backend:=sim``) and the truth on
+  ``/eha/sim/truth``, both stamped with the node clock at the sample (strictly increasing);
+- :class:`~eha_sim.smtbd1.PtyServer` serves an :class:`~eha_sim.smtbd1.SMTBD1Emulator` on a
+  pseudo terminal; its path is logged and published, latched, on ``/eha/sim/serial_port``,
+  where the amplifier node (``port`` empty) picks it up and drives it exactly as it drives
+  the real amplifier's RS232 port.
+
+``link:=digital`` (default of ``config/plant.yaml``) is the thesis's RS232 speed word. With
+``link:=analog`` the plant also carries the EMI pick-up of the +-10 V line (Fig. 6.1), and
+the node plays the data-acquisition card's analog output: it follows ``demand_volts`` of
+``/eha/motor_command`` into the emulator's analog input. The emulator follows that input
+only in automatic mode, i.e. after ``initiate.txt`` and ``automatic.txt`` were sent over
+the pty (section 3.1).
+
+Run-time parameters: ``external_force`` and ``flow_disturbance`` apply from the next tick;
+the ``~/hammer`` service (std_srvs/Trigger) strikes the load with ``hammer_force`` for
+``hammer_duration`` from now. ``/diagnostics`` reports tick statistics over each period
+(period p50/p99/max, late ticks, overruns) and the pty path. Shutdown stops the thread and
+closes the pty, which the amplifier sees as a disconnected port.
+
+Example::
+
+    plant --ros-args -p seed:=3 -p spring:=true -p spring_contact_position:=0.06
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import signal
+import sys
+import threading
+import time
+import traceback
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+import rclpy
+from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import (
+    FloatingPointRange,
+    IntegerRange,
+    ParameterDescriptor,
+    SetParametersResult,
+)
+from rclpy.exceptions import ParameterException
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import (
+    DurabilityPolicy,
+    HistoryPolicy,
+    QoSProfile,
+    ReliabilityPolicy,
+    qos_profile_sensor_data,
+)
+from rclpy.signals import SignalHandlerOptions
+from rclpy.task import Future
+from rclpy.time import Time
+from std_msgs.msg import String
+from std_srvs.srv import Trigger
+
+from eha_msgs.msg import EncoderCount, MotorCommand, PlantTruth
+from eha_sim.plant import DEFAULT_CONFIG, INPUT_MODES, MAX_FORCE_PULSES, Plant, PlantParameters
+from eha_sim.smtbd1 import PtyServer, SMTBD1Emulator
+
+if TYPE_CHECKING:
+    from collections.abc import Sequence
+    from types import FrameType
+
+    from rclpy.parameter import Parameter
+
+COUNT_TOPIC = '/eha/sim/encoder_count'
+TRUTH_TOPIC = '/eha/sim/truth'
+SERIAL_PORT_TOPIC = '/eha/sim/serial_port'
+COMMAND_TOPIC = '/eha/motor_command'
+DIAGNOSTICS_TOPIC = '/diagnostics'
+FRAME_ID = 'eha_load'
+
+TRUTH_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE
+)
+"""Reliable, depth 100: a tick's truth is not lost to a slow subscriber."""
+
+SERIAL_PORT_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=1,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
+"""Latched: published once, delivered to late subscribers (the amplifier)."""
+
+COMMAND_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE
+)
+"""Reliable, depth 10 (docs/architecture.md)."""
+
+LATE_FRACTION = 0.5
+"""A tick that wakes more than this fraction of ``tick`` after its deadline is late."""
+
+MAX_FORCE = 1e4
+"""Largest external or hammer force accepted (N): twice the relief valve's 5 kN."""
+
+MAX_FLOW_DISTURBANCE = 1e-4
+"""Largest flow disturbance accepted (m^3/s): above the pump's 7.1e-5 m^3/s at 4000 rpm."""
+
+
+def default_plant_config() -> Path:
+    """Return the installed ``share/eha_sim/config/plant.yaml``, else the source tree's."""
+    try:
+        return Path(get_package_share_directory('eha_sim')) / 'config' / 'plant.yaml'
+    except PackageNotFoundError:
+        return DEFAULT_CONFIG
+
+
+def _descriptor(
+    description: str,
+    floating: tuple[float, float] | None = None,
+    integer: tuple[int, int] | None = None,
+    read_only: bool = True,
+) -> ParameterDescriptor:
+    descriptor = ParameterDescriptor(description=description, read_only=read_only)
+    if floating is not None:
+        descriptor.floating_point_range = [
+            FloatingPointRange(from_value=floating[0], to_value=floating[1], step=0.0)
+        ]
+    if integer is not None:
+        descriptor.integer_range = [
+            IntegerRange(from_value=integer[0], to_value=integer[1], step=1)
+        ]
+    return descriptor
+
+
+def _load_config(path: str) -> PlantParameters:
+    """Return the plant parameters of a YAML file; ``ValueError`` names what is wrong."""
+    try:
+        return PlantParameters.from_yaml(path)
+    except OSError as exc:
+        raise ValueError(f'cannot read {path}: {exc.strerror or exc}') from None
+    except Exception as exc:  # noqa: BLE001 - YAML errors and bad values, reported by name
+        raise ValueError(f'{path}: {exc}') from None
+
+
+@dataclass
+class TickStatistics:
+    """What the real-time thread did over one diagnostics period (or since start).
+
+    Attributes:
+        ticks: Ticks run (each advanced the plant and published).
+        late: Ticks that woke more than ``LATE_FRACTION`` of a tick after their deadline.
+        overruns: Deadlines that passed without a tick of their own (the thread was held
+            up past the next deadline; the following tick integrates the whole interval).
+        max_lateness: Largest delay of a wake-up after its deadline [s].
+
+    """
+
+    ticks: int = 0
+    late: int = 0
+    overruns: int = 0
+    max_lateness: float = 0.0
+
+
+class PlantNode(Node):
+    """Runs the plant in real time and serves the emulated SMT-BD1 on a pty.
+
+    Attributes:
+        plant: The simulated plant (use under :attr:`plant_lock`).
+        plant_lock: Serialises the real-time thread and run-time changes.
+        server: The pty server of the SMT-BD1 emulator; ``server.path`` is the port.
+        link: ``digital`` or ``analog`` (see the module docstring).
+        tick: Nominal tick [s].
+        failure: Done, with the reason, when the real-time thread failed.
+
+    """
+
+    def __init__(self, **kwargs: object) -> None:
+        """Declare the parameters, build the plant, open the pty and start the thread.
+
+        Args:
+            kwargs: Passed to rclpy.node.Node (context, parameter_overrides, ...).
+
+        Raises:
+            rclpy.exceptions.ParameterException: A parameter is invalid.
+
+        """
+        super().__init__('plant', **kwargs)
+        self._stroke = math.inf
+        self.add_on_set_parameters_callback(self._check_parameters)
+        config_path = self.declare_parameter(
+            'plant_config', str(default_plant_config()), _descriptor(
+                'plant parameter YAML (eha_sim.plant.PlantParameters fields); the '
+                'parameters below override its values')).value
+        config = _load_config(config_path)  # checked by _check_parameters: cannot fail
+        self._stroke = config.stroke
+        seed = self.declare_parameter('seed', 0, _descriptor(
+            'seed of the plant random streams (analog noise, friction, sensors)',
+            integer=(0, 2**31 - 1))).value
+        initial_position = self.declare_parameter(
+            'initial_position', config.initial_position, _descriptor(
+                'load position at start [m]', floating=(0.0, config.stroke))).value
+        spring = self.declare_parameter('spring', config.spring_attached, _descriptor(
+            'the section 6.2 coil spring acts on the load')).value
+        spring_contact_position = self.declare_parameter(
+            'spring_contact_position', config.spring_contact_position, _descriptor(
+                'position where the spring starts to be compressed [m]; it pushes towards '
+                '-x above', floating=(0.0, config.stroke))).value
+        self.link: str = self.declare_parameter('link', config.input_mode, _descriptor(
+            f'amplifier speed input: digital (RS232 speed word) or analog (+-10 V line with '
+            f'EMI noise, volts from {COMMAND_TOPIC})')).value
+        self.tick: float = self.declare_parameter('tick', 1e-3, _descriptor(
+            'real-time tick [s]: the plant advances and publishes once a tick',
+            floating=(1e-4, 1e-2))).value
+        external_force = self.declare_parameter('external_force', 0.0, _descriptor(
+            'constant user force on the load [N], positive along +x (settable at run time)',
+            floating=(-MAX_FORCE, MAX_FORCE), read_only=False)).value
+        flow_disturbance = self.declare_parameter('flow_disturbance', 0.0, _descriptor(
+            'flow disturbance Q_dis added to the pump flow [m^3/s] (settable at run time)',
+            floating=(-MAX_FLOW_DISTURBANCE, MAX_FLOW_DISTURBANCE), read_only=False)).value
+        self.declare_parameter('hammer_force', 40.0, _descriptor(
+            'force of a ~/hammer blow [N], positive along +x',
+            floating=(-MAX_FORCE, MAX_FORCE), read_only=False))
+        self.declare_parameter('hammer_duration', 0.01, _descriptor(
+            'duration of a ~/hammer blow [s]', floating=(1e-4, 1.0), read_only=False))
+        diagnostics_period = self.declare_parameter('diagnostics_period', 1.0, _descriptor(
+            f'period of the status on {DIAGNOSTICS_TOPIC} [s]', floating=(0.01, 60.0))).value
+        self.add_post_set_parameters_callback(self._apply_parameters)
+
+        params = dataclasses.replace(
+            config, initial_position=initial_position, spring_attached=spring,
+            spring_contact_position=spring_contact_position, input_mode=self.link)
+        self.plant = Plant(params, seed)
+        self.plant.set_external_force(external_force)
+        self.plant.set_flow_disturbance(flow_disturbance)
+        self.plant.advance(0.0, 0.0)  # compiles (or loads) the kernel before the first tick
+        self.plant_lock = threading.Lock()
+        self._pulses: list[tuple[float, float, float]] = []
+        self._tick_ns = round(self.tick * 1e9)
+
+        self.period_statistics = TickStatistics()
+        self.total_statistics = TickStatistics()
+        self._periods_ns: list[int] = []
+        self._demand_rpm = 0.0
+        self._analog_rejected = 0
+        self._last_stamp_ns = 0
+        self.failure = Future()
+        self._thread_error = ''
+
+        self._count_pub = self.create_publisher(
+            EncoderCount, COUNT_TOPIC, qos_profile_sensor_data)
+        self._truth_pub = self.create_publisher(PlantTruth, TRUTH_TOPIC, TRUTH_QOS)
+        self._port_pub = self.create_publisher(String, SERIAL_PORT_TOPIC, SERIAL_PORT_QOS)
+        self._diagnostics_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, 10)
+        self._failure_guard = self.create_guard_condition(self._on_thread_failure)
+        self.create_service(Trigger, '~/hammer', self._hammer)
+        self.create_timer(diagnostics_period, self.publish_diagnostics)
+
+        self.server = PtyServer(SMTBD1Emulator())
+        if self.link == 'analog':
+            self.create_subscription(MotorCommand, COMMAND_TOPIC, self._on_command, COMMAND_QOS)
+        self._port_pub.publish(String(data=self.server.path))
+        self.get_logger().info(
+            f'SMT-BD1 emulator on {self.server.path} (published on {SERIAL_PORT_TOPIC}); '
+            f'{self.link} link, tick {self.tick * 1e3:g} ms, load at '
+            f'{initial_position * 1e3:g} mm')
+
+        self._count_msg = EncoderCount()
+        self._count_msg.header.frame_id = FRAME_ID
+        self._truth_msg = PlantTruth()
+        self._truth_msg.header.frame_id = FRAME_ID
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name='plant-tick', daemon=True)
+        self._thread.start()
+
+    def _check_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
+        """Check what the descriptors' ranges cannot express."""
+        for parameter in parameters:
+            if parameter.name == 'plant_config':
+                try:
+                    config = _load_config(parameter.value)
+                except ValueError as exc:
+                    return SetParametersResult(successful=False, reason=f'plant_config: {exc}')
+                if config.time_step > 1e-3:
+                    return SetParametersResult(successful=False, reason=(
+                        f'plant_config: time_step {config.time_step} s exceeds 1 ms'))
+            elif parameter.name == 'link' and parameter.value not in INPUT_MODES:
+                return SetParametersResult(successful=False, reason=(
+                    f'link: must be "digital" (RS232 speed word) or "analog" (+-10 V line), '
+                    f'got "{parameter.value}"'))
+        return SetParametersResult(successful=True)
+
+    def _apply_parameters(self, parameters: list[Parameter]) -> None:
+        """Apply accepted run-time changes to the plant from the next tick on."""
+        with self.plant_lock:
+            for parameter in parameters:
+                if parameter.name == 'external_force':
+                    self.plant.set_external_force(parameter.value)
+                elif parameter.name == 'flow_disturbance':
+                    self.plant.set_flow_disturbance(parameter.value)
+
+    def hammer(self, force: float, duration: float) -> float:
+        """Strike the load with ``force`` [N] for ``duration`` [s] from now; return the start.
+
+        Blows that have ended are forgotten, so any number of them can be struck one
+        after another (the plant holds at most ``MAX_FORCE_PULSES`` at once).
+        """
+        with self.plant_lock:
+            now = self.plant.time
+            active = [pulse for pulse in self._pulses if pulse[0] + pulse[1] > now]
+            if len(active) >= MAX_FORCE_PULSES:
+                msg = f'hammer: {MAX_FORCE_PULSES} blows are already acting'
+                raise ValueError(msg)
+            if len(active) < len(self._pulses):
+                self.plant.clear_force_pulses()
+                for pulse in active:
+                    self.plant.add_force_pulse(*pulse)
+            self.plant.add_force_pulse(now, duration, force)
+            self._pulses = [*active, (now, duration, force)]
+        return now
+
+    def _hammer(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        force = self.get_parameter('hammer_force').value
+        duration = self.get_parameter('hammer_duration').value
+        try:
+            start = self.hammer(force, duration)
+        except ValueError as exc:
+            response.success = False
+            response.message = str(exc)
+            return response
+        response.success = True
+        response.message = f'{force:g} N for {duration * 1e3:g} ms from t = {start:.4f} s'
+        self.get_logger().info(f'hammer: {response.message}')
+        return response
+
+    def _on_command(self, msg: MotorCommand) -> None:
+        """Play the DAQ card's analog output: the demand volts onto the amplifier input."""
+        if not math.isfinite(msg.demand_volts):
+            self._analog_rejected += 1
+            return
+        self.server.set_analog_input(msg.demand_volts)
+
+    def _run(self) -> None:
+        try:
+            self._loop()
+        except Exception:  # noqa: BLE001 - reported to main through the guard condition
+            self._thread_error = traceback.format_exc()
+            self._failure_guard.trigger()
+
+    def _loop(self) -> None:
+        tick_ns = self._tick_ns
+        late_ns = LATE_FRACTION * tick_ns
+        last = time.monotonic_ns()
+        deadline = last + tick_ns
+        demand = self.server.speed_rpm()
+        while True:
+            remaining = deadline - time.monotonic_ns()
+            if remaining > 0 and self._stop.wait(remaining * 1e-9):
+                return
+            if self._stop.is_set():
+                return
+            now = time.monotonic_ns()
+            self._sample(now - last, demand)
+            demand = self.server.speed_rpm()
+            self._periods_ns.append(now - last)
+            lateness = now - deadline
+            skipped = max(0, (time.monotonic_ns() - deadline) // tick_ns)
+            for stats in (self.period_statistics, self.total_statistics):
+                stats.ticks += 1
+                stats.late += lateness > late_ns
+                stats.overruns += skipped
+                stats.max_lateness = max(stats.max_lateness, lateness * 1e-9)
+            last = now
+            deadline += (skipped + 1) * tick_ns
+
+    def _sample(self, elapsed_ns: int, demand_rpm: float) -> None:
+        """Advance the plant by ``elapsed_ns`` with ``demand_rpm`` held; publish the sample."""
+        with self.plant_lock:
+            count = self.plant.advance(elapsed_ns * 1e-9, demand_rpm)
+            truth = self.plant.truth()
+        stamp_ns = max(self.get_clock().now().nanoseconds, self._last_stamp_ns + 1)
+        self._last_stamp_ns = stamp_ns
+        stamp = Time(nanoseconds=stamp_ns).to_msg()
+        self._demand_rpm = demand_rpm
+        count_msg = self._count_msg
+        count_msg.header.stamp = stamp
+        count_msg.count = count
+        self._count_pub.publish(count_msg)
+        msg = self._truth_msg
+        msg.header.stamp = stamp
+        msg.position = truth.position
+        msg.velocity = truth.velocity
+        msg.pressure_1 = truth.p1
+        msg.pressure_2 = truth.p2
+        msg.pressure_difference = truth.pressure_difference
+        msg.pump_speed = truth.pump_speed
+        msg.motor_speed_demand_rpm = demand_rpm
+        msg.friction_force = truth.friction_force
+        msg.external_force = truth.external_force
+        msg.flow_disturbance = truth.flow_disturbance
+        self._truth_pub.publish(msg)
+
+    def _on_thread_failure(self) -> None:
+        self.get_logger().fatal(f'real-time thread failed:\n{self._thread_error}')
+        if not self.failure.done():
+            self.failure.set_result(self._thread_error.strip().splitlines()[-1])
+
+    def diagnostic_status(self) -> DiagnosticStatus:
+        """Summarise the current diagnostics period; late ticks and overruns warn."""
+        period, total = self.period_statistics, self.total_statistics
+        periods = np.asarray(self._periods_ns, dtype=float) * 1e-6
+        status = DiagnosticStatus()
+        status.name = f'{self.get_name()}: EHA plant and SMT-BD1 emulator'
+        status.hardware_id = 'sim'
+        problems = []
+        if self._thread_error:
+            problems.append((DiagnosticStatus.ERROR, 'real-time thread failed, not running'))
+        if period.overruns:
+            problems.append((DiagnosticStatus.WARN, f'{period.overruns} deadlines missed'))
+        if period.late:
+            problems.append((DiagnosticStatus.WARN, (
+                f'{period.late} late ticks (up to {period.max_lateness * 1e3:.2f} ms)')))
+        if problems:
+            status.level = max(level for level, _ in problems)
+            status.message = '; '.join(message for _, message in problems)
+        else:
+            status.level = DiagnosticStatus.OK
+            status.message = f'{period.ticks} ticks on time, SMT-BD1 on {self.server.path}'
+        with self.server.lock:
+            mode = self.server.emulator.mode.value
+        with self.plant_lock:
+            sim_time, position = self.plant.time, self.plant.truth().position
+        values = {
+            'serial_port': self.server.path,
+            'link': self.link,
+            'amplifier_mode': mode,
+            'motor_speed_demand [rpm]': f'{self._demand_rpm:.3f}',
+            'simulated_time [s]': f'{sim_time:.3f}',
+            'position [m]': f'{position:.9f}',
+            'tick [ms]': f'{self.tick * 1e3:g}',
+            'ticks (period/total)': f'{period.ticks}/{total.ticks}',
+            'late_ticks (period/total)': f'{period.late}/{total.late}',
+            'overruns (period/total)': f'{period.overruns}/{total.overruns}',
+            'max_lateness [ms]': f'{period.max_lateness * 1e3:.3f}',
+        }
+        if periods.size:
+            p50, p99 = np.percentile(periods, [50, 99])
+            values['period p50/p99/max [ms]'] = f'{p50:.3f}/{p99:.3f}/{periods.max():.3f}'
+        if self.link == 'analog':
+            values['non-finite analog demands ignored'] = str(self._analog_rejected)
+        status.values = [KeyValue(key=key, value=value) for key, value in values.items()]
+        return status
+
+    def publish_diagnostics(self) -> None:
+        """Publish the period's status and start a new period."""
+        array = DiagnosticArray()
+        array.header.stamp = self.get_clock().now().to_msg()
+        array.status = [self.diagnostic_status()]
+        self._diagnostics_pub.publish(array)
+        self.period_statistics = TickStatistics()
+        self._periods_ns = []
+
+    def stop(self) -> None:
+        """Stop the real-time thread and close the pty (the amplifier sees a disconnect)."""
+        self._stop.set()
+        if self._thread.is_alive():
+            self._thread.join()
+        self.server.close()
+
+    def destroy_node(self) -> None:
+        """Stop the thread, close the pty and destroy the node."""
+        self.stop()
+        super().destroy_node()
+
+
+def _raise_keyboard_interrupt(signum: int, frame: FrameType | None) -> None:
+    raise KeyboardInterrupt
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the plant node; return 0, 1 when the real-time thread fails, 2 on a bad parameter."""
+    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
+    handlers = {
+        signum: signal.signal(signum, _raise_keyboard_interrupt)
+        for signum in (signal.SIGINT, signal.SIGTERM)
+    }
+    # The tick thread must get the interpreter soon after it wakes, not up to 5 ms later.
+    switch_interval = sys.getswitchinterval()
+    sys.setswitchinterval(1e-4)
+    logger = rclpy.logging.get_logger('plant')
+    node = None
+    try:
+        try:
+            node = PlantNode()
+        except ParameterException as exc:
+            logger.error(f'invalid parameter: {exc}')
+            return 2
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        executor.spin_until_future_complete(node.failure)
+        logger.error(f'stopping: {node.failure.result()}')
+        return 1
+    except KeyboardInterrupt:
+        return 0
+    except Exception:  # reported; the finally block still closes the pty
+        logger.fatal(f'unexpected error:\n{traceback.format_exc()}')
+        return 1
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+        sys.setswitchinterval(switch_interval)
+        for signum, handler in handlers.items():
+            signal.signal(signum, handler)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
+
+
+__all__ = ['PlantNode', 'TickStatistics', 'default_plant_config', 'main']

@@ -1,0 +1,285 @@
+"""In-process tests of the plant node: real-time counts, truth, the pty, run-time inputs.
+
+References: the ISC3N count definition (floor(x / 50 nm), appendix A), the SMT-BD1 speed
+word (two's complement, 4000 rpm per 32767 counts, section 3.1) and 400 rpm per volt,
+continuity of an incompressible-in-the-mean oil column (load speed = pump flow / A, Table
+2.1's D_p and A) and the oil-column spring k = beta_e A^2 (1/V1 + 1/V2) of Table 2.1, whose
+response to a force pulse shorter than half its period peaks below 2 F / k.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import random
+import stat
+import threading
+import time
+
+import numpy as np
+import pytest
+import rclpy
+import serial
+from rclpy.exceptions import ParameterException
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import qos_profile_sensor_data
+from rclpy.time import Time
+from std_msgs.msg import String
+from std_srvs.srv import Trigger
+
+from eha_amplifier.protocol import sequence_frames
+from eha_msgs.msg import EncoderCount, MotorCommand, PlantTruth
+from eha_sim import plant_node
+from eha_sim.plant import PlantParameters
+from eha_sim.plant_node import COMMAND_QOS, SERIAL_PORT_QOS, PlantNode
+
+DOMAIN_ID = random.Random(os.getpid()).randrange(201, 232)
+PARAMS = PlantParameters.from_yaml(plant_node.default_plant_config())
+RESOLUTION = 50e-9
+RPM_PER_COUNT = 4000 / 32767
+RAD_PER_S_PER_RPM = 2 * math.pi / 60
+OIL_SPRING = PARAMS.bulk_modulus * PARAMS.area**2 * 2 / PARAMS.volume  # at mid-stroke (N/m)
+
+
+def stamp_s(msg: object) -> float:
+    return Time.from_msg(msg.header.stamp).nanoseconds * 1e-9
+
+
+class Harness:
+    """A plant node and a probe node spun by one executor in a background thread."""
+
+    def __init__(self, context: rclpy.Context, **parameters: object) -> None:
+        self.node = PlantNode(context=context, parameter_overrides=[
+            Parameter(name, value=value) for name, value in parameters.items()])
+        self.probe = Node('probe', context=context)
+        self.counts: list[EncoderCount] = []
+        self.truths: list[PlantTruth] = []
+        self.probe.create_subscription(
+            EncoderCount, plant_node.COUNT_TOPIC, self.counts.append, qos_profile_sensor_data)
+        self.probe.create_subscription(
+            PlantTruth, plant_node.TRUTH_TOPIC, self.truths.append, 10_000)
+        self.commands = self.probe.create_publisher(
+            MotorCommand, plant_node.COMMAND_TOPIC, COMMAND_QOS)
+        self.executor = SingleThreadedExecutor(context=context)
+        self.executor.add_node(self.node)
+        self.executor.add_node(self.probe)
+        self._thread = threading.Thread(target=self.executor.spin, daemon=True)
+        self._thread.start()
+        self._closed = False
+
+    def truth_after(self, t0: float, duration: float) -> list[PlantTruth]:
+        """Wait until the truth covers ``[t0, t0 + duration]``; return that part."""
+        deadline = time.monotonic() + duration + 5.0
+        while not (self.truths and stamp_s(self.truths[-1]) >= t0 + duration):
+            assert time.monotonic() < deadline, 'no truth messages'
+            time.sleep(0.01)
+        return [x for x in list(self.truths) if t0 <= stamp_s(x) <= t0 + duration]
+
+    def now(self) -> float:
+        return self.node.get_clock().now().nanoseconds * 1e-9
+
+    def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        self.executor.shutdown()
+        self._thread.join()
+        self.node.destroy_node()
+        self.probe.destroy_node()
+
+
+@pytest.fixture
+def context() -> rclpy.Context:
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=DOMAIN_ID)
+    yield context
+    rclpy.try_shutdown(context=context)
+
+
+@pytest.fixture
+def harness(context: rclpy.Context) -> object:
+    made: list[Harness] = []
+
+    def make(**parameters: object) -> Harness:
+        made.append(Harness(context, **parameters))
+        return made[-1]
+
+    yield make
+    for h in made:
+        h.close()
+
+
+def open_amplifier(path: str, mode_file: str) -> serial.Serial:
+    """Open the pty raw and send initiate.txt and ``mode_file`` frame by frame."""
+    port = serial.Serial(path, 9600, timeout=1.0)
+    for frame in sequence_frames(('initiate', mode_file)):
+        send(port, frame)
+    return port
+
+
+def send(port: serial.Serial, frame: bytes) -> None:
+    port.write(frame)
+    reply = port.read_until(b':')
+    assert reply == b':', (frame, reply)
+
+
+def velocity(truths: list[PlantTruth]) -> float:
+    """Least-squares slope of position over stamp (m/s)."""
+    t = np.array([stamp_s(x) for x in truths])
+    x = np.array([x.position for x in truths])
+    return float(np.polyfit(t - t[0], x, 1)[0])
+
+
+def test_counts_at_1khz_track_the_truth(harness: object) -> None:
+    h = harness(external_force=100.0)  # compresses the oil column: the load moves
+    start = h.now()
+    truths = h.truth_after(start, 0.5)
+    stamps = np.array([stamp_s(x) for x in truths])
+    assert np.all(np.diff(stamps) > 0)
+    assert np.median(np.diff(stamps)) == pytest.approx(1e-3, rel=0.1)
+
+    counts = [x for x in list(h.counts) if start <= stamp_s(x) <= stamps[-1]]
+    assert len(counts) > 100
+    assert all(np.diff([stamp_s(x) for x in counts]) > 0)
+    position_at = {x.header.stamp.sec * 10**9 + x.header.stamp.nanosec: x.position
+                   for x in h.truths}
+    matched = 0
+    for count in counts:
+        key = count.header.stamp.sec * 10**9 + count.header.stamp.nanosec
+        position = position_at[key]  # one truth per count, same stamp
+        assert count.count == math.floor(position / RESOLUTION) % 2**32
+        matched += 1
+    assert matched == len(counts)
+    spread = max(x.count for x in counts) - min(x.count for x in counts)
+    assert spread > 0.5 * 100.0 / OIL_SPRING / RESOLUTION  # moved along +x
+    assert truths[-1].position > PARAMS.initial_position
+
+    status = h.node.diagnostic_status()
+    values = {x.key: x.value for x in status.values}
+    assert values['serial_port'] == h.node.server.path
+    assert int(values['ticks (period/total)'].split('/')[1]) >= len(truths)
+    assert 'period p50/p99/max [ms]' in values
+
+
+def test_serial_port_is_latched(harness: object, context: rclpy.Context) -> None:
+    h = harness()
+    time.sleep(0.3)
+    received: list[String] = []
+    late = Node('late_subscriber', context=context)
+    late.create_subscription(String, plant_node.SERIAL_PORT_TOPIC, received.append,
+                             SERIAL_PORT_QOS)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(late)
+    deadline = time.monotonic() + 5.0
+    while not received and time.monotonic() < deadline:
+        executor.spin_once(timeout_sec=0.05)
+    executor.shutdown()
+    late.destroy_node()
+    assert [x.data for x in received] == [h.node.server.path]
+    assert stat.S_ISCHR(os.stat(h.node.server.path).st_mode)
+
+
+@pytest.mark.parametrize(('word', 'counts'), [('0052', 82), ('FFAE', -82)])
+def test_speed_word_moves_the_load_at_the_pump_flow(
+    harness: object, word: str, counts: int
+) -> None:
+    h = harness()
+    with open_amplifier(h.node.server.path, 'manual') as port:
+        send(port, f'CV{word}\r'.encode())
+        t0 = h.now()
+        moving = h.truth_after(t0 + 0.15, 0.3)
+        send(port, b'CV0000\r')
+    rpm = counts * RPM_PER_COUNT
+    expected = PARAMS.pump_displacement * rpm * RAD_PER_S_PER_RPM / PARAMS.area
+    assert velocity(moving) == pytest.approx(expected, rel=0.1)
+    # Stick-slip at this low speed: the load stops at times but never moves backwards.
+    signs = np.sign([x.velocity for x in moving]) * np.sign(counts)
+    assert signs.min() >= 0
+    assert signs.mean() > 0.5
+    assert moving[-1].motor_speed_demand_rpm == pytest.approx(rpm)
+
+
+def test_analog_link_follows_the_motor_command_volts(harness: object) -> None:
+    h = harness(link='analog')
+    volts = -0.05
+    with open_amplifier(h.node.server.path, 'automatic'):
+        deadline = time.monotonic() + 5.0
+        while not h.commands.get_subscription_count():
+            assert time.monotonic() < deadline
+            time.sleep(0.01)
+        h.commands.publish(MotorCommand(demand_volts=volts, speed_rpm=400.0 * volts))
+        t0 = h.now()
+        moving = h.truth_after(t0 + 0.15, 0.3)
+    expected = PARAMS.pump_displacement * 400.0 * volts * RAD_PER_S_PER_RPM / PARAMS.area
+    # The EMI noise of the analog line (8 mV RMS, 500 Hz) averages out over 0.3 s.
+    assert velocity(moving) == pytest.approx(expected, rel=0.15)
+
+
+def test_hammer_moves_the_load_and_springs_back(harness: object, context: rclpy.Context) -> None:
+    h = harness()
+    client = h.probe.create_client(Trigger, '/plant/hammer')
+    assert client.wait_for_service(timeout_sec=5.0)
+    before = h.truth_after(h.now(), 0.05)[-1].position
+    t0 = h.now()
+    future = client.call_async(Trigger.Request())
+    deadline = time.monotonic() + 5.0
+    while not future.done():
+        assert time.monotonic() < deadline
+        time.sleep(0.01)
+    assert future.result().success, future.result().message
+    blow = h.truth_after(t0, 0.3)
+    assert max(x.external_force for x in blow) == pytest.approx(40.0)
+    peak = max(x.position for x in blow) - before
+    assert 0.25 * 40.0 / OIL_SPRING < peak <= 2 * 40.0 / OIL_SPRING
+    assert abs(blow[-1].position - before) < 0.5 * peak  # the oil column pushes it back
+
+
+def test_flow_disturbance_at_run_time_drives_the_load(harness: object) -> None:
+    h = harness()
+    flow = 2e-7
+    result = h.node.set_parameters([Parameter('flow_disturbance', value=flow)])
+    assert result[0].successful
+    t0 = h.now()
+    moving = h.truth_after(t0 + 0.15, 0.3)
+    assert moving[-1].flow_disturbance == flow
+    assert velocity(moving) == pytest.approx(flow / PARAMS.area, rel=0.1)
+
+
+def test_bad_run_time_parameters_are_refused(harness: object) -> None:
+    h = harness()
+    refused = h.node.set_parameters([
+        Parameter('external_force', value=1e9),
+        Parameter('tick', value=2e-3),
+        Parameter('flow_disturbance', value=math.nan),
+    ])
+    assert [x.successful for x in refused] == [False, False, False]
+    assert h.node.get_parameter('tick').value == 1e-3
+    assert h.truth_after(h.now(), 0.05)[-1].external_force == 0.0
+
+
+@pytest.mark.parametrize(('name', 'value', 'reason'), [
+    ('link', 'wireless', 'link: must be'),
+    ('plant_config', '/nonexistent/plant.yaml', 'plant_config: cannot read'),
+    ('initial_position', 0.5, 'initial_position'),
+    ('tick', 0.0, 'tick'),
+])
+def test_bad_start_parameters_are_refused(
+    context: rclpy.Context, name: str, value: object, reason: str
+) -> None:
+    with pytest.raises(ParameterException, match=reason):
+        PlantNode(context=context, parameter_overrides=[Parameter(name, value=value)])
+
+
+def test_main_returns_2_on_a_bad_parameter() -> None:
+    assert plant_node.main(['plant', '--ros-args', '-p', 'link:=wireless']) == 2
+
+
+def test_shutdown_closes_the_pty(harness: object) -> None:
+    h = harness()
+    with serial.Serial(h.node.server.path, 9600, timeout=0.5) as port:
+        h.close()
+        with pytest.raises(serial.SerialException):
+            port.write(b'SS\r')
+            port.read(1)
