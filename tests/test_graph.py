@@ -30,7 +30,8 @@ LAUNCH_FILE = ROOT / 'src/eha_sim/launch/sim.launch.py'
 SIM_YAML = ROOT / 'src/eha_sim/config/sim.yaml'
 PLANT_YAML = ROOT / 'src/eha_sim/config/plant.yaml'
 DOMAIN_ID = 100 + os.getpid() % 20
-CONTROLLER_STEP_ARGUMENTS = lambda step: ["-p", f"controller:step:={step}"]  # TEMP
+def CONTROLLER_STEP_ARGUMENTS(step):  # TEMP2
+    return ["-p", "controller:reference:=step", "-p", f"controller:reference_amplitude:={step}", "-p", "controller:reference_delay:=0.5"]
 
 
 def _call_name(call: ast.Call) -> str:

@@ -26,6 +26,11 @@ setup(
     tests_require=['pytest'],
     entry_points={
         'console_scripts': [
+            'controller = eha_controller.controller_node:main',
+            'proportional = eha_controller.controller_node:main_proportional',
+            'switched_gain = eha_controller.controller_node:main_switched_gain',
+            'fuzzy = eha_controller.controller_node:main_fuzzy',
+            'nonlinear_pi = eha_controller.controller_node:main_nonlinear_pi',
             'fis_view = eha_controller.fis_view:main',
             'fuzzy_benchmark = eha_controller.fuzzy_benchmark:main',
         ],

@@ -4,6 +4,7 @@ project(eha_msgs)
 find_package(ament_cmake REQUIRED)
 find_package(rosidl_default_generators REQUIRED)
 find_package(std_msgs REQUIRED)
+find_package(builtin_interfaces REQUIRED)
 
 rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/EncoderReading.msg"
@@ -13,7 +14,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/Reference.msg"
   "msg/PlantTruth.msg"
   "msg/AmplifierStatus.msg"
-  DEPENDENCIES std_msgs
+  DEPENDENCIES builtin_interfaces std_msgs
 )
 
 ament_export_dependencies(rosidl_default_runtime)

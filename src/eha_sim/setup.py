@@ -26,6 +26,8 @@ setup(
     tests_require=['pytest'],
     entry_points={
         'console_scripts': [
+            'batch_benchmark = eha_sim.batch_benchmark:main',
+            'experiment = eha_sim.experiment:main',
             'linear_model = eha_sim.linear_model:main',
             'link_benchmark = eha_sim.link_benchmark:main',
             'recorder = eha_sim.recorder_node:main',

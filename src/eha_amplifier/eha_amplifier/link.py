@@ -45,6 +45,7 @@ from .protocol import (
     STOP_SEQUENCE,
     XOFF,
     XON,
+    check_speed_word,
     sequence_frames,
     speed_frame,
 )
@@ -235,7 +236,7 @@ class CommandScheduler:
 
         Ignored unless the scheduler is running.
         """
-        _check_word(word)
+        check_speed_word(word)
         if self._state is not SchedulerState.RUNNING:
             return
         if self._demand_fresh:

@@ -32,11 +32,10 @@ from __future__ import annotations
 
 import math
 import re
+import struct
 from enum import StrEnum
 from pathlib import Path
 from typing import TYPE_CHECKING
-
-import numpy as np
 
 if TYPE_CHECKING:
     from collections.abc import Iterable
@@ -110,6 +109,9 @@ class NegativeEncoding(StrEnum):
     """``-round(|value|) & 0xffff``, the exact negative."""
 
 
+_FLOAT32 = struct.Struct('f')
+
+
 def byte_time(baudrate: float = BAUD_RATE) -> float:
     """Return the wire time of one 8N1 byte in seconds."""
     if not baudrate > 0:
@@ -133,14 +135,18 @@ def volts_to_speed_word(
     The demand is clamped to +-10 V; the scaled value is rounded to a C ``float``
     (single precision) before rounding half up on its magnitude, as in the driver.
     """
-    try:
-        encoding = NegativeEncoding(negative_encoding)
-    except ValueError:
-        names = [member.value for member in NegativeEncoding]
-        raise ValueError(
-            f'negative_encoding must be one of {names}, got {negative_encoding!r}'
-        ) from None
-    float_val = float(np.float32(clamp_volts(volts) * RPM_PER_VOLT * FULL_SCALE_WORD / MAX_RPM))
+    encoding = negative_encoding
+    if not isinstance(encoding, NegativeEncoding):  # the 1 kHz loop passes the enum itself
+        try:
+            encoding = NegativeEncoding(negative_encoding)
+        except ValueError:
+            names = [member.value for member in NegativeEncoding]
+            raise ValueError(
+                f'negative_encoding must be one of {names}, got {negative_encoding!r}'
+            ) from None
+    # C float (single precision) rounding of the scaled value, as the driver's float_val.
+    float_val = _FLOAT32.unpack(
+        _FLOAT32.pack(clamp_volts(volts) * RPM_PER_VOLT * FULL_SCALE_WORD / MAX_RPM))[0]
     if float_val >= 0:
         return int(float_val + 0.5)
     magnitude = int(-float_val + 0.5)
@@ -157,7 +163,8 @@ def rpm_to_speed_word(
     return volts_to_speed_word(rpm / RPM_PER_VOLT, negative_encoding)
 
 
-def _check_word(word: int) -> int:
+def check_speed_word(word: int) -> int:
+    """Return ``word`` if it is a 16-bit speed word, else raise ``ValueError``."""
     if not isinstance(word, int) or isinstance(word, bool) or not 0 <= word <= WORD_MASK:
         raise ValueError(f'speed word must be an int in 0..0xFFFF, got {word!r}')
     return word
@@ -169,7 +176,7 @@ def speed_word_to_rpm(word: int) -> float:
     Assumes the amplifier reads the word as signed 16-bit two's complement scaled
     by 4000/32767 rpm per count.
     """
-    signed = _check_word(word)
+    signed = check_speed_word(word)
     if signed & 0x8000:
         signed -= 0x10000
     return signed * MAX_RPM / FULL_SCALE_WORD
@@ -177,7 +184,7 @@ def speed_word_to_rpm(word: int) -> float:
 
 def speed_frame(word: int) -> bytes:
     """Return the ``CV`` frame for a speed word: ``b'CV'``, four upper-case hex digits, CR."""
-    return f'{SPEED_COMMAND}{_check_word(word):04X}'.encode('ascii') + TERMINATOR
+    return f'{SPEED_COMMAND}{check_speed_word(word):04X}'.encode('ascii') + TERMINATOR
 
 
 def command_frame(command: str) -> bytes:

@@ -21,15 +21,13 @@ import math
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field, fields
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any, NamedTuple, Protocol
+
+from eha_amplifier.protocol import RPM_PER_VOLT, VOLTS_LIMIT
 
 from .fis import config_path, load_system
 from .fuzzy import SugenoSystem
 
-VOLTS_LIMIT = 10.0
-"""Magnitude limit of the amplifier demand [V] (analog input range of the SMT-BD1, section 3.1)."""
-RPM_PER_VOLT = 400.0
-"""Motor speed per volt of demand: 4000 rpm at 10 V."""
 KP_MAX = 5000.0
 """Upper bound on any proportional gain [V/m]. The linear EHA model (appendix E, Eq. 4) has
 26 dB gain margin at Kp = 585 and 10 dB at 3585 (appendix D 7.3); 5000 V/m keeps 7 dB."""
@@ -43,9 +41,8 @@ KI_MAX = 5000.0
 """Largest integral gain [V/(m s)], above the 500 to 1500 tried in appendix D 7.2."""
 
 
-@dataclass(frozen=True)
-class ControlOutput:
-    """Result of one control step."""
+class ControlOutput(NamedTuple):
+    """Result of one control step (a named tuple: built 1000 times a second)."""
 
     volts: float
     """Amplifier demand [V], within +-VOLTS_LIMIT."""

@@ -15,7 +15,6 @@ from typing import TYPE_CHECKING
 from eha_amplifier.protocol import (
     RPM_PER_VOLT,
     NegativeEncoding,
-    clamp_volts,
     volts_to_speed_word,
 )
 
@@ -141,7 +140,6 @@ class ControllerLoop:
             s.volts = out.volts
             s.clamped = out.clamped
             s.threshold_raised = out.threshold_raised
-        volts = clamp_volts(s.volts)
-        s.speed_rpm = volts * RPM_PER_VOLT
-        s.speed_word = volts_to_speed_word(volts, self.negative_encoding)
+        s.speed_rpm = s.volts * RPM_PER_VOLT
+        s.speed_word = volts_to_speed_word(s.volts, self.negative_encoding)
         return s

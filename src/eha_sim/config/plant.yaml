@@ -34,6 +34,7 @@ gv_denominator_s: 1.061e-2    # a1 (s), appendix E Eq. 1; appendix D Eq. 2 print
                               # but 1.061e-2 reproduces appendix E Eq. 4's s^2+183.6s+1.73e4
 max_motor_speed_rpm: 4000.0   # section 3.1: Mavilor MA-30, +-4000 rpm (= +-10 V)
 motor_deadband: 0.0           # input deadband (V), low-speed option, off (to calibrate)
+motor_low_speed_voltage: 0.0  # speed-loop gain roll-off below this input (V), off (to calibrate)
 motor_static_friction: 0.0    # motor+pump breakaway (V of demand step), off (to calibrate
                               # against appendix E Table 1 below 0.35 V)
 motor_coulomb_friction: 0.0   # motor+pump sliding friction (V), off (to calibrate)

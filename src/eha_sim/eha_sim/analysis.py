@@ -10,8 +10,11 @@
   the run (default 1 s; the window is stated in every report).
 - Discrete error: a value rounded to the encoder's 50 nm increment, "any mean error that is
   less than 25 nm from the nearest increment of 50 nm is rounded up to that increment".
-- Sine tests: the error magnitude at the peaks of the reference (Tables 6.7, 6.8, 6.13,
-  6.14: "errors evaluated at the sinusoidal peaks"), averaged over the peaks in the run.
+- Sine tests: the error at the sine's peaks (Tables 6.7, 6.8, 6.13, 6.14: "errors
+  evaluated at the sinusoidal peaks"), read as reference peak minus response peak per
+  half-cycle (see :func:`sine_peak_error`), averaged over the peaks in the run.
+- Table 6.12's "mean relative error": the error of the step itself (see
+  :func:`relative_step_error`); scenarios ask for it with ``metrics.relative: true``.
 
 Every function takes time, measured position and reference as numpy arrays in SI units.
 """
@@ -105,11 +108,16 @@ def sine_peak_error(
     start_time: float,
     settle_cycles: int = 1,
 ) -> float:
-    """Mean error magnitude at the reference's peaks (maxima and minima) [m].
+    """Mean error at the sine's peaks: reference peak minus the response's peak [m].
 
-    The first ``settle_cycles`` cycles after ``start_time`` are skipped (start-up
-    transient); each peak's error is read at the sample nearest the peak time of
-    ``bias + amplitude * sin(2 pi f (t - start_time))``.
+    For every peak (maximum and minimum) of ``bias + amplitude * sin(2 pi f (t - start))``
+    after the first ``settle_cycles`` cycles, the error is the distance between the
+    reference's extreme value and the measured position's extreme value within the same
+    half-cycle (a quarter period either side of the reference peak). This reads the thesis's
+    "errors evaluated at the sinusoidal peaks" as the peak (amplitude) error of the
+    response, which is what Figs. 6.13-6.15 show near the peaks; a 0.2 Hz sine through the
+    linear closed loop at Kp 585 gives 123 um for a 1 cm amplitude (thesis: 97 um), while
+    the error at the reference's peak instant would be 243 um.
     """
     _check(t, x)
     if frequency <= 0:
@@ -117,12 +125,39 @@ def sine_peak_error(
         raise ValueError(msg)
     period = 1.0 / frequency
     first = start_time + settle_cycles * period + period / 4
-    peaks = np.arange(first, t[-1] + 1e-12, period / 2)
+    peaks = np.arange(first, t[-1] - period / 4 + 1e-12, period / 2)
     if peaks.size == 0:
-        msg = 'the run holds no sine peak after the settling cycles; make it longer'
+        msg = 'the run holds no complete sine peak after the settling cycles; make it longer'
         raise ValueError(msg)
-    index = np.clip(np.searchsorted(t, peaks), 0, t.size - 1)
-    return float(np.mean(np.abs(reference[index] - x[index])))
+    errors = []
+    for k, peak in enumerate(peaks):
+        window = (t >= peak - period / 4) & (t < peak + period / 4)
+        if k % 2 == 0:  # maxima, then minima alternate from the first quarter period on
+            errors.append(abs(np.max(reference[window]) - np.max(x[window])))
+        else:
+            errors.append(abs(np.min(reference[window]) - np.min(x[window])))
+    return float(np.mean(errors))
+
+
+def relative_step_error(
+    t: np.ndarray,
+    x: np.ndarray,
+    step_time: float,
+    amplitude: float,
+    window: float = 1.0,
+) -> float:
+    """Error of the step itself: ``|(x_after - x_before) - amplitude|`` [m].
+
+    ``x_before`` is the mean over ``window`` seconds before the step, ``x_after`` over the
+    last ``window`` seconds of the run. Table 6.12 reports this "mean relative error" for a
+    10 um step made while the spring already holds the load ~18 um short of its reference.
+    """
+    _check(t, x)
+    before = (t >= step_time - window) & (t < step_time)
+    if not np.any(before):
+        msg = f'window: no samples in the {window} s before the step at {step_time} s'
+        raise ValueError(msg)
+    return abs(steady_state_value(t, x, window) - float(np.mean(x[before])) - amplitude)
 
 
 def discrete(value: float, increment: float = ENCODER_INCREMENT) -> float:
@@ -138,3 +173,32 @@ def mean_std(values: list[float] | np.ndarray) -> tuple[float, float]:
         return math.nan, math.nan
     std = float(np.std(arr, ddof=1)) if arr.size > 1 else 0.0
     return float(np.mean(arr)), std
+
+
+def run_metrics(
+    definition: dict,
+    t: np.ndarray,
+    position: np.ndarray,
+    reference: np.ndarray,
+) -> dict[str, float]:
+    """Metrics of one run by its scenario's ``metrics.kind`` (``step`` or ``sine``).
+
+    ``definition`` is the run's ``scenario_definition`` metadata (start_position,
+    reference, metrics). Returns SI values: ``settle_s``, ``overshoot_pct`` and ``error``
+    [m] for a step; ``error`` [m] (at the peaks) for a sine; {} for other kinds.
+    """
+    kind = definition['metrics']['kind']
+    ref = definition['reference']
+    if kind == 'step':
+        window = definition['metrics'].get('window', 1.0)
+        m = step_metrics(t, position, ref['delay'], definition['start_position'],
+                         ref['amplitude'], window=window)
+        out = {'settle_s': m.settle_s, 'overshoot_pct': m.overshoot_pct, 'error': m.error}
+        if definition['metrics'].get('relative', False):
+            out['error'] = relative_step_error(t, position, ref['delay'], ref['amplitude'],
+                                               window)
+        return out
+    if kind == 'sine':
+        return {'error': sine_peak_error(t, position, reference, ref['frequency'],
+                                         ref.get('delay', 0.0))}
+    return {}

@@ -39,11 +39,9 @@ from eha_controller.laws import LAW_NAMES, make_law
 from eha_controller.loop import ControllerLoop
 from eha_controller.reference import Reference, make_reference
 from eha_encoder.isc3n import ISC3NDriver, ISC3NEmulator
-from eha_sim.plant import TRUTH_FIELDS, Plant, PlantParameters
+from eha_sim.plant import TRUTH_FIELDS, Plant, PlantParameters, config_path, default_parameters
 from eha_sim.smtbd1 import SMTBD1Emulator
 
-CONFIG_DIR = Path(__file__).resolve().parent.parent / 'config'
-DEFAULT_SCENARIOS = CONFIG_DIR / 'scenarios' / 'thesis.yaml'
 OPEN_LOOP = 'open_loop'
 """Pseudo-controller of Fig. 6.1: zero input to the amplifier, no position feedback."""
 CONTROLLERS = (*LAW_NAMES, OPEN_LOOP)
@@ -57,21 +55,9 @@ CONTROL_FIELDS = ('reference', 'position', 'error', 'gain', 'integral', 'volts',
 """Controller columns recorded every tick (besides ``time`` and the plant truth)."""
 
 
-def _installed_config_dir() -> Path:
-    try:
-        from ament_index_python.packages import get_package_share_directory
-    except ImportError:
-        return CONFIG_DIR
-    try:
-        return Path(get_package_share_directory('eha_sim')) / 'config'
-    except LookupError:
-        return CONFIG_DIR
-
-
 def default_scenarios_path() -> Path:
-    """Return the shipped thesis scenarios file (source tree, else installed share/)."""
-    return DEFAULT_SCENARIOS if DEFAULT_SCENARIOS.exists() else (
-        _installed_config_dir() / 'scenarios' / 'thesis.yaml')
+    """Return the shipped thesis scenarios file, ``config/scenarios/thesis.yaml``."""
+    return config_path('scenarios/thesis.yaml')
 
 
 @dataclass(frozen=True)
@@ -222,7 +208,7 @@ def simulate(
     if controller not in CONTROLLERS:
         msg = f'controller: unknown {controller!r} (known: {", ".join(CONTROLLERS)})'
         raise ValueError(msg)
-    params = scenario.plant_parameters(plant_parameters or PlantParameters())
+    params = scenario.plant_parameters(plant_parameters or default_parameters())
     controller_parameters = dict(controller_parameters or {})
     wall_start = time.perf_counter()
 
@@ -236,6 +222,7 @@ def simulate(
                          preset_counts=params.encoder_preset)
     driver.start()
     card.set_count(0, plant.encoder_count())
+    driver.read_position()  # the card's first read through its registers seeds the unwrap
 
     loop = None
     if controller != OPEN_LOOP:
@@ -265,12 +252,13 @@ def simulate(
     n = round(scenario.duration / TICK)
     times = np.arange(1, n + 1) * TICK
     truth = np.empty((n, len(TRUTH_FIELDS)))
-    control = np.zeros((n, len(CONTROL_FIELDS)))
+    rows: list[tuple] = []
+    append = rows.append
     frames: list[tuple[float, bytes]] = []
     speed_rpm = amplifier.speed_rpm
     advance = plant.advance_recording
-    set_count = card.set_count
-    read_position = driver.read_position
+    unwrap = driver.unwrap_counts
+    resolution = params.encoder_resolution
     offer, poll, on_bytes = scheduler.offer, scheduler.poll, scheduler.on_bytes
     receive, pending = amplifier.receive, amplifier.pending_output
     next_output = amplifier.next_output_time
@@ -278,9 +266,8 @@ def simulate(
     t = 0.0
     for k in range(n):
         count = advance(TICK, speed_rpm(t), truth, k)
-        t = times[k]
-        set_count(0, count)
-        position = read_position()
+        t = (k + 1) * TICK
+        position = unwrap(count) * resolution
         if loop is None:
             volts = 0.0
             row = (math.nan, position, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0, 0, 0)
@@ -292,7 +279,7 @@ def simulate(
             word = s.speed_word
             row = (s.reference, position, s.error, s.gain, s.integral, volts, s.speed_rpm,
                    word, s.clamped, s.threshold_raised, s.fault)
-        control[k] = row
+        append(row)
         if digital:
             offer(word, t)
             frame = poll(t)
@@ -307,6 +294,7 @@ def simulate(
         if progress is not None and (k + 1) % report_every == 0:
             progress((k + 1) / n)
 
+    control = np.array(rows, dtype=float)
     stats = scheduler.stats()
     wall = time.perf_counter() - wall_start
     metadata = {
@@ -363,6 +351,8 @@ def write_bag(record: RunRecord, path: str | Path) -> Path:
         bag.write_columns('/eha/controller/state', 'eha_msgs/msg/ControllerState', stamps, {
             'header.frame_id': 'eha_load', 'controller': name,
             'reference': c['reference'], 'position': position, 'error': c['error'],
+            'position_stamp.sec': stamps // 1_000_000_000,
+            'position_stamp.nanosec': stamps % 1_000_000_000,
             'gain': c['gain'], 'integral': c['integral'], 'output': c['volts'],
             'fault': fault, 'fault_reason': ''})
         bag.write_columns('/eha/motor_command', 'eha_msgs/msg/MotorCommand', stamps, {

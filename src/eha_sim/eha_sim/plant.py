@@ -74,8 +74,33 @@ ENCODER_MODULUS = 1 << 32
 MAX_FORCE_PULSES = 16
 """Number of hammer pulses that can be scheduled at once."""
 
-DEFAULT_CONFIG = Path(__file__).resolve().parent.parent / 'config' / 'plant.yaml'
+SOURCE_CONFIG_DIR = Path(__file__).resolve().parent.parent / 'config'
+"""``config/`` of the source tree (absent in an installed package)."""
+
+
+def config_path(name: str) -> Path:
+    """Return eha_sim's ``config/<name>``: the source tree's if present, else share/'s."""
+    source = SOURCE_CONFIG_DIR / name
+    if source.exists():
+        return source
+    from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
+
+    try:
+        return Path(get_package_share_directory('eha_sim')) / 'config' / name
+    except PackageNotFoundError:
+        return source
+
+
+DEFAULT_CONFIG = config_path('plant.yaml')
 """The package's ``config/plant.yaml`` (the defaults, with their sources)."""
+CALIBRATED_CONFIG = config_path('plant_calibrated.yaml')
+"""``config/plant_calibrated.yaml``, written by ``calibrate``: the simulator's default."""
+
+
+def default_parameters() -> PlantParameters:
+    """Return the simulator's default plant: the calibrated set, else ``plant.yaml``."""
+    return PlantParameters.from_yaml(
+        CALIBRATED_CONFIG if CALIBRATED_CONFIG.exists() else DEFAULT_CONFIG)
 
 INPUT_MODES = ('digital', 'analog')
 
@@ -120,6 +145,11 @@ class PlantParameters:
     """Demand limit (rpm), section 3.1 (Mavilor MA-30, +-4000 rpm = +-10 V)."""
     motor_deadband: float = 0.0
     """Input deadband of the motor speed loop (V)."""
+    motor_low_speed_voltage: float = 0.0
+    """Input ``u_l`` (V) below which the speed loop's gain rolls off, ``u u^2/(u^2 + u_l^2)``.
+
+    Appendix E: the DC gain falls as the input approaches 0 V; a soft roll-off makes the
+    last microns of a step creep instead of stopping dead (0 = off)."""
     motor_static_friction: float = 0.0
     """Motor+pump breakaway, as the demand step (V) that frees the motor from rest."""
     motor_coulomb_friction: float = 0.0
@@ -275,6 +305,7 @@ _POSITIVE = ('area', 'mass', 'bulk_modulus', 'volume', 'pump_displacement', 'str
              'gv_denominator_s2', 'gv_denominator_s', 'max_motor_speed_rpm', 'pump_tooth_count',
              'stribeck_velocity', 'analog_noise_bandwidth', 'encoder_resolution', 'time_step')
 _NONNEGATIVE = ('viscous_friction', 'cross_port_leakage', 'leakage', 'motor_deadband',
+                'motor_low_speed_voltage',
                 'motor_static_friction', 'motor_coulomb_friction', 'pump_flow_ripple',
                 'tooth_dip_compliance', 'coulomb_friction', 'static_friction',
                 'quadratic_friction', 'pressure_friction', 'static_friction_spread_run',
@@ -323,8 +354,8 @@ _P = _NS
  _P_TEETH, _P_RIPPLE, _P_CDIP, _P_FC, _P_FS, _P_VS, _P_CQ, _P_CPF, _P_SPREAD_RUN,
  _P_SPREAD_EVENT, _P_SPRING, _P_KSPRING, _P_FSPRING, _P_XSPRING, _P_FBIAS, _P_ANALOG,
  _P_NOISE_RMS, _P_NOISE_RATE, _P_NOISE_DECAY, _P_RES, _P_PRESET, _P_ENC_NOISE,
- _P_P_NOISE, _P_W_NOISE, _P_TEETH_PER_RAD) = range(_P, _P + 46)
-_NP = 46
+ _P_P_NOISE, _P_W_NOISE, _P_TEETH_PER_RAD, _P_ULOW) = range(_P, _P + 47)
+_NP = 47
 _PULSES = _P + _NP
 _BUF_SIZE = _PULSES + 3 * MAX_FORCE_PULSES
 
@@ -420,6 +451,9 @@ def _step(buf: np.ndarray, h: float, noise_decay: float, demand_rpm: float) -> N
     deadband = buf[_P_DEADBAND]
     if deadband > 0.0:
         u = math.copysign(max(abs(u) - deadband, 0.0), u)
+    u_low = buf[_P_ULOW]
+    if u_low > 0.0:
+        u *= u * u / (u * u + u_low * u_low)
 
     # Motor/pump: PI speed loop of G_V with set-valued motor friction, backward Euler.
     a2 = buf[_P_A2]
@@ -609,6 +643,7 @@ def _parameter_vector(params: PlantParameters) -> np.ndarray:
         _P_PRESET: float(params.encoder_preset), _P_ENC_NOISE: params.encoder_noise,
         _P_P_NOISE: params.pressure_noise, _P_W_NOISE: params.speed_noise,
         _P_TEETH_PER_RAD: params.pump_tooth_count / (2.0 * math.pi),
+        _P_ULOW: params.motor_low_speed_voltage,
     }
     vector = np.zeros(_NP)
     for index, value in values.items():
@@ -635,7 +670,9 @@ class Plant:
         self.reset(seed)
 
     def reset(self, seed: int | None = None, initial_position: float | None = None) -> None:
-        """Return to rest: zero speed, both chambers at ``initial_pressure``, no inputs.
+        """Return to rest: zero speed, no inputs, chambers about ``initial_pressure``.
+
+        The pressure difference balances the static external force at the start position.
 
         ``seed`` (default: the last one) reseeds every random stream, the per-run breakaway
         force and ``timing_rng``; ``initial_position`` defaults to the parameter.
@@ -662,7 +699,12 @@ class Plant:
         self.timing_rng = np.random.default_rng(timing_seq)
         state = self._state
         state[_S_X] = position
-        state[_S_P1] = state[_S_P2] = self.params.initial_pressure
+        # The load starts held: the pressure difference balances the static external force
+        # (spring, bias chamber) at the start position, as when the test begins from rest
+        # under control (section 6.2's bias tests).
+        hold = -_external_force(self._buf, 0.0, position) / self.params.area
+        state[_S_P1] = self.params.initial_pressure + hold / 2
+        state[_S_P2] = self.params.initial_pressure - hold / 2
         state[_S_STUCK] = 1.0
         state[_S_MSTUCK] = 1.0
         _reset_draws(self._buf)

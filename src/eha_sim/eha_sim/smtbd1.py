@@ -164,6 +164,8 @@ class SMTBD1Emulator:
         self._selected: AmplifierMode | None = None
         self._drive = [_Drive(float('-inf'), AmplifierMode.DISCONNECTED, False, 0)]
         self._analog = [(float('-inf'), 0.0)]
+        self._digital_speed: tuple[_Drive | None, float] = (None, 0.0)
+        """The last drive state that was in effect with no analog input, and its speed."""
         self._rx_free_at = float('-inf')
         self._tx_free_at = float('-inf')
         self._reply_done_at = float('-inf')
@@ -230,13 +232,18 @@ class SMTBD1Emulator:
     def speed_rpm(self, t: float) -> float:
         """Return the motor speed demand in effect at time ``t`` in rpm."""
         self._advance(t)
-        index = bisect.bisect_right(self._drive, t, key=lambda drive: drive.time) - 1
-        drive = self._drive[index]
-        del self._drive[:index]
+        drives = self._drive
+        if len(drives) == 1 and drives[0] is self._digital_speed[0]:
+            return self._digital_speed[1]  # nothing changed since the last call (1 kHz path)
+        index = bisect.bisect_right(drives, t, key=lambda drive: drive.time) - 1
+        drive = drives[index]
+        del drives[:index]
         if not drive.enabled:
+            self._digital_speed = (drive, 0.0)
             return 0.0
         if drive.mode is AmplifierMode.MANUAL:
-            return speed_word_to_rpm(drive.speed_word)
+            self._digital_speed = (drive, speed_word_to_rpm(drive.speed_word))
+            return self._digital_speed[1]
         analog_index = bisect.bisect_right(self._analog, t, key=lambda entry: entry[0]) - 1
         volts = self._analog[analog_index][1]
         del self._analog[:analog_index]

@@ -15,7 +15,8 @@
 #   link             digital (SMT-BD1 over RS232, the thesis's chapter 6) | analog (+-10 V)
 #   disturbances     list of {kind: force_pulse, start [s], duration [s], force [N]}
 #   duration         run length [s]
-#   metrics          {kind: step|sine|drift|disturbance, window [s]}: what the report measures
+#   metrics          {kind: step|sine|drift|disturbance, window [s], relative: bool}: what
+#                    the report measures (relative: the step's own error, Table 6.12)
 #
 # The 1 s delay before each step is the thesis's ("delayed by one second to ensure any
 # initial transients had died down"). Spring tests: the spring touches the load at 1 cm, so
@@ -121,7 +122,7 @@ scenarios:
     load: {spring: true, spring_contact_position: 0.01}
     reference: {kind: step, amplitude: 10.0e-6, delay: 1.0}
     duration: 10.0
-    metrics: {kind: step, window: 2.0}
+    metrics: {kind: step, window: 1.0, relative: true}  # the table's "relative error"
   spring_sine_1cm_bias_2cm:
     table: '6.13'
     title: 1 cm 0.2 Hz sine at a 2 cm spring bias (180 +- 90 N)

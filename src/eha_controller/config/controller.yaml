@@ -1,0 +1,31 @@
+# Parameters of the controller node (eha_controller/controller_node.py), the node's defaults.
+# Not set here, on purpose:
+#   controller             each executable (fuzzy, proportional, switched_gain, nonlinear_pi)
+#                          sets its own default; a value here would override it for all.
+#   motor_speed_threshold  its default follows the law: 1 rpm for fuzzy (section 5.8), 0 (off)
+#                          for the others; a value here would fix it for every law.
+#   reference_position, reference_start_position, reference_bias
+#                          default NaN: where the load is when the reference starts (the first
+#                          encoder reading at start-up).
+controller:
+  ros__parameters:
+    # Law parameters (laws.py); each law reads the ones it has.
+    kp: 585.0                        # proportional gain K_P [V/m] (section 4.1)
+    switched_gain: 3000.0            # added to kp while |error| < switched_gain_threshold [V/m]
+    switched_gain_threshold: 5.0e-6  # [m] (section 4.2)
+    ki: 500.0                        # nonlinear_pi integral gain [V/(m s)] (appendix D 7.2)
+    integrator_threshold: 5.0e-6     # nonlinear_pi integrates only below this |error| [m]
+    fis_path: ''                     # fuzzy: Sugeno system (.fis/.yaml); '': config/eha_fuzzy.fis
+    # Reference: hold | step | sine | topic (/eha/reference, eha_msgs/Reference).
+    reference: hold
+    reference_amplitude: 0.0         # step or sine amplitude [m]
+    reference_delay: 1.0             # from the first encoder reading to the step/sine [s]
+    reference_frequency: 0.2         # sine frequency [Hz] (section 6.1)
+    stroke_min: 0.0                  # references outside [stroke_min, stroke_max] are refused [m]
+    stroke_max: 0.12                 # the 12 cm stroke (section 7.1)
+    # Safety: no encoder reading for longer than this, or a NaN/infinite one, latches a fault
+    # that holds 0 V until ~/reset_fault [s].
+    encoder_timeout: 0.005
+    rate: 1000.0                     # tick rate [Hz] (read-only)
+    # Negative speed words: ones_complement (serial_cstm's ~int_val) or twos_complement.
+    negative_encoding: ones_complement

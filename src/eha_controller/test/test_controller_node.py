@@ -1,0 +1,573 @@
+"""In-process tests of the controller node (rclpy, one Context and ROS domain per test).
+
+References: thesis 4.1 (Kp = 585 V/m), 4.2 (3585 V/m inside 5 um), 5.8 and Fig. 5.13 (fuzzy
+Kp(57.4 um) = 1060, 1 rpm motor-speed threshold), 3.1 and appendix A (400 rpm per volt,
+speed word = rpm * 32767 / 4000, negative words one's complement), 7.1 (12 cm stroke).
+"""
+
+import itertools
+import math
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
+from rclpy.parameter_client import AsyncParameterClient
+from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from rclpy.time import Time
+from std_srvs.srv import Trigger
+
+from eha_controller.controller_node import ControllerNode, main
+from eha_controller.fis import config_path
+from eha_msgs.msg import ControllerState, EncoderReading, MotorCommand, Reference
+
+KP = 585.0  # thesis 4.1
+SWITCHED_KP = 585.0 + 3000.0  # thesis 4.2, inside 5 um
+VOLTS_PER_RPM = 1 / 400.0  # thesis 3.1: 4000 rpm at 10 V
+STROKE_MAX = 0.12  # thesis 7.1
+_DOMAIN_BASE = 100 + os.getpid() % 80
+_domains = itertools.count()
+CAPTURE_QOS = QoSProfile(depth=10000, reliability=ReliabilityPolicy.RELIABLE)
+
+
+def speed_word(volts):
+    """SendComm (appendix A): In_Volts * 400 / 4000 * 32767, negative as one's complement."""
+    magnitude = round(abs(volts) * 400 / 4000 * 32767)
+    return magnitude if volts >= 0 else ~magnitude & 0xFFFF
+
+
+def stamp_ns(msg):
+    return Time.from_msg(msg.header.stamp).nanoseconds
+
+
+def new_domain():
+    return _DOMAIN_BASE + next(_domains) % 50
+
+
+@pytest.fixture
+def context():
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=new_domain())
+    yield ctx
+    rclpy.try_shutdown(context=ctx)
+
+
+class Peer:
+    """Plays encoder, reference source and recorder: readings in, commands and states out."""
+
+    def __init__(self, context):
+        self.node = rclpy.create_node('controller_test_peer', context=context)
+        self.reading_pub = self.node.create_publisher(
+            EncoderReading, '/eha/encoder/reading', qos_profile_sensor_data)
+        self.reference_pub = self.node.create_publisher(Reference, '/eha/reference', 10)
+        self.commands, self.states, self.diagnostics = [], [], []
+        self.node.create_subscription(
+            MotorCommand, '/eha/motor_command', self.commands.append, CAPTURE_QOS)
+        self.node.create_subscription(
+            ControllerState, '/eha/controller/state', self.states.append, CAPTURE_QOS)
+        self.node.create_subscription(
+            DiagnosticArray, '/diagnostics', self.diagnostics.append, 10)
+        self.reset_client = self.node.create_client(Trigger, '/controller/reset_fault')
+        self.executor = SingleThreadedExecutor(context=context)
+        self.executor.add_node(self.node)
+
+    def spin(self, seconds, until=None):
+        deadline = time.monotonic() + seconds
+        while time.monotonic() < deadline:
+            self.executor.spin_once(timeout_sec=0.001)
+            if until is not None and until():
+                return True
+        return False
+
+    def now_ns(self):
+        return self.node.get_clock().now().nanoseconds
+
+    def send(self, position):
+        msg = EncoderReading(position=position, resolution=50e-9)
+        msg.header.stamp = self.node.get_clock().now().to_msg()
+        msg.header.frame_id = 'eha_load'
+        self.reading_pub.publish(msg)
+
+    def states_after(self, since_ns):
+        return [s for s in self.states if stamp_ns(s) > since_ns]
+
+    def next_state(self, since_ns=None, timeout=2.0):
+        """Spin until a state stamped after ``since_ns`` (default: now) arrives; return it."""
+        since_ns = self.now_ns() if since_ns is None else since_ns
+        assert self.spin(timeout, until=lambda: self.states_after(since_ns)), 'no state'
+        return self.states_after(since_ns)[0]
+
+    def command_of(self, state, timeout=2.0):
+        """Return the command published by the same tick as ``state``."""
+        def found():
+            return [c for c in self.commands if stamp_ns(c) == stamp_ns(state)]
+
+        assert self.spin(timeout, until=found), 'no command of that tick'
+        return found()[0]
+
+    def feed(self, position, timeout=2.0):
+        """Send a reading; return the first (state, command) that used it."""
+        since = self.now_ns()
+        self.send(position)
+
+        def used():
+            return [s for s in self.states_after(since) if s.position == position
+                    or (math.isnan(position) and math.isnan(s.position))]
+
+        assert self.spin(timeout, until=used), f'no tick used the reading {position}'
+        state = used()[0]
+        return state, self.command_of(state)
+
+    def reset(self, feeding=None, timeout=2.0):
+        """Call ~/reset_fault; keep sending reading ``feeding`` meanwhile, if given."""
+        assert self.reset_client.wait_for_service(timeout_sec=timeout)
+        future = self.reset_client.call_async(Trigger.Request())
+        deadline = time.monotonic() + timeout
+        while not future.done() and time.monotonic() < deadline:
+            if feeding is not None:
+                self.send(feeding)
+            self.spin(0.0005)
+        assert future.done()
+        return future.result()
+
+    def keep_sending(self, position, seconds, until=None):
+        """Send ``position`` about every 0.5 ms for ``seconds`` or until ``until()``."""
+        deadline = time.monotonic() + seconds
+        while time.monotonic() < deadline:
+            self.send(position)
+            if self.spin(0.0005, until=until):
+                return True
+        return False
+
+    def next_diagnostics(self, timeout=2.0):
+        since = self.now_ns()
+
+        def fresh():
+            return [a for a in self.diagnostics if stamp_ns(a) >= since]
+
+        assert self.spin(timeout, until=fresh), 'no /diagnostics'
+        (status,) = fresh()[0].status
+        return status
+
+
+class Harness(Peer):
+    """The node under test (encoder_timeout 1 s unless given) and the peer, one executor."""
+
+    def __init__(self, context, controller='proportional', **parameters):
+        super().__init__(context)
+        parameters = {'encoder_timeout': 1.0, **parameters}
+        self.controller = ControllerNode(
+            controller, context=context,
+            parameter_overrides=[Parameter(k, value=v) for k, v in parameters.items()])
+        self.executor.add_node(self.controller)
+        assert self.spin(5.0, until=self._matched), 'peer and controller did not match'
+
+    def _matched(self):
+        return (self.reading_pub.get_subscription_count() >= 1
+                and self.reference_pub.get_subscription_count() >= 1
+                and self.node.count_publishers('/eha/motor_command') >= 1
+                and self.node.count_publishers('/eha/controller/state') >= 1
+                and self.reset_client.service_is_ready())
+
+    def close(self):
+        self.executor.shutdown()
+        self.controller.destroy_node()
+        self.node.destroy_node()
+
+
+@pytest.fixture
+def harness_factory(context):
+    made = []
+
+    def make(controller='proportional', **parameters):
+        made.append(Harness(context, controller, **parameters))
+        return made[-1]
+
+    yield make
+    for harness in made:
+        harness.close()
+
+
+def values(status):
+    return {kv.key: kv.value for kv in status.values}
+
+
+def assert_zero(command):
+    assert (command.demand_volts, command.speed_rpm, command.speed_word) == (0.0, 0.0, 0)
+
+
+# Start-up and the laws
+
+
+def test_zero_commands_and_no_fault_until_the_first_reading(harness_factory):
+    h = harness_factory(reference_position=0.06)
+    h.spin(0.1)
+    assert len(h.commands) > 10
+    for command in h.commands:
+        assert_zero(command)
+    for state in h.states:
+        assert not state.fault
+        assert math.isnan(state.position)
+    status = h.controller.diagnostic_status()
+    assert status.level == DiagnosticStatus.WARN
+    assert 'waiting for the first encoder reading' in status.message
+    state, command = h.feed(0.059)
+    assert not state.fault
+    assert state.controller == 'proportional'
+    assert state.reference == 0.06
+    assert state.output == pytest.approx(KP * 1e-3)
+    assert h.controller.diagnostic_status().level == DiagnosticStatus.OK
+
+
+def test_hold_defaults_to_the_first_position(harness_factory):
+    h = harness_factory()
+    state, command = h.feed(0.0423)
+    assert (state.reference, state.error, state.output) == (0.0423, 0.0, 0.0)
+    state, command = h.feed(0.0423 + 2e-4)
+    assert state.reference == 0.0423
+    assert state.output == pytest.approx(-KP * 2e-4)
+
+
+def test_proportional_output_is_585_times_the_error(harness_factory):
+    h = harness_factory(reference_position=0.06)
+    for error in (1e-3, -2e-3, 1e-5, -3.3e-6):
+        state, command = h.feed(0.06 - error)
+        assert state.error == pytest.approx(error, abs=1e-15)
+        assert state.gain == KP
+        assert state.output == pytest.approx(KP * error)
+        assert command.demand_volts == state.output
+        assert command.speed_rpm == pytest.approx(state.output / VOLTS_PER_RPM)
+        assert command.speed_word == speed_word(state.output)
+        assert not command.clamped and not command.threshold_raised
+    # 20 mm of error asks for 11.7 V: the demand is limited to 10 V (thesis 3.1).
+    state, command = h.feed(0.04)
+    assert (command.demand_volts, command.clamped, command.speed_rpm) == (10.0, True, 4000.0)
+    assert command.speed_word == 32767
+
+
+def test_switched_gain_inside_and_outside_5_um(harness_factory):
+    h = harness_factory('switched_gain', reference_position=0.06)
+    state, _ = h.feed(0.06 - 4e-6)
+    assert (state.gain, state.output) == (SWITCHED_KP, pytest.approx(SWITCHED_KP * 4e-6))
+    state, _ = h.feed(0.06 + 6e-6)
+    assert (state.gain, state.output) == (KP, pytest.approx(-KP * 6e-6))
+
+
+def test_fuzzy_gain_and_motor_speed_threshold(harness_factory):
+    h = harness_factory('fuzzy', reference_position=0.06)
+    assert h.controller.get_parameter('motor_speed_threshold').value == 1.0
+    state, _ = h.feed(0.06 - 57.4e-6)
+    assert state.controller == 'fuzzy'
+    assert state.gain == pytest.approx(1060.0, abs=10.0)  # Fig. 5.13
+    assert state.output == pytest.approx(state.gain * 57.4e-6)
+    # 1 um at about 1250 V/m asks for 0.5 rpm: raised to the 1 rpm threshold (section 5.8).
+    for error in (1e-6, -1e-6):
+        state, command = h.feed(0.06 - error)
+        assert abs(state.gain * error) < VOLTS_PER_RPM
+        assert state.output == pytest.approx(math.copysign(VOLTS_PER_RPM, error))
+        assert command.threshold_raised
+        assert command.speed_rpm == pytest.approx(math.copysign(1.0, error))
+        assert command.speed_word == speed_word(state.output)
+
+
+def test_nonlinear_pi_integrates_near_the_target(harness_factory):
+    h = harness_factory('nonlinear_pi', reference_position=0.06, ki=1000.0)
+    state, _ = h.feed(0.06 - 2e-6)  # inside the 5 um integrator threshold
+    h.spin(0.2)
+    last = h.states[-1]
+    assert last.integral > 0
+    # u_i = ki * e * elapsed time, to within the tick timing (forward Euler, 1 kHz).
+    elapsed = (stamp_ns(last) - stamp_ns(state)) * 1e-9
+    assert last.integral == pytest.approx(1000.0 * 2e-6 * elapsed, rel=0.05, abs=1e-6)
+    assert last.output == pytest.approx(KP * 2e-6 + last.integral)
+
+
+def test_step_reference_after_the_delay(harness_factory):
+    h = harness_factory(reference='step', reference_amplitude=1e-3, reference_delay=0.3)
+    sent = h.now_ns()
+    state, _ = h.feed(0.05)
+    h.spin(0.45)
+    states = h.states_after(stamp_ns(state) - 1)
+    step_no_earlier = sent + 300_000_000
+    step_no_later = stamp_ns(state) + 300_000_000
+    before = [s for s in states if stamp_ns(s) < step_no_earlier]
+    after = [s for s in states if stamp_ns(s) >= step_no_later]
+    assert before and after
+    assert {s.reference for s in before} == {0.05}
+    assert {s.reference for s in after} == {0.05 + 1e-3}
+    assert after[-1].output == pytest.approx(KP * 1e-3)
+
+
+def test_sine_reference_about_its_bias(harness_factory):
+    h = harness_factory(reference='sine', reference_amplitude=1e-3, reference_frequency=2.0,
+                        reference_bias=0.06, reference_delay=0.0)
+    state, _ = h.feed(0.06)
+    h.spin(0.3)
+    start = stamp_ns(state)
+    for s in h.states_after(start):
+        # t = 0 at the reading's receipt, shortly before the tick of ``state``.
+        t = (stamp_ns(s) - start) * 1e-9
+        lagging = 0.06 + 1e-3 * math.sin(2 * math.pi * 2.0 * t)
+        assert s.reference == pytest.approx(lagging, abs=1e-3 * 2 * math.pi * 2.0 * 0.01)
+        assert 0.06 - 1e-3 <= s.reference <= 0.06 + 1e-3
+
+
+# Parameters
+
+
+def test_parameter_change_applies_at_the_next_tick_and_is_logged(harness_factory, capfd):
+    h = harness_factory(reference_position=0.06)
+    state_before, _ = h.feed(0.059)
+    assert state_before.output == pytest.approx(0.585)
+    set_at = h.now_ns()
+    (result,) = h.controller.set_parameters([Parameter('kp', value=700.0)])
+    assert result.successful
+    state = h.next_state(since_ns=set_at)
+    assert (state.gain, state.output) == (700.0, pytest.approx(0.7))
+    running = h.states_after(stamp_ns(state_before) - 1)
+    assert all(s.gain == KP for s in running if stamp_ns(s) < set_at)
+    assert 'kp: 585 -> 700' in capfd.readouterr().err
+
+
+def test_bad_parameter_values_are_refused_with_the_reason(harness_factory):
+    h = harness_factory('switched_gain', reference_position=0.06)
+    client = AsyncParameterClient(h.node, 'controller')
+    assert client.wait_for_services(timeout_sec=5.0)
+    # Through the parameter service, as `ros2 param set` does.
+    future = client.set_parameters([Parameter('kp', value=2500.0)])
+    assert h.spin(5.0, until=future.done)
+    (result,) = future.result().results
+    assert not result.successful
+    assert 'kp + switched_gain = 5500 V/m exceeds 5000 V/m' in result.reason
+    refused = {
+        'kp': (6000.0, 'out of range'),  # rclpy enforces the descriptor's range
+        'controller': ('banana', "controller: unknown control law 'banana'"),
+        'reference': ('ramp', "reference: unknown reference 'ramp'"),
+        'encoder_timeout': (0.0, 'encoder_timeout: '),
+        'negative_encoding': ('sign_magnitude', 'negative_encoding: must be one of'),
+    }
+    for name, (value, reason) in refused.items():
+        before = h.controller.get_parameter(name).value
+        (result,) = h.controller.set_parameters([Parameter(name, value=value)])
+        assert not result.successful, name
+        assert reason in result.reason, (name, result.reason)
+        assert h.controller.get_parameter(name).value == before
+    (result,) = h.controller.set_parameters([Parameter('rate', value=500.0)])
+    assert not result.successful  # read-only
+    # Parameters of another law are checked when controller selects it.
+    result = h.controller.set_parameters_atomically(
+        [Parameter('controller', value='fuzzy'), Parameter('fis_path', value='/no/such.fis')])
+    assert not result.successful
+    assert result.reason.startswith('fis_path: ')
+    result = h.controller.set_parameters_atomically([
+        Parameter('reference', value='sine'), Parameter('reference_amplitude', value=1e-3),
+        Parameter('reference_frequency', value=0.0)])
+    assert not result.successful
+    assert "reference 'sine': frequency must be > 0 Hz" in result.reason
+    state, _ = h.feed(0.06 - 4e-6)
+    assert (state.controller, state.gain) == ('switched_gain', SWITCHED_KP)
+
+
+def test_law_defaults_follow_the_controller(harness_factory):
+    h = harness_factory('fuzzy')
+    node = h.controller
+
+    def threshold():
+        return node.get_parameter('motor_speed_threshold').value
+
+    assert threshold() == 1.0
+    assert node.set_parameters([Parameter('controller', value='proportional')])[0].successful
+    assert threshold() == 0.0
+    state = h.next_state()
+    assert state.controller == 'proportional'
+    assert node.set_parameters([Parameter('motor_speed_threshold', value=2.0)])[0].successful
+    assert node.set_parameters([Parameter('controller', value='fuzzy')])[0].successful
+    assert threshold() == 2.0  # set explicitly: kept
+    # With the reading 0.5 um off, fuzzy asks for 0.25 rpm: raised to the 2 rpm threshold.
+    h.feed(0.06)
+    state, command = h.feed(0.06 - 0.5e-6)
+    assert state.controller == 'fuzzy'
+    assert command.speed_rpm == pytest.approx(2.0)
+
+
+def test_reference_outside_the_stroke_is_refused(harness_factory):
+    h = harness_factory(reference_position=0.06)
+    h.feed(0.06)
+    for params, reason in [
+        ([Parameter('reference_position', value=0.13)],
+         "reference 'hold': position = 0.13 m is outside the stroke [0, 0.12] m"),
+        ([Parameter('stroke_max', value=0.05)],
+         "reference 'hold': position = 0.06 m is outside the stroke [0, 0.05] m"),
+        ([Parameter('reference', value='step'), Parameter('reference_amplitude', value=0.07)],
+         'start_position + amplitude = 0.13 m is outside the stroke'),
+    ]:
+        result = h.controller.set_parameters_atomically(params)
+        assert not result.successful
+        assert reason in result.reason
+    state, _ = h.feed(0.06 - 1e-4)
+    assert state.reference == 0.06
+    assert not state.fault
+    assert h.controller.get_parameter('stroke_max').value == STROKE_MAX
+
+
+def test_a_start_up_reference_outside_the_stroke_at_the_first_reading_latches(
+    harness_factory
+):
+    h = harness_factory(reference='step', reference_amplitude=0.05)
+    state, command = h.feed(0.1)  # 0.1 + 0.05 is beyond the 0.12 m stroke
+    assert state.fault
+    assert 'start_position + amplitude = 0.15 m is outside the stroke' in state.fault_reason
+    assert_zero(command)
+    assert h.controller.reference_refusals == 1
+    assert not h.reset().success  # no valid reference yet
+    result = h.controller.set_parameters([Parameter('reference_amplitude', value=-0.05)])
+    assert result[0].successful
+    h.feed(0.1)
+    assert h.reset().success
+    state, command = h.feed(0.1)
+    assert not state.fault
+    assert state.reference == 0.1  # restarted: the step comes 1 s after the change
+
+
+# Safety
+
+
+def test_encoder_silence_latches_a_fault_until_reset(context):
+    h = Harness(context, reference_position=0.06, encoder_timeout=0.005)
+    try:
+        h.feed(0.06)
+        h.keep_sending(0.06 - 1e-3, 0.1)  # readings well within the 5 ms timeout
+        assert not h.states[-1].fault, h.states[-1].fault_reason
+        silent_from = h.now_ns()
+
+        def faulted():
+            return [s for s in h.states_after(silent_from) if s.fault]
+
+        assert h.spin(1.0, until=faulted)
+        state = faulted()[0]
+        age = float(re.search(r'no encoder reading for ([0-9.]+) ms \(timeout 5 ms\)',
+                              state.fault_reason).group(1))
+        assert 5.0 < age < 5.0 + 20.0  # the first tick past the timeout, with slack
+        assert_zero(h.command_of(state))
+        status = h.next_diagnostics(timeout=2.0)
+        assert status.level == DiagnosticStatus.ERROR
+        assert 'no encoder reading for' in status.message
+        assert values(status)['fault'] == 'true'
+        response = h.reset()
+        assert not response.success
+        assert 'old' in response.message
+        assert all(c.speed_word == 0 for c in h.commands[-20:])
+        # Readings resume; the fault holds until the reset.
+        resumed = h.now_ns()
+        h.keep_sending(0.06 - 1e-3, 0.05)
+        assert h.states_after(resumed)
+        assert all(s.fault for s in h.states_after(resumed))
+        assert all(c.speed_word == 0 for c in h.commands if stamp_ns(c) > resumed)
+        assert h.reset(feeding=0.06 - 1e-3).success
+        cleared = h.now_ns()
+        h.keep_sending(0.06 - 1e-3, 0.02)
+        state = h.states_after(cleared)[-1]
+        assert not state.fault
+        assert h.command_of(state).demand_volts == pytest.approx(KP * 1e-3)
+    finally:
+        h.close()
+
+
+@pytest.mark.parametrize('bad', [math.nan, math.inf, -math.inf])
+def test_a_non_finite_reading_latches_a_fault(harness_factory, bad):
+    h = harness_factory(reference_position=0.06)
+    h.feed(0.059)
+    state, command = h.feed(bad)
+    assert state.fault
+    assert 'encoder reading is not finite' in state.fault_reason
+    assert_zero(command)
+    response = h.reset()
+    assert not response.success and 'not finite' in response.message
+    h.feed(0.059)
+    assert h.reset().success
+    state, command = h.feed(0.059)
+    assert not state.fault
+    assert command.demand_volts == pytest.approx(0.585)
+
+
+def test_a_non_finite_first_reading_latches_a_fault(harness_factory):
+    h = harness_factory(reference_position=0.06)
+    state, command = h.feed(math.nan)
+    assert state.fault
+    assert_zero(command)
+    assert h.controller.diagnostic_status().level == DiagnosticStatus.ERROR
+
+
+# Reference topic
+
+
+def test_reference_topic_mode(harness_factory):
+    h = harness_factory(reference='topic')
+    state, _ = h.feed(0.06)
+    assert (state.reference, state.output) == (0.06, 0.0)  # holds until the first message
+    h.reference_pub.publish(Reference(position=0.061))
+    assert h.spin(2.0, until=lambda: h.states[-1].reference == 0.061)
+    state, command = h.feed(0.06)
+    assert state.output == pytest.approx(KP * 1e-3)
+    for refused in (0.5, -0.01, math.nan):
+        h.reference_pub.publish(Reference(position=refused))
+    assert h.spin(2.0, until=lambda: h.controller.reference_refusals == 3)
+    state, _ = h.feed(0.06)
+    assert state.reference == 0.061
+    assert not state.fault
+    status = h.controller.diagnostic_status()
+    assert status.level == DiagnosticStatus.WARN
+    assert values(status)['reference_refusals'] == '3'
+    assert '3 references refused' in status.message
+
+
+# main and the process
+
+
+@pytest.mark.parametrize(('argument', 'reason'), [
+    ('controller:=banana', "controller: unknown control law 'banana'"),
+    ('reference_position:=0.2', 'position = 0.2 m is outside the stroke [0, 0.12] m'),
+    ('kp:=9000.0', 'Parameter kp out of range'),
+])
+def test_main_returns_2_on_a_bad_parameter(capfd, argument, reason):
+    assert main(['controller', '--ros-args', '-p', argument]) == 2
+    err = capfd.readouterr().err
+    assert reason in err
+    assert 'Traceback' not in err
+
+
+def test_sigterm_publishes_a_zero_command_last_and_exits_0(context):
+    domain = context.get_domain_id()
+    peer = Peer(context)
+    command = [sys.executable, '-m', 'eha_controller.controller_node', '--ros-args',
+               '--params-file', str(config_path('controller.yaml')),
+               '-p', 'controller:=proportional', '-p', 'reference_position:=0.061',
+               '-p', 'encoder_timeout:=1.0']
+    process = subprocess.Popen(command, env={**os.environ, 'ROS_DOMAIN_ID': str(domain)},
+                               stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        assert peer.spin(15.0, until=lambda: peer.reading_pub.get_subscription_count() > 0)
+        assert peer.keep_sending(
+            0.06, 10.0, until=lambda: any(c.demand_volts > 0 for c in peer.commands))
+        peer.keep_sending(0.06, 0.1)
+        assert peer.commands[-1].demand_volts == pytest.approx(0.585)
+        process.send_signal(signal.SIGTERM)
+        assert peer.keep_sending(0.06, 10.0, until=lambda: process.poll() is not None)
+        peer.spin(0.2)
+        assert process.wait() == 0, process.stdout.read()
+        assert_zero(peer.commands[-1])
+        assert peer.commands[-2].demand_volts == pytest.approx(0.585)
+    finally:
+        if process.poll() is None:
+            process.kill()
+            process.wait()
+        peer.executor.shutdown()
+        peer.node.destroy_node()

@@ -1,0 +1,239 @@
+"""Calibrate the plant on the thesis's proportional and switched-gain results (issue 8).
+
+``ros2 run eha_sim calibrate`` runs the thesis-table scenarios (Tables 6.1-6.14) with the
+proportional and switched-gain controllers over a few seeds for each candidate parameter
+set, scores every cell against ``config/thesis_results.yaml`` and minimises the score with
+scipy's bounded Nelder-Mead over the uncertain parameters (friction, leakage, low-speed motor
+behaviour, pump dips). The fuzzy controller's results are never used: they are the held-out
+check of whether the fit generalises. The fitted set is written to
+``config/plant_calibrated.yaml``, which the simulator loads by default, with the cost and
+every parameter printed.
+
+Cost per cell: ``log(ours / thesis)^2`` (a factor of 2 costs 0.48), and for thesis values
+under 100 nm ``(|ours - thesis| / 50 nm)^2`` when that is smaller (the issue's goal); plus 1
+for every table whose proportional/switched-gain ordering of a metric flips.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from eha_sim.analysis import mean_std, run_metrics
+from eha_sim.batch import Scenario, load_scenarios, simulate
+from eha_sim.plant import (
+    CALIBRATED_CONFIG,
+    DEFAULT_CONFIG,
+    SOURCE_CONFIG_DIR,
+    PlantParameters,
+    config_path,
+)
+
+THESIS_RESULTS = config_path('thesis_results.yaml')
+CONTROLLER_KEYS = {'proportional': 'proportional', 'switched_gain': 'switched'}
+"""Our controller names -> the thesis results' keys (the fuzzy rows are withheld)."""
+SMALL_VALUE = 100e-9
+"""Below this thesis value [m] a cell also meets the goal within :data:`SMALL_TOLERANCE`."""
+SMALL_TOLERANCE = 50e-9
+
+
+@dataclass(frozen=True)
+class FreeParameter:
+    """A plant parameter the fit may move, with its bounds (searched in log space)."""
+
+    name: str
+    low: float
+    high: float
+
+
+FREE_PARAMETERS = (
+    FreeParameter('static_friction', 2.0, 60.0),
+    FreeParameter('coulomb_friction', 1.0, 40.0),
+    FreeParameter('stribeck_velocity', 1e-5, 1e-2),
+    FreeParameter('cross_port_leakage', 5e-14, 5e-13),
+    FreeParameter('motor_deadband', 1e-5, 5e-3),
+    FreeParameter('motor_low_speed_voltage', 1e-5, 5e-3),
+    FreeParameter('motor_static_friction', 1e-5, 5e-3),
+    FreeParameter('motor_coulomb_friction', 1e-5, 5e-3),
+    FreeParameter('static_friction_spread_run', 0.01, 0.5),
+    FreeParameter('tooth_dip_compliance', 2e-16, 2e-14),
+)
+
+
+def thesis_cells(path: Path = THESIS_RESULTS) -> dict[tuple[str, str, str], float]:
+    """Thesis means by (table, controller, metric) in SI units (errors in metres)."""
+    data = yaml.safe_load(path.read_text())['tables']
+    cells = {}
+    for table, entry in data.items():
+        for controller, key in CONTROLLER_KEYS.items():
+            for metric, (mean, _std) in entry.get(key, {}).items():
+                if metric == 'discrete_nm':
+                    continue
+                if metric == 'error_nm':
+                    cells[(table, controller, 'error')] = mean * 1e-9
+                elif metric == 'error_um':
+                    cells[(table, controller, 'error')] = mean * 1e-6
+                else:
+                    cells[(table, controller, metric)] = mean
+    return cells
+
+
+def _one_run(args: tuple[Scenario, str, int, PlantParameters]) -> tuple[str, str, dict]:
+    scenario, controller, seed, params = args
+    record = simulate(scenario, controller, seed, plant_parameters=params)
+    metrics = run_metrics(record.metadata['scenario_definition'], record.time,
+                          record.control['position'], record.control['reference'])
+    return scenario.table, controller, metrics
+
+
+def simulate_cells(
+    params: PlantParameters,
+    seeds: list[int],
+    pool: ProcessPoolExecutor | None = None,
+    scenarios: dict[str, Scenario] | None = None,
+) -> dict[tuple[str, str, str], float]:
+    """Our means by (table, controller, metric) for the PC and SGC rows over ``seeds``."""
+    scenarios = scenarios or load_scenarios()
+    jobs = [(s, c, seed, params) for s in scenarios.values() if s.table
+            for c in CONTROLLER_KEYS for seed in seeds]
+    results = pool.map(_one_run, jobs) if pool else map(_one_run, jobs)
+    values: dict[tuple[str, str, str], list[float]] = {}
+    for table, controller, metrics in results:
+        for metric, value in metrics.items():
+            values.setdefault((table, controller, metric), []).append(value)
+    return {key: mean_std(v)[0] for key, v in values.items()}
+
+
+def cell_cost(ours: float, thesis: float, metric: str) -> float:
+    """Score one cell (0 when equal; see the module docstring)."""
+    if not math.isfinite(ours):
+        return 4.0  # never settled within the run, or no value
+    if metric == 'overshoot_pct':
+        if math.copysign(1, ours) != math.copysign(1, thesis):
+            return 2.0 + math.log(1 + abs(ours - thesis) / abs(thesis)) ** 2
+        ours, thesis = abs(ours), abs(thesis)
+    ratio_cost = math.log(max(ours, 1e-12) / thesis) ** 2
+    if metric == 'error' and thesis < SMALL_VALUE:
+        return min(ratio_cost, (abs(ours - thesis) / SMALL_TOLERANCE) ** 2)
+    return ratio_cost
+
+
+def ordering_flips(ours: dict, thesis: dict) -> int:
+    """Count (table, metric) pairs whose proportional/switched-gain order differs."""
+    flips = 0
+    for (table, controller, metric), value in thesis.items():
+        if controller != 'proportional':
+            continue
+        other = (table, 'switched_gain', metric)
+        if other not in thesis or (table, controller, metric) not in ours or other not in ours:
+            continue
+        t_pc, t_sg = value, thesis[other]
+        o_pc, o_sg = ours[(table, controller, metric)], ours[other]
+        if metric == 'overshoot_pct':
+            t_pc, t_sg, o_pc, o_sg = abs(t_pc), abs(t_sg), abs(o_pc), abs(o_sg)
+        if abs(t_pc - t_sg) <= 0.05 * max(abs(t_pc), abs(t_sg)):
+            continue  # the thesis has them tied
+        if (t_pc > t_sg) != (o_pc > o_sg):
+            flips += 1
+    return flips
+
+
+def total_cost(ours: dict, thesis: dict) -> float:
+    """Sum of the cell costs plus one per flipped ordering."""
+    cells = sum(cell_cost(ours.get(key, math.nan), value, key[2])
+                for key, value in thesis.items())
+    return cells + ordering_flips(ours, thesis)
+
+
+def _with(params: PlantParameters, x: np.ndarray) -> PlantParameters:
+    values = {}
+    for p, v in zip(FREE_PARAMETERS, x, strict=True):
+        values[p.name] = float(np.clip(math.exp(v), p.low, p.high))
+    for sliding, breakaway in (('coulomb_friction', 'static_friction'),
+                               ('motor_coulomb_friction', 'motor_static_friction')):
+        values[sliding] = min(values[sliding], values[breakaway])
+    return replace(params, **values)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Fit the plant and write config/plant_calibrated.yaml; see the module docstring."""
+    from scipy.optimize import minimize
+
+    parser = argparse.ArgumentParser(prog='calibrate', description=__doc__.splitlines()[0])
+    parser.add_argument('--seeds', type=int, default=3, help='runs per cell (default 3)')
+    parser.add_argument('--evaluations', type=int, default=60,
+                        help='cost evaluations of the search (default 60)')
+    parser.add_argument('--start', type=Path, default=None,
+                        help='starting parameters YAML (default: the calibrated set if '
+                             'present, else config/plant.yaml)')
+    parser.add_argument('--out', type=Path, default=SOURCE_CONFIG_DIR / CALIBRATED_CONFIG.name,
+                        help='output YAML (default: config/plant_calibrated.yaml)')
+    parser.add_argument('--jobs', type=int, default=2, help='parallel simulations')
+    args = parser.parse_args(argv)
+    start_path = args.start or (CALIBRATED_CONFIG if CALIBRATED_CONFIG.exists()
+                                else DEFAULT_CONFIG)
+    base = PlantParameters.from_yaml(start_path)
+    thesis = thesis_cells()
+    seeds = list(range(1, args.seeds + 1))
+    x0 = np.array([math.log(min(max(getattr(base, p.name), p.low), p.high))
+                   for p in FREE_PARAMETERS])
+    bounds = [(math.log(p.low), math.log(p.high)) for p in FREE_PARAMETERS]
+    print(f'calibrate: {len(thesis)} thesis cells (proportional and switched-gain rows of '
+          f'Tables 6.1-6.14), {args.seeds} seeds, start {start_path}', flush=True)
+    best: dict = {'cost': math.inf}
+    count = 0
+    started = time.perf_counter()
+    with ProcessPoolExecutor(max_workers=args.jobs) as pool:
+        scenarios = load_scenarios()
+
+        def objective(x: np.ndarray) -> float:
+            nonlocal count
+            count += 1
+            params = _with(base, x)
+            ours = simulate_cells(params, seeds, pool, scenarios)
+            cost = total_cost(ours, thesis)
+            if cost < best['cost']:
+                best.update(cost=cost, params=params, ours=ours)
+            print(f'[{count:3d}/{args.evaluations}] cost {cost:7.3f} (best {best["cost"]:.3f}) '
+                  f'{time.perf_counter() - started:5.0f} s  ' + ' '.join(
+                      f'{p.name}={getattr(params, p.name):.3g}' for p in FREE_PARAMETERS),
+                  flush=True)
+            return cost
+
+        minimize(objective, x0, method='Nelder-Mead', bounds=bounds,
+                 options={'maxfev': args.evaluations, 'xatol': 0.02, 'fatol': 0.01,
+                          'initial_simplex': _simplex(x0, bounds)})
+    params = best['params']
+    header = (f'# Plant parameters fitted by `calibrate` ({args.seeds} seeds, '
+              f'{count} evaluations) on the\n# proportional and switched-gain rows of '
+              f'thesis Tables 6.1-6.14; cost {best["cost"]:.3f}.\n# The fuzzy results were '
+              'not used. Regenerate: ros2 run eha_sim calibrate\n')
+    args.out.write_text(header + params.to_yaml())
+    print(f'cost {best["cost"]:.3f}; fitted parameters:')
+    for p in FREE_PARAMETERS:
+        print(f'  {p.name:28s} {getattr(params, p.name):.4g}  (bounds {p.low:g} .. {p.high:g})')
+    print(f'written: {args.out}')
+    return 0
+
+
+def _simplex(x0: np.ndarray, bounds: list[tuple[float, float]]) -> np.ndarray:
+    """Nelder-Mead start: x0 and one vertex per parameter a quarter of its range away."""
+    simplex = [x0]
+    for i, (low, high) in enumerate(bounds):
+        vertex = x0.copy()
+        step = 0.25 * (high - low)
+        vertex[i] = x0[i] + step if x0[i] + step <= high else x0[i] - step
+        simplex.append(vertex)
+    return np.array(simplex)
+
+
+if __name__ == '__main__':
+    sys.exit(main())
