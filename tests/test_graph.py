@@ -8,7 +8,6 @@ source, to start the same nodes with the same parameters file.
 from __future__ import annotations
 
 import ast
-import math
 import os
 import subprocess
 import threading
@@ -21,6 +20,7 @@ import yaml
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from rclpy.serialization import deserialize_message
 
 from eha_msgs.msg import EncoderReading, MotorCommand, PlantTruth
 from eha_sim.graph import CONTROLLERS, GraphNode, executable_path, graph_nodes
@@ -30,8 +30,7 @@ LAUNCH_FILE = ROOT / 'src/eha_sim/launch/sim.launch.py'
 SIM_YAML = ROOT / 'src/eha_sim/config/sim.yaml'
 PLANT_YAML = ROOT / 'src/eha_sim/config/plant.yaml'
 DOMAIN_ID = 100 + os.getpid() % 20
-def CONTROLLER_STEP_ARGUMENTS(step):  # TEMP2
-    return ["-p", "controller:reference:=step", "-p", f"controller:reference_amplitude:={step}", "-p", "controller:reference_delay:=0.5"]
+
 
 
 def _call_name(call: ast.Call) -> str:
@@ -114,22 +113,25 @@ def _installed_or_skip(controller: str) -> Path:
 
 
 class Watcher:
-    """Collects the graph's topics in this process while `graph` runs."""
+    """Collects the graph's topics in this process while `graph` runs.
+
+    Raw subscriptions keep this process light (the machine also runs the graph): the
+    messages are deserialised after the run.
+    """
 
     def __init__(self) -> None:
         self.context = rclpy.Context()
         rclpy.init(context=self.context, domain_id=DOMAIN_ID)
         self.node = Node('graph_test', context=self.context)
-        self.readings: list[EncoderReading] = []
-        self.commands: list[MotorCommand] = []
-        self.truths: list[PlantTruth] = []
+        self.raw: dict[type, list[bytes]] = {EncoderReading: [], MotorCommand: [],
+                                             PlantTruth: []}
         reliable = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
-        self.node.create_subscription(EncoderReading, '/eha/encoder/reading',
-                                      self.readings.append, qos_profile_sensor_data)
-        self.node.create_subscription(MotorCommand, '/eha/motor_command',
-                                      self.commands.append, reliable)
-        self.node.create_subscription(PlantTruth, '/eha/sim/truth', self.truths.append,
-                                      reliable)
+        for msg_type, topic, qos in ((EncoderReading, '/eha/encoder/reading',
+                                      qos_profile_sensor_data),
+                                     (MotorCommand, '/eha/motor_command', reliable),
+                                     (PlantTruth, '/eha/sim/truth', reliable)):
+            self.node.create_subscription(msg_type, topic, self.raw[msg_type].append, qos,
+                                          raw=True)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         self.thread = threading.Thread(target=self.executor.spin, daemon=True)
@@ -140,6 +142,9 @@ class Watcher:
         self.thread.join()
         self.node.destroy_node()
         rclpy.try_shutdown(context=self.context)
+
+    def messages(self, msg_type: type) -> list[object]:
+        return [deserialize_message(data, msg_type) for data in self.raw[msg_type]]
 
 
 def run_graph(graph: Path, *arguments: str, timeout: float = 120.0) -> tuple[int, str]:
@@ -170,9 +175,12 @@ def test_graph_runs_the_proportional_loop_and_stops_cleanly() -> None:
     watcher = Watcher()
     try:
         start = time.monotonic()
+        # The controller holds where the load starts, then steps by 100 um (its
+        # reference parameters, eha_controller/controller_node.py).
         code, output = run_graph(
             graph, '--duration', '4', '--controller', 'proportional', '--ros-args',
-            *CONTROLLER_STEP_ARGUMENTS(step))
+            '-p', 'controller:reference:=step', '-p', f'controller:reference_amplitude:={step}',
+            '-p', 'controller:reference_delay:=0.5')
         elapsed = time.monotonic() - start
         time.sleep(0.2)
     finally:
@@ -187,16 +195,19 @@ def test_graph_runs_the_proportional_loop_and_stops_cleanly() -> None:
         < output.index('stopping encoder') < output.index('stopping plant')
     assert elapsed >= 4.0
 
-    assert len(watcher.readings) > 1000  # ~1 kHz for 4 s
-    assert len(watcher.commands) > 1000
-    assert any(abs(c.demand_volts) > 0 for c in watcher.commands)
-    assert watcher.commands[-1].speed_word == 0  # the controller's zero command at stop
+    readings = watcher.messages(EncoderReading)
+    commands = watcher.messages(MotorCommand)
+    truths = watcher.messages(PlantTruth)
+    assert len(readings) > 1000  # ~1 kHz for 4 s
+    assert len(commands) > 1000
+    assert any(c.demand_volts > 0 for c in commands)  # towards the step
+    assert commands[-1].speed_word == 0  # the controller's zero command at stop
 
-    start_position = watcher.truths[0].position
+    start_position = truths[0].position
     reference = start_position + step
-    final = watcher.truths[-1].position
     # Kp = 585 V/m with Dp kappa_v / A (Table 2.1) is a first-order loop of time constant
-    # A / (Dp kappa_v Kp) = 0.13 s: within 4 s the load has closed most of the step.
-    assert abs(reference - final) < 0.2 * step
-    assert all(t.position < reference + 0.2 * step for t in watcher.truths)
-    assert not math.isnan(final)
+    # A / (Dp kappa_v Kp) = 0.13 s: within 4 s the load has closed most of the step, without
+    # overshoot (section 4.1).
+    assert abs(reference - truths[-1].position) < 0.2 * step
+    assert max(t.position for t in truths) < reference + 0.2 * step
+    assert readings[-1].position == pytest.approx(truths[-1].position, abs=1e-6)

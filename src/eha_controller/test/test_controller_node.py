@@ -14,6 +14,7 @@ import subprocess
 import sys
 import time
 
+import numpy as np
 import pytest
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
@@ -294,10 +295,10 @@ def test_step_reference_after_the_delay(harness_factory):
     h = harness_factory(reference='step', reference_amplitude=1e-3, reference_delay=0.3)
     sent = h.now_ns()
     state, _ = h.feed(0.05)
-    h.spin(0.45)
-    states = h.states_after(stamp_ns(state) - 1)
     step_no_earlier = sent + 300_000_000
     step_no_later = stamp_ns(state) + 300_000_000
+    assert h.spin(10.0, until=lambda: stamp_ns(h.states[-1]) > step_no_later + 50_000_000)
+    states = h.states_after(stamp_ns(state) - 1)
     before = [s for s in states if stamp_ns(s) < step_no_earlier]
     after = [s for s in states if stamp_ns(s) >= step_no_later]
     assert before and after
@@ -309,15 +310,19 @@ def test_step_reference_after_the_delay(harness_factory):
 def test_sine_reference_about_its_bias(harness_factory):
     h = harness_factory(reference='sine', reference_amplitude=1e-3, reference_frequency=2.0,
                         reference_bias=0.06, reference_delay=0.0)
+    sent = h.now_ns()
     state, _ = h.feed(0.06)
-    h.spin(0.3)
-    start = stamp_ns(state)
-    for s in h.states_after(start):
-        # t = 0 at the reading's receipt, shortly before the tick of ``state``.
-        t = (stamp_ns(s) - start) * 1e-9
-        lagging = 0.06 + 1e-3 * math.sin(2 * math.pi * 2.0 * t)
-        assert s.reference == pytest.approx(lagging, abs=1e-3 * 2 * math.pi * 2.0 * 0.01)
-        assert 0.06 - 1e-3 <= s.reference <= 0.06 + 1e-3
+    first = stamp_ns(state)
+    assert h.spin(10.0, until=lambda: stamp_ns(h.states[-1]) > first + 300_000_000)
+    omega = 2 * math.pi * 2.0
+    for s in h.states_after(first - 1):
+        # t = 0 is the reading's receipt, some time in [sent, first]: the reference lies
+        # within the values the sine takes over that range of phases.
+        phases = np.linspace(omega * (stamp_ns(s) - first), omega * (stamp_ns(s) - sent), 200)
+        values_ = 0.06 + 1e-3 * np.sin(phases * 1e-9)
+        assert values_.min() - 1e-12 <= s.reference <= values_.max() + 1e-12
+    peak = max(s.reference for s in h.states_after(first - 1))
+    assert peak == pytest.approx(0.06 + 1e-3, abs=1e-7)
 
 
 # Parameters
@@ -444,8 +449,10 @@ def test_encoder_silence_latches_a_fault_until_reset(context):
     h = Harness(context, reference_position=0.06, encoder_timeout=0.005)
     try:
         h.feed(0.06)
-        h.keep_sending(0.06 - 1e-3, 0.1)  # readings well within the 5 ms timeout
-        assert not h.states[-1].fault, h.states[-1].fault_reason
+        h.keep_sending(0.06 - 1e-3, 0.05)
+        # A loaded machine may stall this process for more than 5 ms (a true fault, which is
+        # not what this test is about): start the silence from a fresh reading.
+        assert any(h.reset(feeding=0.06 - 1e-3).success for _ in range(5))
         silent_from = h.now_ns()
 
         def faulted():
@@ -455,7 +462,7 @@ def test_encoder_silence_latches_a_fault_until_reset(context):
         state = faulted()[0]
         age = float(re.search(r'no encoder reading for ([0-9.]+) ms \(timeout 5 ms\)',
                               state.fault_reason).group(1))
-        assert 5.0 < age < 5.0 + 20.0  # the first tick past the timeout, with slack
+        assert 5.0 <= age < 5.0 + 50.0  # the first tick past the timeout (age to 0.1 ms), slack
         assert_zero(h.command_of(state))
         status = h.next_diagnostics(timeout=2.0)
         assert status.level == DiagnosticStatus.ERROR
@@ -464,19 +471,24 @@ def test_encoder_silence_latches_a_fault_until_reset(context):
         response = h.reset()
         assert not response.success
         assert 'old' in response.message
-        assert all(c.speed_word == 0 for c in h.commands[-20:])
+        assert all(c.speed_word == 0 for c in h.commands if stamp_ns(c) >= stamp_ns(state))
         # Readings resume; the fault holds until the reset.
         resumed = h.now_ns()
         h.keep_sending(0.06 - 1e-3, 0.05)
         assert h.states_after(resumed)
         assert all(s.fault for s in h.states_after(resumed))
         assert all(c.speed_word == 0 for c in h.commands if stamp_ns(c) > resumed)
-        assert h.reset(feeding=0.06 - 1e-3).success
-        cleared = h.now_ns()
-        h.keep_sending(0.06 - 1e-3, 0.02)
-        state = h.states_after(cleared)[-1]
-        assert not state.fault
-        assert h.command_of(state).demand_volts == pytest.approx(KP * 1e-3)
+        # A stall right after the reset would latch the timeout again: retry.
+        for _ in range(10):
+            if not h.reset(feeding=0.06 - 1e-3).success:
+                continue
+            cleared = h.now_ns()
+            if h.keep_sending(0.06 - 1e-3, 0.1, until=lambda since=cleared: h.states_after(since)):
+                running = h.states_after(cleared)[0]
+                if not running.fault:
+                    break
+        assert not running.fault
+        assert h.command_of(running).demand_volts == pytest.approx(KP * 1e-3)
     finally:
         h.close()
 
@@ -500,9 +512,14 @@ def test_a_non_finite_reading_latches_a_fault(harness_factory, bad):
 
 def test_a_non_finite_first_reading_latches_a_fault(harness_factory):
     h = harness_factory(reference_position=0.06)
-    state, command = h.feed(math.nan)
-    assert state.fault
-    assert_zero(command)
+    h.spin(0.05)
+    assert not any(s.fault for s in h.states)  # waiting: position NaN, no fault
+    sent = h.now_ns()
+    h.send(math.nan)
+    assert h.spin(2.0, until=lambda: any(s.fault for s in h.states_after(sent)))
+    state = next(s for s in h.states_after(sent) if s.fault)
+    assert 'encoder reading is not finite (nan)' in state.fault_reason
+    assert_zero(h.command_of(state))
     assert h.controller.diagnostic_status().level == DiagnosticStatus.ERROR
 
 

@@ -1,6 +1,13 @@
 # Parameters of the simulated graph, by node name: read by launch/sim.launch.py and by the
 # `graph` command (eha_sim/graph.py), which start the same nodes with these names. Values
 # not given here are the nodes' defaults; arguments after --ros-args override this file.
+#
+# Timeouts. The graph is four Python processes at 1 kHz on a general-purpose OS, not the
+# thesis's real-time target: on a loaded machine a process is held up for several ms now
+# and then (the plant's tick period measured p99 2.3 ms, max 12 ms on two shared cores).
+# The hardware defaults of 5 ms (encoder stale_timeout, controller encoder_timeout) would
+# then latch the controller's fault; here both are 50 ms, still far below the time the
+# load needs to move a visible distance at the demands involved.
 plant:
   ros__parameters:
     # plant_config (default): share/eha_sim/config/plant.yaml, the plant's physics.
@@ -18,8 +25,12 @@ encoder:
   ros__parameters:
     backend: sim                 # counter from /eha/sim/encoder_count
     sample_rate: 1000.0          # readings per second [Hz]
-    stale_timeout: 0.005         # a count older than this is stale [s]
+    stale_timeout: 0.05          # a count older than this is stale [s] (hardware: 0.005)
 amplifier:
   ros__parameters:
     port: ''                     # empty: the pty path the plant publishes
     autostart: true              # configure and activate at start-up
+controller:
+  ros__parameters:
+    reference: hold              # hold where the load is at the first reading
+    encoder_timeout: 0.05        # no reading for longer latches the fault [s] (default 0.005)

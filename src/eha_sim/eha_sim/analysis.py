@@ -22,7 +22,9 @@ Every function takes time, measured position and reference as numpy arrays in SI
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -176,29 +178,32 @@ def mean_std(values: list[float] | np.ndarray) -> tuple[float, float]:
 
 
 def run_metrics(
-    definition: dict,
+    metrics: Mapping[str, Any],
+    reference: Any,
     t: np.ndarray,
     position: np.ndarray,
-    reference: np.ndarray,
+    reference_values: np.ndarray,
+    band: float = ENCODER_INCREMENT,
 ) -> dict[str, float]:
-    """Metrics of one run by its scenario's ``metrics.kind`` (``step`` or ``sine``).
+    """Metrics of one run by its scenario's ``metrics`` entry (kinds ``step``, ``sine``).
 
-    ``definition`` is the run's ``scenario_definition`` metadata (start_position,
-    reference, metrics). Returns SI values: ``settle_s``, ``overshoot_pct`` and ``error``
-    [m] for a step; ``error`` [m] (at the peaks) for a sine; {} for other kinds.
+    ``reference`` is the run's generator (``eha_controller.reference.Step`` or ``Sine``:
+    their amplitude, start position, frequency and delay define the metrics). Returns SI
+    values: ``settle_s``, ``overshoot_pct`` and ``error`` [m] for a step (``error`` is the
+    step's own error when ``metrics['relative']``); ``error`` [m] at the peaks for a sine;
+    {} for other kinds.
     """
-    kind = definition['metrics']['kind']
-    ref = definition['reference']
+    kind = metrics['kind']
     if kind == 'step':
-        window = definition['metrics'].get('window', 1.0)
-        m = step_metrics(t, position, ref['delay'], definition['start_position'],
-                         ref['amplitude'], window=window)
+        window = float(metrics.get('window', 1.0))
+        m = step_metrics(t, position, reference.delay, reference.start_position,
+                         reference.amplitude, window=window, band=band)
         out = {'settle_s': m.settle_s, 'overshoot_pct': m.overshoot_pct, 'error': m.error}
-        if definition['metrics'].get('relative', False):
-            out['error'] = relative_step_error(t, position, ref['delay'], ref['amplitude'],
-                                               window)
+        if metrics.get('relative', False):
+            out['error'] = relative_step_error(t, position, reference.delay,
+                                               reference.amplitude, window)
         return out
     if kind == 'sine':
-        return {'error': sine_peak_error(t, position, reference, ref['frequency'],
-                                         ref.get('delay', 0.0))}
+        return {'error': sine_peak_error(t, position, reference_values, reference.frequency,
+                                         reference.delay)}
     return {}

@@ -89,7 +89,7 @@ def thesis_cells(path: Path = THESIS_RESULTS) -> dict[tuple[str, str, str], floa
 def _one_run(args: tuple[Scenario, str, int, PlantParameters]) -> tuple[str, str, dict]:
     scenario, controller, seed, params = args
     record = simulate(scenario, controller, seed, plant_parameters=params)
-    metrics = run_metrics(record.metadata['scenario_definition'], record.time,
+    metrics = run_metrics(scenario.metrics, scenario.make_reference(), record.time,
                           record.control['position'], record.control['reference'])
     return scenario.table, controller, metrics
 

@@ -59,7 +59,8 @@ class RunTask:
         return f'{self.scenario}/{name} run {self.index}'
 
 
-def _variant(controller: str, parameters: dict[str, Any]) -> str:
+def variant_name(controller: str, parameters: dict[str, Any]) -> str:
+    """Return the directory name of a controller variant, e.g. ``nonlinear_pi_ki500``."""
     return controller + ''.join(f'_{k}{v:g}' if isinstance(v, float) else f'_{k}{v}'
                                 for k, v in sorted(parameters.items()))
 
@@ -83,7 +84,7 @@ def plan(
             if controller_filter_excludes(controllers, controller):
                 continue
             for k in range(runs):
-                bag = out / 'bags' / name / _variant(controller, params) / f'run{k + 1:02d}'
+                bag = out / 'bags' / name / variant_name(controller, params) / f'run{k + 1:02d}'
                 tasks.append(RunTask(name, controller, tuple(sorted(params.items())), k + 1,
                                      first_seed + k, bag, live=name in live))
     return tasks
@@ -239,7 +240,11 @@ def main(argv: list[str] | None = None) -> int:
         'started': stamp}, indent=2))
     print(f'campaign: {len(tasks)} runs ({len(live_tasks)} live) of {len(names)} scenarios '
           f'-> {out}', flush=True)
+    started = time.perf_counter()
     run_campaign(tasks, args.scenarios, args.plant_config, args.jobs)
+    campaign = json.loads((out / 'campaign.json').read_text())
+    campaign['wall_time_s'] = round(time.perf_counter() - started, 1)
+    (out / 'campaign.json').write_text(json.dumps(campaign, indent=2))
     path = write_report(out)
     print(f'report: {path}')
     return 0

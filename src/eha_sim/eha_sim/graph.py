@@ -167,10 +167,6 @@ class Graph:
         self._preexec = _parent_death_signal()
         self._params = parameters_file()
         self._node: Node | None = None
-        self.serial_port = ''
-        self.readings = 0
-        self.amplifier_state = ''
-        self.commands = 0
 
     def on_signal(self, signum: int, frame: FrameType | None) -> None:
         """Record SIGINT/SIGTERM; the loops then stop the graph."""
@@ -179,36 +175,38 @@ class Graph:
         self.signal = signum
 
     def open_probe(self) -> None:
-        """Create the node that watches the graph's topics (after ``rclpy.init``)."""
-        node = Node('graph')
-        node.create_subscription(String, SERIAL_PORT_TOPIC, self._on_port, _LATCHED)
-        node.create_subscription(EncoderReading, READING_TOPIC, self._on_reading,
-                                 qos_profile_sensor_data)
-        node.create_subscription(AmplifierStatus, STATUS_TOPIC, self._on_status, _RELIABLE)
-        node.create_subscription(MotorCommand, COMMAND_TOPIC, self._on_command, _RELIABLE)
-        self._node = node
+        """Create the node that watches the start-up (after ``rclpy.init``)."""
+        self._node = Node('graph')
 
     def close_probe(self) -> None:
-        """Destroy the watching node."""
+        """Destroy the watching node (the running graph is watched through its processes)."""
         if self._node is not None:
             self._node.destroy_node()
             self._node = None
 
-    def node_names(self) -> list[str]:
-        """Return the names of the nodes discovered so far."""
-        return self._node.get_node_names() if self._node is not None else []
+    def wait_for_node(self, name: str) -> bool:
+        """Wait until a node ``name`` is discovered; False as :meth:`wait_for`."""
+        return self.wait_for(f'{name} to join the graph',
+                             lambda: name in self._node.get_node_names())
 
-    def _on_port(self, msg: String) -> None:
-        self.serial_port = msg.data
+    def wait_for_message(self, what: str, msg_type: type, topic: str, qos: QoSProfile,
+                         accept: Callable[[object], bool] = lambda msg: True) -> object | None:
+        """Return the first message on ``topic`` that ``accept`` takes; None as :meth:`wait_for`.
 
-    def _on_reading(self, msg: EncoderReading) -> None:
-        self.readings += 1
+        The subscription exists only while waiting: the 1 kHz topics cost nothing later.
+        """
+        received: list[object] = []
 
-    def _on_status(self, msg: AmplifierStatus) -> None:
-        self.amplifier_state = msg.state
+        def take(msg: object) -> None:
+            if not received and accept(msg):
+                received.append(msg)
 
-    def _on_command(self, msg: MotorCommand) -> None:
-        self.commands += 1
+        subscription = self._node.create_subscription(msg_type, topic, take, qos)
+        try:
+            done = self.wait_for(f'{what} on {topic}', lambda: bool(received))
+        finally:
+            self._node.destroy_subscription(subscription)
+        return received[0] if done else None
 
     def start(self, node: GraphNode, path: Path, extra: Sequence[str] = ()) -> None:
         """Start one node with ``sim.yaml``, the extra and the user's ROS arguments."""
@@ -225,10 +223,9 @@ class Graph:
                 return child
         return None
 
-    def wait_for(self, what: str, ready: Callable[[], bool],
-                 timeout: float | None = None) -> bool:
-        """Spin until ``ready()``; False on a signal, an exited child or the timeout."""
-        timeout = self.startup_timeout if timeout is None else timeout
+    def wait_for(self, what: str, ready: Callable[[], bool]) -> bool:
+        """Spin until ``ready()``; False on a signal, an exited child or the start-up timeout."""
+        timeout = self.startup_timeout
         deadline = time.monotonic() + timeout
         while not ready():
             if self.signal is not None:
@@ -252,7 +249,7 @@ class Graph:
             if (child := self.exited()) is not None:
                 say(f'{child.node.name} exited with {child.process.returncode}')
                 return False
-            rclpy.spin_once(self._node, timeout_sec=_POLL)
+            time.sleep(_POLL)
         say(f'{duration:g} s elapsed')
         return True
 
@@ -340,6 +337,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         graph.open_probe()
         ok = _start(graph, nodes, paths, options)
+        graph.close_probe()
         if not ok and graph.signal is not None:
             ok = True  # stopped on request during start-up
         elif ok:
@@ -365,22 +363,6 @@ def main(argv: Sequence[str] | None = None) -> int:
 def _start(graph: Graph, nodes: list[GraphNode], paths: dict[str, Path],
            options: argparse.Namespace) -> bool:
     """Start the nodes stage by stage; False when a stage failed or a signal came."""
-    stages: dict[str, tuple[str, Callable[[], bool]]] = {
-        'recorder': ('the recorder to join the graph',
-                     lambda: 'recorder' in graph.node_names()),
-        'plant': (f'the pty path on {SERIAL_PORT_TOPIC}', lambda: bool(graph.serial_port)),
-        'encoder': (f'a reading on {READING_TOPIC}', lambda: graph.readings > 0),
-        'amplifier': (f'the amplifier to be active ({STATUS_TOPIC})',
-                      lambda: graph.amplifier_state == 'active'),
-        'controller': (f'a motor command on {COMMAND_TOPIC}', lambda: graph.commands > 0),
-    }
-    reports = {
-        'recorder': lambda: f'recorder writing {options.record}',
-        'plant': lambda: f'plant serves the SMT-BD1 on {graph.serial_port}',
-        'encoder': lambda: 'encoder publishing readings',
-        'amplifier': lambda: f'amplifier active on {graph.serial_port}',
-        'controller': lambda: f'controller {options.controller} commanding the motor',
-    }
     for node in nodes:
         extra: list[str] = []
         if node.name == 'recorder':
@@ -388,10 +370,31 @@ def _start(graph: Graph, nodes: list[GraphNode], paths: dict[str, Path],
             extra = ['-p', f'bag_path:={options.record}',
                      '-p', f'metadata_json:={_yaml_string(metadata)}']
         graph.start(node, paths[node.name], extra)
-        what, ready = stages[node.name]
-        if not graph.wait_for(what, ready):
+        if node.name == 'recorder':
+            if not graph.wait_for_node('recorder'):
+                return False
+            say(f'recorder writing {options.record}')
+        elif node.name == 'plant':
+            port = graph.wait_for_message('the pty path', String, SERIAL_PORT_TOPIC, _LATCHED)
+            if port is None:
+                return False
+            say(f'plant serves the SMT-BD1 on {port.data}')
+        elif node.name == 'encoder':
+            if graph.wait_for_message('a reading', EncoderReading, READING_TOPIC,
+                                      qos_profile_sensor_data) is None:
+                return False
+            say('encoder publishing readings')
+        elif node.name == 'amplifier':
+            status = graph.wait_for_message('state active', AmplifierStatus, STATUS_TOPIC,
+                                            _RELIABLE, lambda msg: msg.state == 'active')
+            if status is None:
+                return False
+            say(f'amplifier active on {status.port}')
+        elif graph.wait_for_message('a command', MotorCommand, COMMAND_TOPIC,
+                                    _RELIABLE) is None:
             return False
-        say(reports[node.name]())
+        else:
+            say(f'controller {options.controller} commanding the motor')
     return True
 
 

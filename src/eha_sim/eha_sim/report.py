@@ -8,7 +8,8 @@ the scenario's ``metrics.kind`` and writes ``report/report.md``, ``report/result
 - ``step``: settling time (to within +-50 nm, or one encoder count if coarser, of the
   steady-state value), percent overshoot, steady-state error over the scenario's
   ``metrics.window`` and the discrete error (Tables 6.1-6.6, 6.9-6.12);
-- ``sine``: mean error magnitude at the reference's peaks, first cycle skipped
+- ``sine``: mean peak error (reference peak minus response peak per half-cycle), first
+  cycle skipped
   (Tables 6.7, 6.8, 6.13, 6.14);
 - ``drift``: peak-to-peak and RMS motion of the measured and the true position, open loop
   (Fig. 6.1);
@@ -44,13 +45,12 @@ from eha_sim.analysis import (
     ENCODER_INCREMENT,
     discrete,
     mean_std,
-    sine_peak_error,
+    run_metrics,
     steady_state_value,
-    step_metrics,
 )
 from eha_sim.bag import IncompleteBagError, bag_summary, topic_arrays
-from eha_sim.batch import Scenario, default_scenarios_path
-from eha_sim.experiment import _variant as variant_name
+from eha_sim.batch import RunRecord, Scenario, default_scenarios_path
+from eha_sim.experiment import variant_name
 
 THESIS_TABLES = tuple(f'6.{i}' for i in range(1, 15))
 """Chapter 6 tables, in report order."""
@@ -130,9 +130,10 @@ class RunMetrics:
     (``error_nm``, ``discrete_nm``, ``measured_ptp_nm``, ...), ``settle_s``,
     ``overshoot_pct``; the disturbance metrics ``peak_deviation_nm`` and ``recovery_s`` are
     lists, one value per blow. ``skipped`` is empty for an analysed run, else the reason.
+    ``bag`` is None for a run measured in memory (:func:`analyse_record`).
     """
 
-    bag: Path
+    bag: Path | None
     scenario: str
     variant: str
     controller: str
@@ -337,12 +338,10 @@ def _step_values(trace: RunTrace, scenario: Scenario) -> dict[str, Any]:
     if not isinstance(reference, Step):
         msg = f'metrics kind step needs a step reference, got {scenario.reference.get("kind")}'
         raise ValueError(msg)
-    window = float(scenario.metrics.get('window', DEFAULT_WINDOW))
-    result = step_metrics(trace.time, trace.position, reference.delay,
-                          reference.start_position, reference.amplitude, window=window,
-                          band=settling_band(trace))
-    error_nm = _nm(result.error)
-    return {'settle_s': result.settle_s, 'overshoot_pct': result.overshoot_pct,
+    result = run_metrics(scenario.metrics, reference, trace.time, trace.position,
+                         trace.reference, band=settling_band(trace))
+    error_nm = _nm(result['error'])
+    return {'settle_s': result['settle_s'], 'overshoot_pct': result['overshoot_pct'],
             'error_nm': error_nm, 'discrete_nm': discrete(error_nm, _INCREMENT_NM)}
 
 
@@ -351,8 +350,8 @@ def _sine_values(trace: RunTrace, scenario: Scenario) -> dict[str, Any]:
     if not isinstance(reference, Sine):
         msg = f'metrics kind sine needs a sine reference, got {scenario.reference.get("kind")}'
         raise ValueError(msg)
-    error_nm = _nm(sine_peak_error(trace.time, trace.position, trace.reference,
-                                   reference.frequency, reference.delay))
+    error_nm = _nm(run_metrics(scenario.metrics, reference, trace.time, trace.position,
+                               trace.reference)['error'])
     return {'error_nm': error_nm, 'discrete_nm': discrete(error_nm, _INCREMENT_NM)}
 
 
@@ -433,6 +432,33 @@ def _skipped(bag: Path, reason: str, metadata: Mapping[str, Any]) -> RunMetrics:
     )
 
 
+def _new_run(bag: Path | None, metadata: Mapping[str, Any]) -> RunMetrics:
+    """Return a run's identity from its metadata, not yet measured."""
+    parameters = dict(metadata.get('controller_parameters', {}))
+    return RunMetrics(
+        bag=bag, scenario=metadata['scenario'], controller=metadata['controller'],
+        variant=variant_name(metadata['controller'], parameters),
+        mode=metadata.get('mode', 'batch'), seed=metadata.get('seed'),
+        table=metadata.get('table'), title=metadata.get('title', ''),
+        kind=metadata['scenario_definition']['metrics'].get('kind', ''),
+        link=metadata.get('link', 'digital'), parameters=parameters,
+        definition=dict(metadata['scenario_definition']),
+    )
+
+
+def _measure(run: RunMetrics, metadata: Mapping[str, Any], trace: RunTrace) -> None:
+    """Fill ``run.values`` and ``run.notes`` by the scenario's metrics kind."""
+    scenario = _scenario(metadata)
+    if run.kind == 'step':
+        run.values = _step_values(trace, scenario)
+    elif run.kind == 'sine':
+        run.values = _sine_values(trace, scenario)
+    elif run.kind == 'drift':
+        run.values, run.notes = _drift_values(trace)
+    else:
+        run.values, run.notes = _disturbance_values(trace, scenario)
+
+
 def analyse_bag(bag: Path | str, keep_trace: bool = False) -> RunMetrics:
     """Measure one bag by its scenario's metrics kind; a bag that cannot be is skipped."""
     bag = Path(bag)
@@ -448,28 +474,34 @@ def analyse_bag(bag: Path | str, keep_trace: bool = False) -> RunMetrics:
     if missing:
         return _skipped(bag, f'no run metadata ({", ".join(missing)}): not an experiment bag',
                         metadata)
-    run = RunMetrics(
-        bag=bag, scenario=metadata['scenario'], controller=metadata['controller'],
-        variant=variant_name(metadata['controller'], metadata.get('controller_parameters', {})),
-        mode=metadata.get('mode', 'batch'), seed=metadata.get('seed'),
-        table=metadata.get('table'), title=metadata.get('title', ''),
-        kind=metadata['scenario_definition']['metrics'].get('kind', ''),
-        link=metadata.get('link', 'digital'),
-        parameters=dict(metadata.get('controller_parameters', {})),
-        definition=dict(metadata['scenario_definition']),
+    run = _new_run(bag, metadata)
+    try:
+        trace = read_trace(bag, metadata)
+        _measure(run, metadata, trace)
+    except (ValueError, KeyError, TypeError, AnyReaderError, IncompleteBagError) as exc:
+        run.skipped = f'{type(exc).__name__}: {exc}'
+        return run
+    if keep_trace:
+        run.trace = trace
+    return run
+
+
+def analyse_record(record: RunRecord, keep_trace: bool = False) -> RunMetrics:
+    """Measure a batch run in memory, as :func:`analyse_bag` measures its bag.
+
+    For calibration loops that need the metrics but no bag; ``bag`` is None.
+    """
+    metadata = record.metadata
+    run = _new_run(None, metadata)
+    trace = RunTrace(
+        time=record.time, position=record.control['position'],
+        reference=record.control['reference'], gain=record.control['gain'],
+        true_position=record.truth['position'], external_force=record.truth['external_force'],
+        resolution=float(metadata['plant_parameters']['encoder_resolution']),
     )
     try:
-        scenario = _scenario(metadata)
-        trace = read_trace(bag, metadata)
-        if run.kind == 'step':
-            run.values = _step_values(trace, scenario)
-        elif run.kind == 'sine':
-            run.values = _sine_values(trace, scenario)
-        elif run.kind == 'drift':
-            run.values, run.notes = _drift_values(trace)
-        else:
-            run.values, run.notes = _disturbance_values(trace, scenario)
-    except (ValueError, KeyError, TypeError, AnyReaderError, IncompleteBagError) as exc:
+        _measure(run, metadata, trace)
+    except (ValueError, KeyError, TypeError) as exc:
         run.skipped = f'{type(exc).__name__}: {exc}'
         return run
     if keep_trace:
@@ -593,14 +625,20 @@ def load_thesis_results(path: Path | str | None = None) -> dict[str, Any]:
     return data
 
 
-def _run_document(run: RunMetrics, campaign_dir: Path) -> dict[str, Any]:
+def _bag_label(run: RunMetrics, campaign_dir: Path) -> str | None:
+    """Return the run's bag path relative to the campaign (None for an in-memory run)."""
+    if run.bag is None:
+        return None
     try:
-        bag = str(run.bag.relative_to(campaign_dir))
+        return str(run.bag.relative_to(campaign_dir))
     except ValueError:
-        bag = str(run.bag)
-    doc: dict[str, Any] = {'bag': bag, 'scenario': run.scenario, 'variant': run.variant,
-                           'controller': run.controller, 'seed': run.seed, 'mode': run.mode,
-                           'table': run.table}
+        return str(run.bag)
+
+
+def _run_document(run: RunMetrics, campaign_dir: Path) -> dict[str, Any]:
+    doc: dict[str, Any] = {'bag': _bag_label(run, campaign_dir), 'scenario': run.scenario,
+                           'variant': run.variant, 'controller': run.controller,
+                           'seed': run.seed, 'mode': run.mode, 'table': run.table}
     if run.skipped:
         doc['skipped'] = run.skipped
     else:
@@ -807,38 +845,49 @@ def _full_scale_figure(group: Group, trace: RunTrace, path: Path, figure: str) -
 STEADY_VIEW = 2e-6
 """The micro-scale views start where the position first comes within this [m] (or within
 the step, if smaller) of its steady-state value."""
+SWEEP_VIEW = 10e-6
+"""The same for the parameter sweep (appendix D Fig. 11 shows the approach too)."""
 
 
-def _steady_region(trace: RunTrace, step: Step, window: float) -> np.ndarray:
-    """Return the samples from the first approach to the steady-state value (STEADY_VIEW)."""
+def _steady_region(trace: RunTrace, step: Step, window: float, view: float) -> np.ndarray:
+    """Return the samples from the first approach to within ``view`` of the steady state."""
     steady = steady_state_value(trace.time, trace.position, window)
     after = trace.time >= step.delay
-    near = np.abs(trace.position - steady) <= min(abs(step.amplitude), STEADY_VIEW)
+    near = np.abs(trace.position - steady) <= min(abs(step.amplitude), view)
     hits = np.nonzero(after & near)[0]
     start = hits[0] if hits.size else np.nonzero(after)[0][0]
     return np.arange(start, trace.time.size)
 
 
+def _step_of(group: Group) -> Step:
+    step = _scenario_of(group).make_reference()
+    if not isinstance(step, Step):
+        msg = f'scenario {group.scenario!r}: a step figure needs a step reference'
+        raise ValueError(msg)
+    return step
+
+
 def _steady_figure(scenario_groups: list[Group], path: Path, title: str) -> Path:
     fig, axes = _figure(len(scenario_groups), 1, height=2.4, sharex=True)
-    for ax, group in zip(axes[:, 0], scenario_groups, strict=True):
-        trace = group.representative
-        step = _scenario_of(group).make_reference()
-        assert isinstance(step, Step)  # group kind step was checked on analysis
-        region = _steady_region(trace, step, _window(group))
-        final = step.start_position + step.amplitude
-        offset = (trace.position[region] - final)
-        use_nm = np.max(np.abs(offset)) < 2e-6
-        scale, unit = (1e9, 'nm') if use_nm else (1e6, 'um')
+    panels = []
+    for group in scenario_groups:
+        trace, step = group.representative, _step_of(group)
+        region = _steady_region(trace, step, _window(group), STEADY_VIEW)
+        panels.append((group, trace, region, step.start_position + step.amplitude))
+    largest = max(np.max(np.abs(trace.position[region] - final))
+                  for _, trace, region, final in panels)
+    scale, unit = (1e9, 'nm') if largest < 2e-6 else (1e6, 'um')
+    for ax, (group, trace, region, final) in zip(axes[:, 0], panels, strict=True):
         ax.axhspan(-ENCODER_INCREMENT * scale, ENCODER_INCREMENT * scale, color='0.9')
-        ax.plot(trace.time[region], offset * scale, 'k-', lw=0.9)
+        ax.plot(trace.time[region], (trace.position[region] - final) * scale, 'k-', lw=0.9,
+                label='measured')
         if trace.true_position is not None:
             ax.plot(trace.time[region], (trace.true_position[region] - final) * scale,
                     color='tab:blue', lw=0.6, alpha=0.7, label='true position')
-            ax.legend(loc='upper right', fontsize=7)
         ax.axhline(0.0, color='0.5', lw=0.6)
         ax.set_ylabel(f'x - final ref [{unit}]')
         ax.set_title(group.label, fontsize=9, loc='left')
+    axes[0, 0].legend(loc='upper right', fontsize=7)
     axes[-1, 0].set_xlabel('time [s]')
     fig.suptitle(title, fontsize=10)
     return _save(fig, path)
@@ -856,7 +905,9 @@ def _peaks_figure(scenario_groups: list[Group], path: Path, title: str) -> Path:
     for ax, group in zip(axes[:, 0], scenario_groups, strict=True):
         trace = group.representative
         sine = _scenario_of(group).make_reference()
-        assert isinstance(sine, Sine)  # group kind sine was checked on analysis
+        if not isinstance(sine, Sine):
+            msg = f'scenario {group.scenario!r}: a peak figure needs a sine reference'
+            raise ValueError(msg)
         half = min(0.5, 0.25 / sine.frequency)
         for k, peak in enumerate(_sine_peak_times(sine, trace.time[-1])):
             polarity = 1.0 if k % 2 == 0 else -1.0
@@ -897,11 +948,9 @@ def _sweep_figure(scenario_groups: list[Group], path: Path, title: str) -> Path:
     fig, axes = _figure(height=3.6)
     ax = axes[0, 0]
     for group in scenario_groups:
-        trace = group.representative
-        step = _scenario_of(group).make_reference()
-        assert isinstance(step, Step)
+        trace, step = group.representative, _step_of(group)
         final = step.start_position + step.amplitude
-        region = _steady_region(trace, step, _window(group))
+        region = _steady_region(trace, step, _window(group), SWEEP_VIEW)
         ax.plot(trace.time[region], (trace.position[region] - final) * 1e6, lw=0.9,
                 label=group.label)
     ax.axhline(0.0, color='0.5', lw=0.6)
@@ -1131,8 +1180,11 @@ METHOD_NOTES = [
     'for an undershoot.',
     '- Steady-state error: |final reference − mean measured position| over the last W s '
     'of the run; W is the scenario\'s metrics.window, stated with each table.',
-    '- Sine error: mean |reference − position| at the reference\'s peaks after the first '
-    'cycle.',
+    '- Sine error: at each peak of the sine after the first cycle, the reference\'s peak '
+    'minus the response\'s peak in that half-cycle, averaged (the thesis\'s "errors evaluated '
+    'at the sinusoidal peaks").',
+    '- Table 6.12\'s "mean relative error": the step\'s own error, |(final - before the step) '
+    '- step|, since the spring already holds the load ~18 um short before it.',
     '- Discrete mean error: the mean and the std each rounded to the encoder\'s 50 nm '
     'increment (half-way values up, section 6.1). The thesis\'s own discrete std column is '
     'not consistently derivable from its mean error and std (e.g. Table 6.4 SGC 50 ± 0 → '
@@ -1180,11 +1232,8 @@ def _skipped_markdown(runs: Sequence[RunMetrics], campaign_dir: Path) -> list[st
         return []
     lines = ['## Skipped runs', '']
     for run in skipped:
-        try:
-            bag = run.bag.relative_to(campaign_dir)
-        except ValueError:
-            bag = run.bag
-        lines.append(f'- `{bag}`: {run.skipped}')
+        label = _bag_label(run, campaign_dir) or f'{run.scenario}/{run.variant} seed {run.seed}'
+        lines.append(f'- `{label}`: {run.skipped}')
     return [*lines, '']
 
 
@@ -1242,6 +1291,7 @@ __all__ = [
     'RunTrace',
     'analyse_bag',
     'analyse_campaign',
+    'analyse_record',
     'blow_onsets',
     'find_bags',
     'fidelity_cells',
