@@ -28,7 +28,9 @@ setup(
         'console_scripts': [
             'batch_benchmark = eha_sim.batch_benchmark:main',
             'experiment = eha_sim.experiment:main',
+            'identify = eha_sim.identification:main',
             'linear_model = eha_sim.linear_model:main',
+            'calibrate = eha_sim.calibrate:main',
             'link_benchmark = eha_sim.link_benchmark:main',
             'recorder = eha_sim.recorder_node:main',
             'replay = eha_sim.replay_node:main',

@@ -25,7 +25,8 @@ that law.
 Reference (``reference``): ``hold`` (``reference_position``), ``step``
 (``reference_start_position`` until ``reference_delay``, then ``+ reference_amplitude``),
 ``sine`` (``reference_bias + reference_amplitude sin(2 pi reference_frequency (t - delay))``
-after ``reference_delay``) or ``topic`` (``/eha/reference``). A NaN position
+after ``reference_delay``) or ``topic`` (``/eha/reference``); defaults: hold, amplitude 0,
+delay 1 s, frequency 0.2 Hz, stroke 0 to 0.12 m. A NaN position
 (``reference_position``, ``reference_start_position``, ``reference_bias``; NaN is their
 default) means where the load is when the reference starts: the first encoder reading for
 the start-up reference, the newest reading for a reference changed at run time. Time
@@ -49,7 +50,8 @@ more than ``encoder_timeout``, or a NaN/infinite reading, commands 0 V and latch
 (ERROR on ``/diagnostics``) until ``~/reset_fault`` (std_srvs/Trigger) clears it. The
 service refuses while the newest reading is missing, not finite or older than the timeout,
 or while no valid reference exists. A start-up reference that turns out outside the stroke
-at the first reading latches a fault as well.
+at the first reading latches a fault as well; it starts at the first accepted parameter
+change that makes it valid (e.g. of the reference or the stroke).
 
 ``/diagnostics`` (1 Hz): fault and reason, ticks, late ticks (a period longer than 1.5
 nominal periods), reference refusals and the tick period's p50/p99/max over the report.
@@ -316,8 +318,7 @@ class ControllerNode(Node):
         self._law_name = plan.law_name
         self._reference = plan.reference
         rate = values['rate']
-        self._period_ns = round(1e9 / rate)
-        self._late_ns = LATE_FACTOR * self._period_ns
+        self._late_ns = LATE_FACTOR * 1e9 / rate
 
         self._command_msg = MotorCommand()
         self._state_msg = ControllerState()
@@ -443,13 +444,20 @@ class ControllerNode(Node):
         settings = ControllerLoop(law if law is not None else self._loop.law, None,
                                   values['encoder_timeout'], NegativeEncoding(encoding))
         spec = ReferenceSpec.from_parameters(values)
-        # A reference that failed to start is retried with any change (e.g. of the stroke).
-        restart = bool(changed & _REFERENCE_PARAMETERS) or bool(self._reference_error)
+        restart = bool(changed & _REFERENCE_PARAMETERS)
         generator = None
         if not self._started:
             spec.check()
         elif restart:
             spec.start(self._position)
+        elif self._reference_error:
+            # A reference that failed to start restarts with any change that lets it start
+            # (e.g. of the stroke); other changes do not depend on it.
+            try:
+                spec.start(self._position)
+                restart = True
+            except ValueError:
+                pass
         elif changed & _STROKE_PARAMETERS:
             try:
                 if self._generator is not None:

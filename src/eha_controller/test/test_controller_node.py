@@ -322,7 +322,7 @@ def test_sine_reference_about_its_bias(harness_factory):
         values_ = 0.06 + 1e-3 * np.sin(phases * 1e-9)
         assert values_.min() - 1e-12 <= s.reference <= values_.max() + 1e-12
     peak = max(s.reference for s in h.states_after(first - 1))
-    assert peak == pytest.approx(0.06 + 1e-3, abs=1e-7)
+    assert peak == pytest.approx(0.06 + 1e-3, abs=5e-6)  # a tick within 20 ms of the peak
 
 
 # Parameters
@@ -433,13 +433,18 @@ def test_a_start_up_reference_outside_the_stroke_at_the_first_reading_latches(
     assert_zero(command)
     assert h.controller.reference_refusals == 1
     assert not h.reset().success  # no valid reference yet
-    result = h.controller.set_parameters([Parameter('reference_amplitude', value=-0.05)])
-    assert result[0].successful
+    # A change the reference does not depend on is accepted; the reference stays invalid.
+    assert h.controller.set_parameters([Parameter('kp', value=600.0)])[0].successful
+    h.feed(0.1)
+    assert not h.reset().success
+    # A larger stroke lets it start: 0.15 m is within [0, 0.2] m.
+    assert h.controller.set_parameters([Parameter('stroke_max', value=0.2)])[0].successful
     h.feed(0.1)
     assert h.reset().success
     state, command = h.feed(0.1)
     assert not state.fault
     assert state.reference == 0.1  # restarted: the step comes 1 s after the change
+    assert h.controller.reference_refusals == 1
 
 
 # Safety
@@ -472,23 +477,18 @@ def test_encoder_silence_latches_a_fault_until_reset(context):
         assert not response.success
         assert 'old' in response.message
         assert all(c.speed_word == 0 for c in h.commands if stamp_ns(c) >= stamp_ns(state))
+        # The rest does not depend on this process keeping readings within 5 ms.
+        assert h.controller.set_parameters([Parameter('encoder_timeout', value=1.0)])[0].successful
         # Readings resume; the fault holds until the reset.
         resumed = h.now_ns()
-        h.keep_sending(0.06 - 1e-3, 0.05)
-        assert h.states_after(resumed)
+        assert h.keep_sending(0.06 - 1e-3, 5.0, until=lambda: len(h.states_after(resumed)) > 5)
         assert all(s.fault for s in h.states_after(resumed))
         assert all(c.speed_word == 0 for c in h.commands if stamp_ns(c) > resumed)
-        # A stall right after the reset would latch the timeout again: retry.
-        for _ in range(10):
-            if not h.reset(feeding=0.06 - 1e-3).success:
-                continue
-            cleared = h.now_ns()
-            if h.keep_sending(0.06 - 1e-3, 0.1, until=lambda since=cleared: h.states_after(since)):
-                running = h.states_after(cleared)[0]
-                if not running.fault:
-                    break
-        assert not running.fault
-        assert h.command_of(running).demand_volts == pytest.approx(KP * 1e-3)
+        assert h.reset().success
+        cleared = h.now_ns()
+        state = h.next_state(since_ns=cleared)
+        assert not state.fault
+        assert h.command_of(state).demand_volts == pytest.approx(KP * 1e-3)
     finally:
         h.close()
 

@@ -4,10 +4,10 @@
 #
 # Timeouts. The graph is four Python processes at 1 kHz on a general-purpose OS, not the
 # thesis's real-time target: on a loaded machine a process is held up for several ms now
-# and then (the plant's tick period measured p99 2.3 ms, max 12 ms on two shared cores).
-# The hardware defaults of 5 ms (encoder stale_timeout, controller encoder_timeout) would
-# then latch the controller's fault; here both are 50 ms, still far below the time the
-# load needs to move a visible distance at the demands involved.
+# and then, rarely for a few hundred ms (measured on two shared cores: plant tick period
+# p99 2.3 ms, max 12 ms; whole-process stalls up to 0.33 s). The hardware defaults (encoder
+# stale_timeout and controller encoder_timeout 5 ms, amplifier prompt_timeout 0.1 s) would
+# then latch faults that are artefacts of the host; they are relaxed here and only here.
 plant:
   ros__parameters:
     # plant_config (default): share/eha_sim/config/plant.yaml, the plant's physics.
@@ -29,6 +29,7 @@ encoder:
 amplifier:
   ros__parameters:
     port: ''                     # empty: the pty path the plant publishes
+    prompt_timeout: 0.5          # wait for ':' before a resend [s] (hardware: 0.1)
     autostart: true              # configure and activate at start-up
 controller:
   ros__parameters:
