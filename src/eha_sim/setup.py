@@ -28,10 +28,13 @@ setup(
         'console_scripts': [
             'batch_benchmark = eha_sim.batch_benchmark:main',
             'experiment = eha_sim.experiment:main',
+            'graph = eha_sim.graph:main',
             'identify = eha_sim.identification:main',
+            'plant = eha_sim.plant_node:main',
             'linear_model = eha_sim.linear_model:main',
             'calibrate = eha_sim.calibrate:main',
             'link_benchmark = eha_sim.link_benchmark:main',
+            'realtime_benchmark = eha_sim.realtime_benchmark:main',
             'recorder = eha_sim.recorder_node:main',
             'replay = eha_sim.replay_node:main',
             'eha_bag = eha_sim.bag_tool:main',

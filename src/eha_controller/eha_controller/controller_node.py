@@ -294,6 +294,7 @@ class ControllerNode(Node):
         self._stopped = False
         self._position = math.nan
         self._position_time = -math.inf
+        self._position_stamp = ControllerState().position_stamp
         self._generator: ReferenceGenerator | None = None
         self._reference_origin = 0.0
         self._topic_value = math.nan
@@ -517,6 +518,7 @@ class ControllerNode(Node):
         position = msg.position
         with self._lock:
             self._position, self._position_time = position, t
+            self._position_stamp = msg.header.stamp
             self._loop.on_position(t, position)
             if self._started:
                 return
@@ -629,6 +631,7 @@ class ControllerNode(Node):
             stamp = now.to_msg()
             command.header.stamp = stamp
             state.header.stamp = stamp
+            state.position_stamp = self._position_stamp
             self._command_pub.publish(command)
             self._state_pub.publish(state)
 

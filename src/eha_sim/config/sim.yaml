@@ -10,7 +10,8 @@
 # then latch faults that are artefacts of the host; they are relaxed here and only here.
 plant:
   ros__parameters:
-    # plant_config (default): share/eha_sim/config/plant.yaml, the plant's physics.
+    # plant_config (default): share/eha_sim/config/plant_calibrated.yaml, the plant's
+    # physics as fitted by `calibrate` (plant.yaml holds the uncalibrated sources).
     seed: 0                      # seed of the plant's random streams
     initial_position: 0.06       # load position at start [m], mid-stroke
     spring: false                # section 6.2 coil spring on the load

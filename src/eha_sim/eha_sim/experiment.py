@@ -23,7 +23,7 @@ import subprocess
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
@@ -104,17 +104,12 @@ def _run_batch(task: RunTask, scenarios_path: str | None, plant_yaml: str | None
             'command_rate_hz': record.link['command_rate_hz']}
 
 
-def _run_live(task: RunTask, scenario: Scenario, plant_yaml: str | None) -> dict:
-    """Run one task through the live graph (graph.py) with the recorder on."""
-    ref = dict(scenario.reference)
-    kind = ref.pop('kind')
-    ros_args = [f'reference:={kind}']
-    if kind == 'hold':
-        ref.setdefault('position', scenario.start_position)
-    elif kind == 'step':
-        ref.setdefault('start_position', scenario.start_position)
-    ros_args += [f'reference_{k}:={v}' for k, v in ref.items()]
-    ros_args += [f'{k}:={v}' for k, v in task.parameters]
+def live_command(task: RunTask, scenario: Scenario, plant_yaml: str | None) -> list[str]:
+    """Return the ``graph`` command line that runs ``task`` through the live ROS graph.
+
+    Node parameters go after ``--ros-args`` as ``-p <node>:<name>:=<value>`` (graph.py);
+    the run's metadata reaches the recorder as a YAML string.
+    """
     metadata = {'scenario': task.scenario, 'table': scenario.table, 'title': scenario.title,
                 'controller': task.controller, 'controller_parameters': dict(task.parameters),
                 'seed': task.seed, 'mode': 'live', 'link': scenario.link,
@@ -123,19 +118,39 @@ def _run_live(task: RunTask, scenario: Scenario, plant_yaml: str | None) -> dict
                     'reference': dict(scenario.reference), 'duration': scenario.duration,
                     'metrics': dict(scenario.metrics), 'load': dict(scenario.load),
                     'disturbances': [dict(d) for d in scenario.disturbances]}}
-    task.bag.parent.mkdir(parents=True, exist_ok=True)
-    cmd = [sys.executable, '-m', 'eha_sim.graph', '--controller', task.controller,
-           '--duration', f'{scenario.duration + 0.5}', '--record', str(task.bag),
-           '--metadata-json', json.dumps(metadata), '--seed', str(task.seed),
-           '--start-position', f'{scenario.start_position}']
+    params = {'plant:seed': task.seed, 'plant:initial_position': scenario.start_position,
+              'plant:link': scenario.link}
     if scenario.load.get('spring'):
-        cmd += ['--spring-contact-position',
-                f'{scenario.load.get("spring_contact_position", scenario.start_position)}']
+        params['plant:spring'] = 'true'
+        params['plant:spring_contact_position'] = scenario.load.get(
+            'spring_contact_position', scenario.start_position)
     if plant_yaml:
-        cmd += ['--plant-config', plant_yaml]
-    cmd += ['--controller-args', *ros_args]
+        params['plant:plant_config'] = str(Path(plant_yaml).resolve())
+    ref = dict(scenario.reference)
+    params['controller:reference'] = ref.pop('kind')
+    for key, value in ref.items():
+        params[f'controller:reference_{key}'] = value
+    for key, value in task.parameters:
+        params[f'controller:{key}'] = value
+    text = json.dumps(metadata).replace("'", "''")
+    params['recorder:metadata_json'] = f"'{text}'"
+    cmd = [sys.executable, '-m', 'eha_sim.graph', '--controller', task.controller,
+           '--duration', f'{scenario.duration + 0.5:g}', '--record', str(task.bag),
+           '--ros-args']
+    for key, value in params.items():
+        cmd += ['-p', f'{key}:={value}']
+    return cmd
+
+
+def _run_live(task: RunTask, scenario: Scenario, plant_yaml: str | None) -> dict:
+    """Run one task through the live graph (graph.py) with the recorder on."""
+    if scenario.disturbances or task.controller == 'open_loop':
+        msg = f'live run {task.label}: hammer and open-loop scenarios run in batch only'
+        raise ValueError(msg)
+    task.bag.parent.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
-    result = subprocess.run(cmd, capture_output=True, text=True, check=False)
+    result = subprocess.run(live_command(task, scenario, plant_yaml), capture_output=True,
+                            text=True, check=False)
     if result.returncode != 0:
         msg = (f'live run {task.label} failed (exit {result.returncode}):\n'
                f'{result.stdout[-2000:]}\n{result.stderr[-2000:]}')
@@ -168,6 +183,12 @@ def run_campaign(
     live = [t for t in tasks if t.live]
     workers = jobs or min(2, os.cpu_count() or 1)
     if batch:
+        # The plant's numba kernel compiles once into its cache; do it here, not in every
+        # worker at the same time.
+        print('preparing the simulator (the first run on a machine compiles the plant)',
+              flush=True)
+        first = batch[0]
+        simulate(replace(scenarios[first.scenario], duration=0.01), 'proportional', 0)
         with ProcessPoolExecutor(max_workers=workers) as pool:
             futures = {pool.submit(_run_batch, t, scenarios_path, plant_yaml): t for t in batch}
             for future in as_completed(futures):

@@ -47,7 +47,6 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 import rclpy
-from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import (
     FloatingPointRange,
@@ -72,7 +71,14 @@ from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 from eha_msgs.msg import EncoderCount, MotorCommand, PlantTruth
-from eha_sim.plant import DEFAULT_CONFIG, INPUT_MODES, MAX_FORCE_PULSES, Plant, PlantParameters
+from eha_sim.plant import (
+    CALIBRATED_CONFIG,
+    DEFAULT_CONFIG,
+    INPUT_MODES,
+    MAX_FORCE_PULSES,
+    Plant,
+    PlantParameters,
+)
 from eha_sim.smtbd1 import PtyServer, SMTBD1Emulator
 
 if TYPE_CHECKING:
@@ -117,11 +123,8 @@ MAX_FLOW_DISTURBANCE = 1e-4
 
 
 def default_plant_config() -> Path:
-    """Return the installed ``share/eha_sim/config/plant.yaml``, else the source tree's."""
-    try:
-        return Path(get_package_share_directory('eha_sim')) / 'config' / 'plant.yaml'
-    except PackageNotFoundError:
-        return DEFAULT_CONFIG
+    """Return the simulator's default plant file: the calibrated set, else plant.yaml."""
+    return CALIBRATED_CONFIG if CALIBRATED_CONFIG.exists() else DEFAULT_CONFIG
 
 
 def _descriptor(

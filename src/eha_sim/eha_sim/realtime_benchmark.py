@@ -1,0 +1,605 @@
+r"""Real-time benchmark of the live graph: is the controller a 1 kHz real-time loop?
+
+::
+
+    realtime_benchmark [--duration S] [--controller fuzzy] [--baseline during|before]
+                       [--output DIR] [--ros-args ...]
+
+Runs the whole simulated graph with the recorder (``python -m eha_sim.graph --record``,
+arguments from ``--ros-args`` on passed through, e.g. ``-p controller:scheduler:=timer``)
+and, in the same run, a bare rclpy node with a 1 kHz timer on a SingleThreadedExecutor as
+the baseline (``during``: started with the measurement, same duration; ``before``: run
+alone before the graph). The measurement starts when the graph says it runs and lasts
+``--duration`` seconds; then the graph is stopped and its bag is read.
+
+What is measured, and how:
+
+- tick period: differences of consecutive ``/eha/controller/state`` header stamps (the
+  controller takes them at the start of each tick), received reliable, keep all;
+  p50/p99/p99.9/max of the period, periods over 1.5 ms and over 2 ms, and the jitter
+  p99, the 99th percentile of ``|period - 1 ms|``; the baseline's from its timer
+  callbacks' ``time.monotonic_ns``;
+- sample to command: for each encoder reading the first tick that used it (state
+  ``position_stamp``), that tick's stamp minus the reading's stamp (both node clocks of the
+  same host: the encoder stamps at the counter read, the controller at the tick start);
+- samples missed: readings published in the window (received by the benchmark or in the
+  bag) that no tick used;
+- amplifier command to wire: ``/eha/amplifier/status`` ``command_to_wire_latency``
+  (the amplifier's mean per report), weighted by the frames of each report, and its worst
+  report;
+- recorder drops: per topic the larger of the recorder's own count (``/diagnostics``: lost
+  before reception plus failed writes) and the messages missing from the bag that the
+  benchmark received (controller state, motor command, encoder reading) or that the bag's
+  twin topic holds (plant truth and encoder count carry the same stamps);
+- CPU per process: ``utime + stime`` of ``/proc/<pid>/stat`` over the window, in % of one
+  CPU, with each process's scheduling (its highest-priority thread).
+
+The last line is machine-readable::
+
+    period_p99_us=.. period_max_us=.. over_1500us=.. latency_p99_us=.. missed=.. dropped=..
+    baseline_p99_us=..
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.experimental import EventsExecutor
+from rclpy.node import Node
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from rclpy.signals import SignalHandlerOptions
+
+from eha_msgs.msg import AmplifierStatus, ControllerState, EncoderReading, MotorCommand
+
+from .bag import topic_arrays
+
+if TYPE_CHECKING:
+    from collections.abc import Iterable, Sequence
+
+PERIOD_NS = 1_000_000
+"""Nominal tick period of the controller and the baseline (1 kHz) [ns]."""
+LATE_NS = 1_500_000
+"""A period longer than this is counted (1.5 nominal periods) [ns]."""
+LIMIT_NS = 2_000_000
+"""Goal: no period longer than this [ns]."""
+JITTER_GOAL_US = 50.0
+LATENCY_GOAL_US = 300.0
+
+STATE_TOPIC = '/eha/controller/state'
+COMMAND_TOPIC = '/eha/motor_command'
+READING_TOPIC = '/eha/encoder/reading'
+STATUS_TOPIC = '/eha/amplifier/status'
+DIAGNOSTICS_TOPIC = '/diagnostics'
+TRUTH_TOPIC = '/eha/sim/truth'
+COUNT_TOPIC = '/eha/sim/encoder_count'
+
+KEEP_ALL = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE)
+"""Reliable, keep all: the benchmark's view of the controller is complete."""
+READING_CAPTURE_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT)
+"""Best effort as the publisher, a deep queue: a stall of the benchmark costs nothing."""
+
+_CLOCK_TICKS = os.sysconf('SC_CLK_TCK')
+_POLICIES = {0: 'OTHER', 1: 'FIFO', 2: 'RR', 3: 'BATCH', 5: 'IDLE', 6: 'DEADLINE'}
+
+
+def _ns(stamp: object) -> int:
+    return stamp.sec * 1_000_000_000 + stamp.nanosec
+
+
+# --- statistics ------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class PeriodStatistics:
+    """Statistics of a periodic loop's periods (all in microseconds but the counts)."""
+
+    count: int
+    p50: float
+    p99: float
+    p999: float
+    max: float
+    jitter_p99: float
+    """99th percentile of ``|period - nominal|``."""
+    over_1500us: int
+    over_2000us: int
+
+    @classmethod
+    def of(cls, periods_ns: np.ndarray, nominal_ns: int = PERIOD_NS) -> PeriodStatistics:
+        """Summarise periods [ns]; NaN figures when there are none."""
+        periods = np.asarray(periods_ns, dtype=float)
+        if periods.size == 0:
+            return cls(0, *(5 * [float('nan')]), 0, 0)
+        p50, p99, p999 = np.percentile(periods, [50, 99, 99.9]) * 1e-3
+        jitter = float(np.percentile(np.abs(periods - nominal_ns), 99)) * 1e-3
+        return cls(periods.size, float(p50), float(p99), float(p999), float(periods.max()) * 1e-3,
+                   jitter, int(np.sum(periods > LATE_NS)), int(np.sum(periods > LIMIT_NS)))
+
+
+def first_use_latencies(tick_ns: np.ndarray, used_ns: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Return the distinct sample stamps the ticks used and, per sample, first tick - sample [ns].
+
+    ``tick_ns`` are the ticks' stamps in tick order, ``used_ns`` the stamp of the sample each
+    used; samples stamped 0 (none yet) are left out.
+    """
+    tick_ns, used_ns = np.asarray(tick_ns, dtype=np.int64), np.asarray(used_ns, dtype=np.int64)
+    samples, first = np.unique(used_ns, return_index=True)
+    keep = samples != 0
+    return samples[keep], tick_ns[first[keep]] - samples[keep]
+
+
+def missed_samples(published_ns: Iterable[int], used_ns: Iterable[int]) -> int:
+    """Return how many samples of ``published_ns`` (stamps) no tick used (``used_ns``)."""
+    return len(set(published_ns) - set(used_ns))
+
+
+@dataclass
+class ProcessCpu:
+    """CPU time of one process over the measurement window."""
+
+    name: str
+    pid: int
+    start: float = 0.0
+    end: float = 0.0
+    scheduling: str = ''
+
+    def percent(self, seconds: float) -> float:
+        """CPU used in % of one CPU over ``seconds``."""
+        return 100.0 * (self.end - self.start) / seconds
+
+
+def cpu_seconds(pid: int) -> float:
+    """Return ``utime + stime`` of a process (all its threads) [s]; NaN once it is gone."""
+    try:
+        text = Path(f'/proc/{pid}/stat').read_text()
+    except OSError:
+        return float('nan')
+    fields = text[text.rindex(')') + 2:].split()
+    return (int(fields[11]) + int(fields[12])) / _CLOCK_TICKS
+
+
+def scheduling_of(pid: int) -> str:
+    """Return the policy and priority of the process's highest-priority thread."""
+    best = (-1, 'OTHER')
+    try:
+        tasks = list(Path(f'/proc/{pid}/task').iterdir())
+    except OSError:
+        return '?'
+    for task in tasks:
+        try:
+            text = (task / 'stat').read_text()
+        except OSError:
+            continue
+        fields = text[text.rindex(')') + 2:].split()
+        priority, policy = int(fields[37]), int(fields[38])
+        best = max(best, (priority, _POLICIES.get(policy, str(policy))))
+    priority, policy = best
+    return policy if policy == 'OTHER' else f'{policy} {priority}'
+
+
+def child_processes(pid: int) -> dict[str, int]:
+    """Return the graph's node processes (children of ``pid``) by node name (``__node:=``)."""
+    children: dict[str, int] = {}
+    for task in Path(f'/proc/{pid}/task').iterdir():
+        try:
+            pids = (task / 'children').read_text().split()
+        except OSError:
+            continue
+        for child in map(int, pids):
+            try:
+                argv = Path(f'/proc/{child}/cmdline').read_bytes().decode().split('\0')
+            except OSError:
+                continue
+            names = [a.split(':=', 1)[1] for a in argv if a.startswith('__node:=')]
+            children[names[0] if names else Path(argv[0]).name] = child
+    return children
+
+
+# --- the baseline ----------------------------------------------------------------------
+
+
+def run_baseline(duration: float) -> None:
+    """Run a bare rclpy node with a 1 kHz timer for ``duration`` s; print its periods as JSON.
+
+    The benchmark runs this in a subprocess: ``python -c`` importing this module.
+    """
+    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
+    node = Node('realtime_benchmark_baseline')
+    stamps: list[int] = []
+    node.create_timer(PERIOD_NS * 1e-9, lambda: stamps.append(time.monotonic_ns()))
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    start = time.monotonic()
+    while time.monotonic() - start < duration:
+        executor.spin_once(timeout_sec=0.1)
+    node.destroy_node()
+    rclpy.try_shutdown()
+    statistics = PeriodStatistics.of(np.diff(np.asarray(stamps, dtype=np.int64)))
+    print(json.dumps(statistics.__dict__), flush=True)
+
+
+def _start_baseline(duration: float) -> subprocess.Popen:
+    code = ('import sys; from eha_sim.realtime_benchmark import run_baseline; '
+            'run_baseline(float(sys.argv[1]))')
+    return subprocess.Popen([sys.executable, '-c', code, str(duration)],
+                            stdout=subprocess.PIPE, text=True)
+
+
+def _baseline_result(process: subprocess.Popen) -> PeriodStatistics:
+    output, _ = process.communicate()
+    if process.returncode != 0 or not output.strip():
+        say(f'baseline failed with exit status {process.returncode}')
+        return PeriodStatistics.of(np.array([]))
+    return PeriodStatistics(**json.loads(output.strip().splitlines()[-1]))
+
+
+# --- capture ---------------------------------------------------------------------------
+
+
+@dataclass
+class Capture:
+    """What the benchmark's subscriptions received."""
+
+    tick_ns: list[int] = field(default_factory=list)
+    used_ns: list[int] = field(default_factory=list)
+    command_ns: list[int] = field(default_factory=list)
+    reading_ns: list[int] = field(default_factory=list)
+    statuses: list[AmplifierStatus] = field(default_factory=list)
+    recorder: dict[str, list[int]] = field(default_factory=dict)
+    """Recorder's latest per-topic received/written/lost/write_errors."""
+
+
+class CaptureNode(Node):
+    """Subscribes to the controller's outputs, the readings, the amplifier and diagnostics."""
+
+    def __init__(self) -> None:
+        """Create the subscriptions."""
+        super().__init__('realtime_benchmark')
+        self.capture = Capture()
+        self.create_subscription(ControllerState, STATE_TOPIC, self._on_state, KEEP_ALL)
+        self.create_subscription(MotorCommand, COMMAND_TOPIC, self._on_command, KEEP_ALL)
+        self.create_subscription(EncoderReading, READING_TOPIC, self._on_reading,
+                                 READING_CAPTURE_QOS)
+        self.create_subscription(AmplifierStatus, STATUS_TOPIC, self.capture.statuses.append,
+                                 KEEP_ALL)
+        self.create_subscription(DiagnosticArray, DIAGNOSTICS_TOPIC, self._on_diagnostics,
+                                 QoSProfile(depth=100))
+
+    def _on_state(self, msg: ControllerState) -> None:
+        self.capture.tick_ns.append(_ns(msg.header.stamp))
+        self.capture.used_ns.append(_ns(msg.position_stamp))
+
+    def _on_command(self, msg: MotorCommand) -> None:
+        self.capture.command_ns.append(_ns(msg.header.stamp))
+
+    def _on_reading(self, msg: EncoderReading) -> None:
+        self.capture.reading_ns.append(_ns(msg.header.stamp))
+
+    def _on_diagnostics(self, msg: DiagnosticArray) -> None:
+        for status in msg.status:
+            if not status.name.startswith('recorder'):
+                continue
+            suffix = ' received/written/lost/write_errors'
+            self.capture.recorder = {
+                kv.key.removesuffix(suffix): [int(x) for x in kv.value.split('/')]
+                for kv in status.values if kv.key.endswith(suffix)
+            }
+
+
+# --- the run ---------------------------------------------------------------------------
+
+
+def say(text: str) -> None:
+    """Print a progress line on stderr."""
+    print(f'[realtime_benchmark] {text}', file=sys.stderr, flush=True)
+
+
+class _Stop:
+    def __init__(self) -> None:
+        self.requested = False
+
+    def __call__(self, signum: int, frame: object) -> None:
+        self.requested = True
+
+
+def _wait_until_running(graph: subprocess.Popen, log: Path, timeout: float,
+                        stop: _Stop) -> bool:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline and not stop.requested:
+        if '[graph] running' in log.read_text(errors='replace'):
+            return True
+        if graph.poll() is not None:
+            return False
+        time.sleep(0.1)
+    return False
+
+
+def _stop_graph(graph: subprocess.Popen) -> int:
+    if graph.poll() is None:
+        graph.send_signal(signal.SIGINT)
+    try:
+        return graph.wait(120)
+    except subprocess.TimeoutExpired:
+        graph.kill()
+        return graph.wait()
+
+
+def _bag_stamps(bag: Path, topic: str) -> np.ndarray:
+    try:
+        _, values = topic_arrays(bag, topic, ['header.stamp.sec', 'header.stamp.nanosec'])
+    except ValueError:
+        return np.array([], dtype=np.int64)
+    return (values['header.stamp.sec'].astype(np.int64) * 1_000_000_000
+            + values['header.stamp.nanosec'].astype(np.int64))
+
+
+def recorder_drops(bag: Path, capture: Capture) -> dict[str, int]:
+    """Return per topic the messages the recorder dropped (see the module docstring)."""
+    captured = {STATE_TOPIC: capture.tick_ns, COMMAND_TOPIC: capture.command_ns,
+                READING_TOPIC: capture.reading_ns}
+    in_bag = {topic: set(_bag_stamps(bag, topic).tolist())
+              for topic in (*captured, TRUTH_TOPIC, COUNT_TOPIC)}
+    missing = {topic: len(set(stamps) - in_bag[topic]) for topic, stamps in captured.items()}
+    missing[TRUTH_TOPIC] = len(in_bag[COUNT_TOPIC] - in_bag[TRUTH_TOPIC])
+    missing[COUNT_TOPIC] = len(in_bag[TRUTH_TOPIC] - in_bag[COUNT_TOPIC])
+    drops = {topic: max(n, 0) for topic, n in missing.items()}
+    for topic, (_, _, lost, write_errors) in capture.recorder.items():
+        drops[topic] = max(drops.get(topic, 0), lost + write_errors)
+    return drops
+
+
+@dataclass
+class Results:
+    """Every figure of one benchmark run."""
+
+    duration: float
+    controller: str
+    load: tuple[tuple[float, float, float], tuple[float, float, float]]
+    ticks: PeriodStatistics
+    baseline: PeriodStatistics
+    readings: PeriodStatistics
+    latency_us: np.ndarray
+    missed: int
+    published: int
+    wire_latency_ms: tuple[float, float]
+    command_rate: float
+    drops: dict[str, int]
+    cpu: list[ProcessCpu]
+
+
+def _window(values: Sequence[int], start: int, end: int) -> np.ndarray:
+    array = np.asarray(values, dtype=np.int64)
+    return array[(array >= start) & (array <= end)]
+
+
+def analyse(capture: Capture, window: tuple[int, int], bag: Path) -> dict[str, object]:
+    """Compute the tick, latency, miss, amplifier and drop figures of the window [ns]."""
+    start, end = window
+    ticks = np.asarray(capture.tick_ns, dtype=np.int64)
+    used = np.asarray(capture.used_ns, dtype=np.int64)
+    inside = (ticks >= start) & (ticks <= end)
+    tick_ns, used_ns = ticks[inside], used[inside]
+    bag_readings = _bag_stamps(bag, READING_TOPIC).tolist()
+    readings = np.unique(np.concatenate([
+        _window(capture.reading_ns, start, end), _window(bag_readings, start, end)]))
+    # A reading taken just before the window's end is used by a tick after it.
+    published = readings[readings <= end - 2 * PERIOD_NS]
+    samples, latencies = first_use_latencies(tick_ns, used_ns)
+    latencies = latencies[samples >= start]
+    statuses = [s for s in capture.statuses if start <= _ns(s.header.stamp) <= end
+                and s.command_rate > 0 and np.isfinite(s.command_to_wire_latency)]
+    if statuses:
+        weights = np.array([s.command_rate for s in statuses])
+        means = np.array([s.command_to_wire_latency for s in statuses])
+        wire = (float(np.average(means, weights=weights)) * 1e3, float(means.max()) * 1e3)
+        rate = float(weights.mean())
+    else:
+        wire, rate = (float('nan'), float('nan')), float('nan')
+    return {
+        'ticks': PeriodStatistics.of(np.diff(tick_ns)),
+        'readings': PeriodStatistics.of(np.diff(readings)),
+        'latency_us': latencies * 1e-3,
+        'missed': missed_samples(published.tolist(), used.tolist()),
+        'published': int(published.size),
+        'wire_latency_ms': wire,
+        'command_rate': rate,
+        'drops': recorder_drops(bag, capture),
+    }
+
+
+def _parse(argv: Sequence[str]) -> tuple[argparse.Namespace, list[str]]:
+    args = list(argv[1:])
+    ros_args = args[args.index('--ros-args'):] if '--ros-args' in args else []
+    own = args[:len(args) - len(ros_args)]
+    parser = argparse.ArgumentParser(
+        prog='realtime_benchmark',
+        description='Benchmark the live graph: controller tick period, sample-to-command '
+        'latency, missed samples, recorder drops, CPU; against a bare rclpy 1 kHz timer.',
+        epilog='Arguments from --ros-args on go to the graph (e.g. '
+        '-p controller:scheduler:=timer).')
+    parser.add_argument('--duration', type=float, default=60.0, metavar='S',
+                        help='measurement time (default: 60 s)')
+    parser.add_argument('--controller', default='fuzzy',
+                        help='controller executable of the graph (default: fuzzy)')
+    parser.add_argument('--baseline', choices=('during', 'before'), default='during',
+                        help='run the bare-timer baseline during the measurement (default) '
+                        'or alone before it')
+    parser.add_argument('--output', type=Path, metavar='DIR',
+                        help='keep the bag and graph.log in DIR (default: a temporary '
+                        'directory, removed)')
+    parser.add_argument('--startup-timeout', type=float, default=120.0, metavar='S',
+                        help='longest wait for the graph to run (default: 120 s)')
+    options = parser.parse_args(own)
+    if not options.duration > 0:
+        parser.error(f'--duration: must be positive, got {options.duration}')
+    return options, ros_args
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the benchmark; print the table and the machine-readable line; 0, or 1 on failure."""
+    argv = list(sys.argv if argv is None else argv)
+    options, ros_args = _parse(argv)
+    if options.output is not None:
+        if options.output.exists():
+            say(f'--output: {options.output} exists; choose a new directory')
+            return 2
+        options.output.mkdir(parents=True)
+        workdir = options.output
+    else:
+        workdir = Path(tempfile.mkdtemp(prefix='eha_realtime_benchmark_'))
+    try:
+        return _run(options, ros_args, workdir)
+    finally:
+        if options.output is None:
+            shutil.rmtree(workdir, ignore_errors=True)
+
+
+def _run(options: argparse.Namespace, ros_args: list[str], workdir: Path) -> int:
+    duration = options.duration
+    baseline = None
+    if options.baseline == 'before':
+        say(f'baseline: bare rclpy 1 kHz timer alone for {duration:g} s')
+        baseline = _baseline_result(_start_baseline(duration))
+    stop = _Stop()
+    handlers = {s: signal.signal(s, stop) for s in (signal.SIGINT, signal.SIGTERM)}
+    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
+    node = CaptureNode()
+    executor = EventsExecutor()
+    executor.add_node(node)
+    spinner = threading.Thread(target=executor.spin, name='capture', daemon=True)
+    spinner.start()
+    bag, log = workdir / 'bag', workdir / 'graph.log'
+    command = [sys.executable, '-m', 'eha_sim.graph', '--controller', options.controller,
+               '--record', str(bag), *ros_args]
+    say(f'starting the graph: {" ".join(command[1:])} (log: {log})')
+    with log.open('w') as log_file:
+        graph = subprocess.Popen(command, stdout=log_file, stderr=subprocess.STDOUT)
+    baseline_process = None
+    try:
+        if not _wait_until_running(graph, log, options.startup_timeout, stop):
+            say('the graph did not start; its log ends with:')
+            print(''.join(log.read_text(errors='replace').splitlines(True)[-30:]),
+                  file=sys.stderr)
+            return 1
+        cpu = [ProcessCpu(name, pid) for name, pid in child_processes(graph.pid).items()]
+        cpu += [ProcessCpu('graph', graph.pid), ProcessCpu('benchmark', os.getpid())]
+        if baseline is None:
+            baseline_process = _start_baseline(duration)
+            cpu.append(ProcessCpu('baseline', baseline_process.pid))
+        load_start = os.getloadavg()
+        start_ns = node.get_clock().now().nanoseconds
+        wall = time.monotonic()
+        for process in cpu:
+            process.start = cpu_seconds(process.pid)
+            process.scheduling = scheduling_of(process.pid)
+        say(f'measuring for {duration:g} s')
+        while time.monotonic() - wall < duration and not stop.requested:
+            if graph.poll() is not None:
+                say(f'the graph exited with {graph.returncode} during the measurement')
+                return 1
+            time.sleep(0.1)
+        for process in cpu:
+            process.end = cpu_seconds(process.pid)
+        elapsed = time.monotonic() - wall
+        end_ns = node.get_clock().now().nanoseconds
+        load_end = os.getloadavg()
+        # Let the controller's last states reach us before the controller stops.
+        time.sleep(0.5)
+        say('stopping the graph')
+        status = _stop_graph(graph)
+        if status != 0:
+            say(f'the graph exited with {status} (log: {log})')
+        if baseline_process is not None:
+            baseline = _baseline_result(baseline_process)
+            baseline_process = None
+    finally:
+        if graph.poll() is None:
+            _stop_graph(graph)
+        if baseline_process is not None:
+            baseline_process.kill()
+            baseline_process.wait()
+        executor.shutdown()
+        spinner.join(5.0)
+        node.destroy_node()
+        rclpy.try_shutdown()
+        for signum, handler in handlers.items():
+            signal.signal(signum, handler)
+    say(f'reading the bag {bag}')
+    figures = analyse(node.capture, (start_ns, end_ns), bag)
+    results = Results(elapsed, options.controller, (load_start, load_end),
+                      baseline=baseline, cpu=cpu, **figures)
+    print(report(results))
+    return 0
+
+
+def report(r: Results) -> str:
+    """Return the table and, last, the machine-readable line."""
+    t, b, e = r.ticks, r.baseline, r.readings
+    lat = r.latency_us
+    lat_p50, lat_p99, lat_max = (np.percentile(lat, [50, 99, 100]) if lat.size
+                                 else 3 * [float('nan')])
+    ratio = t.jitter_p99 / b.jitter_p99 if b.jitter_p99 > 0 else float('nan')
+    dropped = sum(r.drops.values())
+    (l1, l5, _), (e1, e5, _) = r.load
+
+    def periods(name: str, s: PeriodStatistics) -> str:
+        return (f'{name:<26}{s.p50:9.1f}{s.p99:9.1f}{s.p999:9.1f}{s.max:9.1f}'
+                f'{s.jitter_p99:10.1f}{s.over_1500us:8d}{s.over_2000us:7d}{s.count:8d}')
+
+    lines = [
+        f'realtime benchmark: {r.controller} controller, {r.duration:.1f} s, '
+        f'{os.cpu_count()} CPUs, load average (1/5 min) {l1:.2f}/{l5:.2f} at start, '
+        f'{e1:.2f}/{e5:.2f} at end',
+        '',
+        f'{"period [us]":<26}{"p50":>9}{"p99":>9}{"p99.9":>9}{"max":>9}'
+        f'{"|dev|p99":>10}{">1.5ms":>8}{">2ms":>7}{"count":>8}',
+        periods('controller tick', t),
+        periods('baseline rclpy timer', b),
+        periods('encoder readings', e),
+        f'jitter ratio controller/baseline (|dev| p99): {ratio:.2f}',
+        '',
+        f'sample -> command latency [us]: p50 {lat_p50:.1f}, p99 {lat_p99:.1f}, '
+        f'max {lat_max:.1f} ({lat.size} samples)',
+        f'samples missed by the controller: {r.missed} of {r.published} readings',
+        f'amplifier command -> wire [ms]: mean {r.wire_latency_ms[0]:.2f}, worst report '
+        f'{r.wire_latency_ms[1]:.2f} ({r.command_rate:.1f} frames/s)',
+        f'recorder dropped: {dropped} ('
+        + ', '.join(f'{topic} {n}' for topic, n in sorted(r.drops.items())) + ')',
+        'CPU [% of one CPU] and scheduling: ' + ', '.join(
+            f'{p.name} {p.percent(r.duration):.0f}% ({p.scheduling})' for p in r.cpu),
+        '',
+        'goals: jitter p99 <= 50 us: {}; no period > 2 ms: {}; latency p99 <= 300 us: {}; '
+        'no sample missed: {}; recorder keeps every message: {}'.format(*(
+            'yes' if ok else 'NO' for ok in (
+                t.jitter_p99 <= JITTER_GOAL_US, t.over_2000us == 0,
+                lat_p99 <= LATENCY_GOAL_US, r.missed == 0, dropped == 0))),
+        f'period_p99_us={t.jitter_p99:.1f} period_max_us={t.max:.1f} '
+        f'over_1500us={t.over_1500us} latency_p99_us={lat_p99:.1f} missed={r.missed} '
+        f'dropped={dropped} baseline_p99_us={b.jitter_p99:.1f}',
+    ]
+    return '\n'.join(lines)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
+
+
+__all__ = ['Capture', 'CaptureNode', 'PeriodStatistics', 'ProcessCpu', 'Results', 'analyse',
+           'child_processes', 'cpu_seconds', 'first_use_latencies', 'main', 'missed_samples',
+           'recorder_drops', 'report', 'run_baseline', 'scheduling_of']
