@@ -17,6 +17,7 @@ it is on (1 rpm) by default for ``fuzzy`` only.
 
 from __future__ import annotations
 
+import functools
 import math
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field, fields
@@ -266,6 +267,13 @@ class SwitchedGainLaw(_GainLaw):
         return self._inner
 
 
+@functools.lru_cache(maxsize=8)
+def _load_system_cached(path: str, modified_ns: int) -> SugenoSystem:
+    """Parse a FIS file once per (path, modification time): batch runs build many laws."""
+    del modified_ns  # part of the cache key only
+    return load_system(path)
+
+
 class FuzzyLaw(_GainLaw):
     """``fuzzy``: gain from a one-input, one-output Sugeno system of ``|e|`` (5.7, 5.8)."""
 
@@ -279,7 +287,11 @@ class FuzzyLaw(_GainLaw):
         super().__init__(self.params.motor_speed_threshold)
         if system is None:
             path = Path(self.params.fis_path) if self.params.fis_path else config_path()
-            system = load_system(path)
+            try:
+                modified = path.stat().st_mtime_ns
+            except OSError as exc:
+                raise ValueError(f'fis_path: cannot read {path}: {exc.strerror}') from None
+            system = _load_system_cached(str(path), modified)
         if len(system.inputs) != 1 or len(system.outputs) != 1:
             raise ValueError(
                 f'fis_path: the fuzzy law needs a one-input, one-output system, '

@@ -3,11 +3,14 @@
 # not given here are the nodes' defaults; arguments after --ros-args override this file.
 #
 # Timeouts. The graph is four Python processes at 1 kHz on a general-purpose OS, not the
-# thesis's real-time target: on a loaded machine a process is held up for several ms now
-# and then, rarely for a few hundred ms (measured on two shared cores: plant tick period
-# p99 2.3 ms, max 12 ms; whole-process stalls up to 0.33 s). The hardware defaults (encoder
-# stale_timeout and controller encoder_timeout 5 ms, amplifier prompt_timeout 0.1 s) would
-# then latch faults that are artefacts of the host; they are relaxed here and only here.
+# thesis's real-time target. On a loaded machine a process is held up for several ms now
+# and then, at times for tens of ms, rarely for a third of a second (measured on two shared
+# cores: plant tick period p99 2.3 ms, max 12 ms; gaps in the encoder readings over 50 ms in
+# about one 4 s run in three; whole-process stalls of 0.33 s inside a DDS write, which
+# holds the Python interpreter). With the hardware defaults (encoder stale_timeout and
+# controller encoder_timeout 5 ms, amplifier prompt_timeout 0.1 s) the simulated loop
+# latched its safety faults in nearly every run there, for reasons of the host, not of the
+# loop. They are relaxed here, and only here, to 0.5 s.
 plant:
   ros__parameters:
     # plant_config (default): share/eha_sim/config/plant_calibrated.yaml, the plant's
@@ -26,7 +29,7 @@ encoder:
   ros__parameters:
     backend: sim                 # counter from /eha/sim/encoder_count
     sample_rate: 1000.0          # readings per second [Hz]
-    stale_timeout: 0.05          # a count older than this is stale [s] (hardware: 0.005)
+    stale_timeout: 0.5           # a count older than this is stale [s] (hardware: 0.005)
 amplifier:
   ros__parameters:
     port: ''                     # empty: the pty path the plant publishes
@@ -35,4 +38,4 @@ amplifier:
 controller:
   ros__parameters:
     reference: hold              # hold where the load is at the first reading
-    encoder_timeout: 0.05        # no reading for longer latches the fault [s] (default 0.005)
+    encoder_timeout: 0.5         # no reading for longer latches the fault [s] (default 0.005)

@@ -244,7 +244,10 @@ def simulate(
         if frame:
             amplifier.receive(frame, t_setup)
         scheduler.on_bytes(amplifier.pending_output(t_setup), t_setup)
-        t_setup += TICK
+        # Jump to the next event (reply byte or timeout) on the 1 ms tick grid.
+        events = [e for e in (amplifier.next_output_time(), scheduler.next_deadline())
+                  if e is not None]
+        t_setup += max(TICK, math.ceil((min(events, default=t_setup) - t_setup) / TICK) * TICK)
     if not scheduler.idle:
         msg = 'the amplifier set-up sequence did not complete in 10 s of virtual time'
         raise RuntimeError(msg)
