@@ -1,0 +1,53 @@
+import math
+
+import pytest
+
+from eha_sim.calibrate import (
+    FREE_PARAMETERS,
+    cell_cost,
+    ordering_flips,
+    thesis_cells,
+    total_cost,
+)
+from eha_sim.plant import PlantParameters, default_parameters
+
+
+def test_thesis_cells_are_the_pc_and_sgc_rows_in_si_units_without_fuzzy():
+    cells = thesis_cells()
+    assert cells[('6.1', 'switched_gain', 'error')] == pytest.approx(133e-9)
+    assert cells[('6.10', 'proportional', 'error')] == pytest.approx(18.1e-6)
+    assert cells[('6.4', 'proportional', 'overshoot_pct')] == pytest.approx(-11.0)
+    assert {key[1] for key in cells} == {'proportional', 'switched_gain'}
+    # 14 error cells per controller, settling time and overshoot for Tables 6.1-6.4.
+    assert len(cells) == 2 * 14 + 2 * 2 * 4
+
+
+def test_cell_cost_factor_of_two_small_values_and_sign():
+    assert cell_cost(800e-9, 400e-9, 'error') == pytest.approx(math.log(2) ** 2)
+    assert cell_cost(400e-9, 400e-9, 'error') == 0.0
+    # Under 100 nm, 50 nm off costs 1 even when the ratio is large.
+    assert cell_cost(10e-9, 50e-9, 'error') == pytest.approx(min(math.log(5) ** 2, 0.8 ** 2))
+    # An overshoot of the wrong sign costs more than any same-sign factor of 2.
+    assert cell_cost(0.5, -11.0, 'overshoot_pct') > cell_cost(-22.0, -11.0, 'overshoot_pct')
+    assert cell_cost(math.nan, 3.4, 'settle_s') == 4.0
+
+
+def test_ordering_flip_is_counted_and_ties_are_not():
+    thesis = {('6.1', 'proportional', 'error'): 400e-9,
+              ('6.1', 'switched_gain', 'error'): 133e-9,
+              ('6.10', 'proportional', 'error'): 18.1e-6,
+              ('6.10', 'switched_gain', 'error'): 18.23e-6}
+    kept = {('6.1', 'proportional', 'error'): 900e-9, ('6.1', 'switched_gain', 'error'): 90e-9,
+            ('6.10', 'proportional', 'error'): 20e-6, ('6.10', 'switched_gain', 'error'): 19e-6}
+    flipped = dict(kept)
+    flipped[('6.1', 'switched_gain', 'error')] = 1e-6
+    assert ordering_flips(kept, thesis) == 0
+    assert ordering_flips(flipped, thesis) == 1
+    assert total_cost(flipped, thesis) > total_cost(kept, thesis) + 1
+
+
+def test_the_shipped_default_is_the_calibrated_plant_within_the_search_bounds():
+    calibrated = default_parameters()
+    assert calibrated != PlantParameters()
+    for p in FREE_PARAMETERS:
+        assert p.low <= getattr(calibrated, p.name) <= p.high or getattr(calibrated, p.name) == 0
