@@ -87,7 +87,15 @@ from .link import (
     SchedulerConfig,
     SerialLink,
 )
-from .protocol import NegativeEncoding, volts_to_speed_word
+from .protocol import (
+    ANALOG_SPEED_CONTROL,
+    SERIAL_SPEED_CONTROL,
+    NegativeEncoding,
+    volts_to_speed_word,
+)
+
+SPEED_INPUTS = ('serial', 'analog')
+"""Speed demand inputs of the SMT-BD1 (section 3.1): RS232 CV frames or the +-10 V line."""
 
 if TYPE_CHECKING:
     from collections.abc import Sequence
@@ -180,6 +188,13 @@ class AmplifierNode(LifecycleNode):
                         'ones_complement (serial_cstm) or twos_complement'))
         self.declare_parameter('disconnect_at_cleanup', True, _descriptor(
             'send disconnect.txt after stop.txt at cleanup, shutdown and exit'))
+        self.speed_input: str = self.declare_parameter('speed_input', 'serial', _descriptor(
+            'speed demand input: serial (initiate + manual, CV frames from the motor command '
+            'topic) or analog (initiate + automatic; the +-10 V line carries the demand, '
+            'this node only sets the amplifier up and stops it)', read_only=True)).value
+        if self.speed_input not in SPEED_INPUTS:
+            msg = f'speed_input: {self.speed_input!r} is not one of {", ".join(SPEED_INPUTS)}'
+            raise ParameterException(msg, ('speed_input',))
         status_rate = self.declare_parameter('status_rate', 10.0, _descriptor(
             f'rate of {STATUS_TOPIC} [Hz]', floating=(0.1, 100.0), read_only=True)).value
         self.autostart: bool = self.declare_parameter('autostart', True, _descriptor(
@@ -258,7 +273,7 @@ class AmplifierNode(LifecycleNode):
 
     def _on_motor_command(self, msg: MotorCommand) -> None:
         link = self._link
-        if not self._active or link is None:
+        if not self._active or link is None or self.speed_input != 'serial':
             return
         if not self._mismatch_logged:
             self._check_word(msg)
@@ -292,7 +307,7 @@ class AmplifierNode(LifecycleNode):
         return self._state_machine.current_state[1]
 
     def on_configure(self, state: State) -> TransitionCallbackReturn:
-        """Open the port and send ``initiate.txt`` and ``manual.txt``."""
+        """Open the port and send ``initiate.txt`` and ``manual.txt`` (``automatic.txt``)."""
         port = self.port
         if not port:
             return self._configure_failed(
@@ -305,8 +320,11 @@ class AmplifierNode(LifecycleNode):
                 scheduler=SchedulerConfig(
                     prompt_timeout=self.get_parameter('prompt_timeout').value,
                     max_retries=self.get_parameter('max_retries').value,
-                    watchdog_time=self.get_parameter('watchdog_time').value,
+                    watchdog_time=self.get_parameter('watchdog_time').value
+                    if self.speed_input == 'serial' else None,
                 ),
+                init_sequence=SERIAL_SPEED_CONTROL if self.speed_input == 'serial'
+                else ANALOG_SPEED_CONTROL,
                 disconnect_at_close=self.get_parameter('disconnect_at_cleanup').value,
             )
             link = SerialLink(config, on_fault=lambda fault: self._link_faulted(link, fault))

@@ -415,7 +415,13 @@ class EncoderNode(Node):
         super().destroy_node()
 
 
+_STOP_REQUESTED = False
+"""Set by the SIGINT/SIGTERM handler: a stop was asked for."""
+
+
 def _raise_keyboard_interrupt(signum: int, frame: FrameType | None) -> None:
+    global _STOP_REQUESTED
+    _STOP_REQUESTED = True
     raise KeyboardInterrupt
 
 
@@ -443,6 +449,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         return 0
     except Exception:  # reported; the finally block still shuts down cleanly
+        if _STOP_REQUESTED:
+            # The signal's KeyboardInterrupt surfaced inside rclpy's native code as another
+            # exception: still a requested stop, not a failure.
+            return 0
         logger.fatal(f'unexpected error:\n{traceback.format_exc()}')
         return 1
     finally:

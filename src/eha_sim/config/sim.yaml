@@ -33,6 +33,7 @@ encoder:
 amplifier:
   ros__parameters:
     port: ''                     # empty: the pty path the plant publishes
+    speed_input: serial          # serial (CV frames); analog with plant link:=analog
     prompt_timeout: 0.5          # wait for ':' before a resend [s] (hardware: 0.1)
     autostart: true              # configure and activate at start-up
 controller:

@@ -14,12 +14,12 @@ The node plays the hardware of thesis chapter 2 and section 3.1 for the rest of 
   where the amplifier node (``port`` empty) picks it up and drives it exactly as it drives
   the real amplifier's RS232 port.
 
-``link:=digital`` (default of ``config/plant.yaml``) is the thesis's RS232 speed word. With
-``link:=analog`` the plant also carries the EMI pick-up of the +-10 V line (Fig. 6.1), and
-the node plays the data-acquisition card's analog output: it follows ``demand_volts`` of
-``/eha/motor_command`` into the emulator's analog input. The emulator follows that input
-only in automatic mode, i.e. after ``initiate.txt`` and ``automatic.txt`` were sent over
-the pty (section 3.1).
+``link:=digital`` (default: ``input_mode`` of the plant file) is the thesis's RS232 speed
+word. With ``link:=analog`` the plant also carries the EMI pick-up of the +-10 V line
+(Fig. 6.1), and the node plays the data-acquisition card's analog output: it follows
+``demand_volts`` of ``/eha/motor_command`` into the emulator's analog input. The emulator
+follows that input only in automatic mode, i.e. after ``initiate.txt`` and
+``automatic.txt`` were sent over the pty (section 3.1).
 
 Run-time parameters: ``external_force`` and ``flow_disturbance`` apply from the next tick;
 the ``~/hammer`` service (std_srvs/Trigger) strikes the load with ``hammer_force`` for
@@ -198,14 +198,12 @@ class PlantNode(Node):
 
         """
         super().__init__('plant', **kwargs)
-        self._stroke = math.inf
         self.add_on_set_parameters_callback(self._check_parameters)
         config_path = self.declare_parameter(
             'plant_config', str(default_plant_config()), _descriptor(
                 'plant parameter YAML (eha_sim.plant.PlantParameters fields); the '
                 'parameters below override its values')).value
         config = _load_config(config_path)  # checked by _check_parameters: cannot fail
-        self._stroke = config.stroke
         seed = self.declare_parameter('seed', 0, _descriptor(
             'seed of the plant random streams (analog noise, friction, sensors)',
             integer=(0, 2**31 - 1))).value
@@ -290,12 +288,9 @@ class PlantNode(Node):
         for parameter in parameters:
             if parameter.name == 'plant_config':
                 try:
-                    config = _load_config(parameter.value)
+                    _load_config(parameter.value)
                 except ValueError as exc:
                     return SetParametersResult(successful=False, reason=f'plant_config: {exc}')
-                if config.time_step > 1e-3:
-                    return SetParametersResult(successful=False, reason=(
-                        f'plant_config: time_step {config.time_step} s exceeds 1 ms'))
             elif parameter.name == 'link' and parameter.value not in INPUT_MODES:
                 return SetParametersResult(successful=False, reason=(
                     f'link: must be "digital" (RS232 speed word) or "analog" (+-10 V line), '
