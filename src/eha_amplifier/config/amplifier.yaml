@@ -13,6 +13,9 @@ amplifier:
     # Encoding the MotorCommand speed words are checked against: ones_complement
     # (serial_cstm's ~int_val) or twos_complement.
     negative_encoding: ones_complement
+    # Speed demand input: serial (initiate + manual, CV frames) or analog (initiate +
+    # automatic; the +-10 V line carries the demand).
+    speed_input: serial
     # Send disconnect.txt after stop.txt at cleanup, shutdown and exit.
     disconnect_at_cleanup: true
     # Rate of /eha/amplifier/status [Hz].
