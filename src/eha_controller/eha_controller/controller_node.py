@@ -3,9 +3,22 @@
 The node wires a :class:`~eha_controller.loop.ControllerLoop` to the graph. Every ``1/rate``
 :meth:`ControllerNode.tick` takes the newest ``/eha/encoder/reading``, computes the
 reference, runs the control law and publishes ``/eha/motor_command`` and
-``/eha/controller/state``. ``tick`` does not depend on how it is scheduled: here a
-``create_timer`` on a SingleThreadedExecutor calls it; every callback that touches the loop
-takes the same lock, so a real-time thread may call it instead.
+``/eha/controller/state``. ``tick`` does not depend on how it is scheduled; every callback
+that touches the loop takes the same lock.
+
+Scheduling (read-only parameters; docs/performance.md has the measurements behind them).
+``scheduler:=realtime`` (default): a thread of its own (eha_encoder.realtime.DeadlineLoop)
+calls ``tick`` at absolute deadlines ``phase`` (0.3 ms) after each multiple of ``1/rate``
+of CLOCK_MONOTONIC, the grid on which the encoder samples, so a tick uses the reading taken
+``phase`` before it; a tick whose reading has not arrived by then waits for it up to
+``sample_wait`` (0.5 ms) and runs when it comes. With ``realtime_priority`` > 0 (80) the
+thread runs SCHED_FIFO where the process may, and ``main`` puts the process's other threads
+(executor, middleware) one priority lower and shortens the interpreter's switch interval to
+0.1 ms. ``scheduler:=timer``: an rclpy timer of the executor calls ``tick``. ``executor``:
+``events`` (rclpy's EventsExecutor, default) or ``single_threaded``. ``gc_freeze`` (default
+true): ``main`` freezes the start-up objects out of the garbage collector. The state's
+``position_stamp`` is the stamp of the reading the tick used, so ``header.stamp -
+position_stamp`` is the sample-to-command latency.
 
 Executables: ``controller`` (law from parameter ``controller``, default ``fuzzy``) and
 ``proportional``, ``switched_gain``, ``fuzzy``, ``nonlinear_pi``, the same node with that
@@ -54,7 +67,9 @@ at the first reading latches a fault as well; it starts at the first accepted pa
 change that makes it valid (e.g. of the reference or the stroke).
 
 ``/diagnostics`` (1 Hz): fault and reason, ticks, late ticks (a period longer than 1.5
-nominal periods), reference refusals and the tick period's p50/p99/max over the report.
+nominal periods), reference refusals, the tick period's p50/p99/max over the report, the
+age of the readings when they arrive (their transport time), the scheduler and, for the
+tick thread, its policy and skipped deadlines (overruns).
 
 Exit: SIGINT, SIGTERM and an unexpected exception stop the ticks and publish a zero
 MotorCommand (speed word 0) before the node is destroyed. ``main`` returns 2, with the
@@ -66,6 +81,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import signal
+import sys
 import threading
 import traceback
 from dataclasses import dataclass
@@ -74,10 +90,16 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
+from rcl_interfaces.msg import (
+    FloatingPointRange,
+    IntegerRange,
+    ParameterDescriptor,
+    SetParametersResult,
+)
 from rclpy.duration import Duration
 from rclpy.exceptions import ParameterException
 from rclpy.executors import SingleThreadedExecutor
+from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -85,6 +107,7 @@ from rclpy.signals import SignalHandlerOptions
 from std_srvs.srv import Trigger
 
 from eha_amplifier.protocol import NegativeEncoding
+from eha_encoder.realtime import DeadlineLoop, LoopSettings, freeze_gc, set_process_fifo
 from eha_msgs.msg import ControllerState, EncoderReading, MotorCommand, Reference
 
 from .laws import LAW_NAMES, ParameterSpec, make_law, parameter_specs
@@ -112,6 +135,20 @@ LATE_FACTOR = 1.5
 """A tick is late when it follows the previous one by more than this many periods."""
 STOP_ACK_TIMEOUT = 0.5
 """Longest wait [s] for the subscribers to acknowledge the zero command at exit."""
+SCHEDULERS = ('realtime', 'timer')
+"""Values of parameter ``scheduler``."""
+EXECUTORS = ('events', 'single_threaded')
+"""Values of parameter ``executor``."""
+DEFAULT_PHASE = 3e-4
+"""Tick deadline after the encoder's sample in the grid of CLOCK_MONOTONIC [s]."""
+DEFAULT_SAMPLE_WAIT = 5e-4
+"""Longest wait [s] of a tick past its deadline for a reading newer than the last tick's."""
+DEFAULT_PRIORITY = 80
+"""SCHED_FIFO priority of the tick thread (the encoder's sampler runs at the same)."""
+SWITCH_INTERVAL = 1e-4
+"""Interpreter switch interval [s]: a woken thread gets the GIL within this, not 5 ms."""
+SPIN_TIMEOUT = 0.1
+"""Longest time [s] main waits in the executor before it checks signals and the tick thread."""
 
 READING_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST,
@@ -164,11 +201,16 @@ def law_parameter_specs(controller: str) -> dict[str, ParameterSpec]:
 
 
 def _descriptor(description: str, value_range: tuple[float, float] | None = None,
-                read_only: bool = False) -> ParameterDescriptor:
+                read_only: bool = False,
+                integer_range: tuple[int, int] | None = None) -> ParameterDescriptor:
     descriptor = ParameterDescriptor(description=description, read_only=read_only)
     if value_range is not None:
         descriptor.floating_point_range = [
             FloatingPointRange(from_value=value_range[0], to_value=value_range[1], step=0.0)
+        ]
+    if integer_range is not None:
+        descriptor.integer_range = [
+            IntegerRange(from_value=integer_range[0], to_value=integer_range[1], step=1)
         ]
     return descriptor
 
@@ -320,6 +362,25 @@ class ControllerNode(Node):
         self._reference = plan.reference
         rate = values['rate']
         self._late_ns = LATE_FACTOR * 1e9 / rate
+        self.scheduler = values['scheduler']
+        if self.scheduler not in SCHEDULERS:
+            raise InvalidParametersError(
+                f'scheduler: must be one of {list(SCHEDULERS)}, got {self.scheduler!r}')
+        if values['executor'] not in EXECUTORS:
+            raise InvalidParametersError(
+                f'executor: must be one of {list(EXECUTORS)}, got {values["executor"]!r}')
+        try:
+            self._loop_settings = LoopSettings(1.0 / rate, values['phase'],
+                                               values['realtime_priority'])
+        except ValueError as exc:
+            raise InvalidParametersError(str(exc)) from None
+        self._sample_wait = values['sample_wait']
+        if values['phase'] + self._sample_wait >= 1.0 / rate:
+            raise InvalidParametersError(
+                f'sample_wait: phase + sample_wait = {values["phase"] + self._sample_wait:g} s '
+                f'must be shorter than a period (1/rate = {1.0 / rate:g} s)')
+        self._new_reading = threading.Event()
+        self._reading_ages: list[int] = []
 
         self._command_msg = MotorCommand()
         self._state_msg = ControllerState()
@@ -332,11 +393,22 @@ class ControllerNode(Node):
         self.create_service(Trigger, '~/reset_fault', self._on_reset_fault)
         self.add_pre_set_parameters_callback(self._follow_law_defaults)
         self.add_on_set_parameters_callback(self._check_parameters)
-        self._timer = self.create_timer(1.0 / rate, self.tick)
         self.create_timer(DIAGNOSTICS_PERIOD, self.publish_diagnostics)
+        self._timer = None
+        self.tick_loop: DeadlineLoop | None = None
+        if self.scheduler == 'timer':
+            self._timer = self.create_timer(1.0 / rate, self.tick)
+            scheduling = 'rclpy timer'
+        else:
+            self.tick_loop = DeadlineLoop(self._tick_on_reading, self._loop_settings,
+                                          'controller-tick', self._on_tick_error)
+            self.tick_loop.start()
+            scheduling = (f'tick thread at {self._loop_settings.phase * 1e3:g} ms in the '
+                          f'{1e3 / rate:g} ms grid, waiting up to {self._sample_wait * 1e3:g} ms '
+                          f'for the reading, {self.tick_loop.scheduling}')
         self.get_logger().info(
-            f'{self._law_name} controller at {rate:g} Hz, reference {self._reference.mode}; '
-            f'waiting for the first reading on {READING_TOPIC}')
+            f'{self._law_name} controller at {rate:g} Hz ({scheduling}), reference '
+            f'{self._reference.mode}; waiting for the first reading on {READING_TOPIC}')
 
     # --- parameters ----------------------------------------------------------------------
 
@@ -377,6 +449,25 @@ class ControllerNode(Node):
         declare('negative_encoding', NegativeEncoding.ONES_COMPLEMENT.value, _descriptor(
             'encoding of negative speed words: ones_complement (serial_cstm) or '
             'twos_complement'))
+        declare('scheduler', 'realtime', _descriptor(
+            'what calls the tick: realtime (a thread at absolute deadlines, see phase and '
+            'realtime_priority) or timer (an rclpy timer of the executor)', read_only=True))
+        declare('executor', 'events', _descriptor(
+            'executor of the subscriptions, services and timers: events (rclpy\'s '
+            'EventsExecutor) or single_threaded', read_only=True))
+        declare('phase', DEFAULT_PHASE, _descriptor(
+            'scheduler realtime: tick deadlines this long after the multiples of 1/rate of '
+            'CLOCK_MONOTONIC, where the encoder samples [s]', (0.0, 1.0), read_only=True))
+        declare('realtime_priority', DEFAULT_PRIORITY, _descriptor(
+            'scheduler realtime: SCHED_FIFO priority of the tick thread (main gives the '
+            'other threads one less); 0: SCHED_OTHER', read_only=True, integer_range=(0, 99)))
+        declare('sample_wait', DEFAULT_SAMPLE_WAIT, _descriptor(
+            'scheduler realtime: longest wait of a tick past its deadline for a reading newer '
+            'than the previous tick\'s [s]; phase + sample_wait < 1/rate', (0.0, 1.0),
+            read_only=True))
+        declare('gc_freeze', True, _descriptor(
+            'freeze the objects of the start-up out of the garbage collector (gc.freeze)',
+            read_only=True))
         return tuple(names)
 
     def _values(self) -> dict[str, Any]:
@@ -514,11 +605,15 @@ class ControllerNode(Node):
         return (self._clock.now().nanoseconds - self._origin_ns) * 1e-9
 
     def _on_reading(self, msg: EncoderReading) -> None:
-        t = self._now()
+        now_ns = self._clock.now().nanoseconds
+        t = (now_ns - self._origin_ns) * 1e-9
         position = msg.position
+        stamp = msg.header.stamp
         with self._lock:
             self._position, self._position_time = position, t
-            self._position_stamp = msg.header.stamp
+            self._position_stamp = stamp
+            self._reading_ages.append(now_ns - stamp.sec * 1_000_000_000 - stamp.nanosec)
+            self._new_reading.set()
             self._loop.on_position(t, position)
             if self._started:
                 return
@@ -577,6 +672,12 @@ class ControllerNode(Node):
         return response
 
     # --- the tick ------------------------------------------------------------------------
+
+    def _tick_on_reading(self) -> None:
+        """At a tick deadline: wait up to ``sample_wait`` for a new reading, then tick."""
+        self._new_reading.wait(self._sample_wait)
+        self._new_reading.clear()
+        self.tick()
 
     def tick(self) -> None:
         """Run one control period: newest position, reference, law; publish command and state.
@@ -641,6 +742,7 @@ class ControllerNode(Node):
         """Summarise the controller; the tick periods cover the time since the last call."""
         with self._lock:
             periods, self._periods = self._periods, []
+            ages, self._reading_ages = self._reading_ages, []
             state = self._loop.state
             fault, reason = state.fault, state.fault_reason
             refusals = self.reference_refusals - self._reported_refusals
@@ -654,13 +756,20 @@ class ControllerNode(Node):
                 'late_ticks': str(self.late_ticks),
                 'reference_refusals': str(self.reference_refusals),
                 'encoder_timeout [ms]': f'{self._loop.encoder_timeout * 1e3:g}',
+                'scheduler': self.scheduler,
             }
+            if self.tick_loop is not None:
+                values['tick_thread'] = self.tick_loop.scheduling
+                values['overruns'] = str(self.tick_loop.overruns)
             started, last_refusal = self._started, self._last_refusal
         if periods:
             p50, p99, high = np.percentile(np.array(periods) * 1e-6, [50, 99, 100])
             values.update({'tick_period_p50 [ms]': f'{p50:.3f}',
                            'tick_period_p99 [ms]': f'{p99:.3f}',
                            'tick_period_max [ms]': f'{high:.3f}'})
+        if ages:
+            p50, p99, high = np.percentile(np.array(ages) * 1e-6, [50, 99, 100])
+            values['reading_age_at_arrival p50/p99/max [ms]'] = f'{p50:.3f}/{p99:.3f}/{high:.3f}'
         status = DiagnosticStatus(name=f'{self.get_name()}: position controller',
                                   hardware_id='')
         if fault:
@@ -683,15 +792,29 @@ class ControllerNode(Node):
         array.status = [self.diagnostic_status()]
         self._diagnostics_pub.publish(array)
 
+    def _on_tick_error(self, exc: BaseException) -> None:
+        self.get_logger().fatal(f'tick thread failed: {type(exc).__name__}: {exc}')
+
+    def _stop_ticks(self) -> None:
+        if self._timer is not None:
+            self._timer.cancel()
+        if self.tick_loop is not None:
+            self.tick_loop.stop()
+
     def safe_stop(self) -> None:
         """Stop the ticks and publish a zero MotorCommand (speed word 0), waiting for its ack."""
-        self._timer.cancel()
+        self._stop_ticks()
         with self._lock:
             self._stopped = True
         command = MotorCommand()
         command.header.stamp = self._clock.now().to_msg()
         self._command_pub.publish(command)
         self._command_pub.wait_for_all_acked(Duration(seconds=STOP_ACK_TIMEOUT))
+
+    def destroy_node(self) -> None:
+        """Stop the ticks (the tick thread first: it publishes) and destroy the node."""
+        self._stop_ticks()
+        super().destroy_node()
 
 
 def _raise_keyboard_interrupt(signum: int, frame: FrameType | None) -> None:
@@ -716,9 +839,25 @@ def main(argv: Sequence[str] | None = None, controller: str = DEFAULT_CONTROLLER
         except ParameterException as exc:
             logger.error(f'invalid parameter: {exc}')
             return 2
-        executor = SingleThreadedExecutor()
+        executor = (EventsExecutor() if node.get_parameter('executor').value == 'events'
+                    else SingleThreadedExecutor())
         executor.add_node(node)
-        executor.spin()
+        loop = node.tick_loop
+        if loop is not None:
+            sys.setswitchinterval(SWITCH_INTERVAL)
+            priority = loop.settings.priority
+            if priority:
+                # The executor and middleware threads feed the tick: they must not wait
+                # behind the machine's other processes either.
+                others = set_process_fifo(max(priority - 1, 1), (loop.native_id,))
+                logger.info(f'other threads: {others}')
+        if node.get_parameter('gc_freeze').value:
+            logger.info(f'gc.freeze: {freeze_gc()} objects of the start-up frozen')
+        # EventsExecutor.spin() does not return to Python for signals: spin_once in a loop.
+        while loop is None or loop.error is None:
+            executor.spin_once(timeout_sec=SPIN_TIMEOUT)
+        msg = f'tick thread failed: {loop.error!r}'
+        raise RuntimeError(msg)
     except KeyboardInterrupt:
         return 0
     except Exception:  # reported; the finally block still commands 0 V first

@@ -21,11 +21,23 @@ when it is backed by a successful read of fresh data:
 
 The controller sees missing samples through its own timeout; ``/diagnostics``
 says why they are missing.
+
+Scheduling (read-only parameters). ``scheduler:=realtime`` (default): a thread of its own
+(:class:`~eha_encoder.realtime.DeadlineLoop`) samples at absolute deadlines ``phase``
+(default 0) after each multiple of ``1/sample_rate`` of CLOCK_MONOTONIC, the grid the
+controller ticks on, ``phase`` later; with ``realtime_priority`` > 0 (80) it runs
+SCHED_FIFO where the process may, ``main`` puts the other threads one priority lower and
+shortens the interpreter's switch interval to 0.1 ms. ``scheduler:=timer``: an rclpy timer
+of the executor samples. ``executor``: ``events`` (rclpy's EventsExecutor, default) or
+``single_threaded``. ``gc_freeze`` (default true): ``main`` freezes the start-up objects
+out of the garbage collector.
 """
 
 from __future__ import annotations
 
 import signal
+import sys
+import threading
 import time
 import traceback
 from dataclasses import dataclass
@@ -41,6 +53,7 @@ from rcl_interfaces.msg import (
 )
 from rclpy.exceptions import ParameterException
 from rclpy.executors import SingleThreadedExecutor
+from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.qos import (
     DurabilityPolicy,
@@ -71,6 +84,7 @@ from .isc3n import (
     PortAccessError,
     is_implausible_jump,
 )
+from .realtime import DeadlineLoop, LoopSettings, freeze_gc, set_process_fifo
 
 if TYPE_CHECKING:
     from collections.abc import Sequence
@@ -83,6 +97,12 @@ COUNT_TOPIC = '/eha/sim/encoder_count'
 DIAGNOSTICS_TOPIC = '/diagnostics'
 FRAME_ID = 'eha_load'
 BACKENDS = ('isc3n', 'sim')
+SCHEDULERS = ('realtime', 'timer')
+EXECUTORS = ('events', 'single_threaded')
+SWITCH_INTERVAL = 1e-4
+"""Interpreter switch interval [s]: a woken thread gets the GIL within this, not 5 ms."""
+SPIN_TIMEOUT = 0.1
+"""Longest time [s] main waits in the executor before it checks signals and the thread."""
 
 READING_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST,
@@ -164,6 +184,20 @@ def _parameter_table() -> list[tuple[str, object, ParameterDescriptor]]:
             floating=(1e-3, 100.0))),
         ('diagnostics_period', 1.0, _descriptor(
             'period of the status on /diagnostics [s]', floating=(0.01, 60.0))),
+        ('scheduler', 'realtime', _descriptor(
+            'what samples: realtime (a thread at absolute deadlines, see phase and '
+            'realtime_priority) or timer (an rclpy timer of the executor)')),
+        ('executor', 'events', _descriptor(
+            "executor of the subscriptions and timers: events (rclpy's EventsExecutor) or "
+            'single_threaded')),
+        ('phase', 0.0, _descriptor(
+            'scheduler realtime: sample this long after the multiples of 1/sample_rate of '
+            'CLOCK_MONOTONIC [s]', floating=(0.0, 1.0))),
+        ('realtime_priority', 80, _descriptor(
+            'scheduler realtime: SCHED_FIFO priority of the sampling thread (main gives the '
+            'other threads one less); 0: SCHED_OTHER', integer=(0, 99))),
+        ('gc_freeze', True, _descriptor(
+            'freeze the objects of the start-up out of the garbage collector (gc.freeze)')),
     ]
 
 
@@ -240,6 +274,7 @@ class EncoderNode(Node):
         self._count_received_ns: int | None = None
         self._count_stamp_ns = 0
         self._period_start_ns = time.monotonic_ns()
+        self._lock = threading.Lock()
 
         self._reading_pub = self.create_publisher(EncoderReading, READING_TOPIC, READING_QOS)
         self._diagnostics_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, 10)
@@ -247,12 +282,23 @@ class EncoderNode(Node):
             self.create_subscription(
                 EncoderCount, COUNT_TOPIC, self.receive_count, qos_profile_sensor_data
             )
-        self.create_timer(1.0 / self._sample_rate, self.sample)
         self.create_timer(par['diagnostics_period'], self.publish_diagnostics)
+        self.sample_loop: DeadlineLoop | None = None
+        if par['scheduler'] == 'timer':
+            self.create_timer(1.0 / self._sample_rate, self.sample)
+            scheduling = 'rclpy timer'
+        else:
+            settings = LoopSettings(1.0 / self._sample_rate, par['phase'],
+                                    par['realtime_priority'])
+            self.sample_loop = DeadlineLoop(self.sample, settings, 'encoder-sample',
+                                            self._on_sample_error)
+            self.sample_loop.start()
+            scheduling = (f'thread at {settings.phase * 1e3:g} ms in the grid, '
+                          f'{self.sample_loop.scheduling}')
         self.get_logger().info(
             f'ISC3N channel {self._channel} at 0x{base_address:04X} via {self.hardware_id}, '
-            f'{self._sample_rate:g} Hz, {self.metres_per_count * 1e9:g} nm/count on '
-            f'{self._reading_pub.topic_name}'
+            f'{self._sample_rate:g} Hz ({scheduling}), {self.metres_per_count * 1e9:g} '
+            f'nm/count on {self._reading_pub.topic_name}'
         )
 
     def _check_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
@@ -269,6 +315,17 @@ class EncoderNode(Node):
             return SetParametersResult(successful=False, reason=(
                 f'backend: must be "isc3n" (the card through port_device) or "sim" (counts '
                 f'from {COUNT_TOPIC}), got "{backend}"'))
+        for name, allowed in (('scheduler', SCHEDULERS), ('executor', EXECUTORS)):
+            if name in proposed and proposed[name] not in allowed:
+                return SetParametersResult(successful=False, reason=(
+                    f'{name}: must be one of {", ".join(allowed)}, got "{proposed[name]}"'))
+        phase = value('phase')
+        if phase is not None and value('sample_rate') is not None and (
+            phase * value('sample_rate') >= 1.0
+        ):
+            return SetParametersResult(successful=False, reason=(
+                f'phase: {phase:g} s is not shorter than one sample period '
+                f'(1/sample_rate = {1.0 / value("sample_rate"):g} s)'))
         if 'port_device' in proposed and not proposed['port_device']:
             return SetParametersResult(
                 successful=False, reason='port_device: must name the I/O port device')
@@ -284,12 +341,21 @@ class EncoderNode(Node):
     def receive_count(self, msg: EncoderCount) -> None:
         """Move the emulated counter to the simulator's count (``backend:=sim``)."""
         assert self.emulator is not None
-        self.emulator.set_count(self._channel, msg.count)
-        self._count_received_ns = time.monotonic_ns()
-        self._count_stamp_ns = Time.from_msg(msg.header.stamp).nanoseconds
+        stamp_ns = Time.from_msg(msg.header.stamp).nanoseconds
+        with self._lock:
+            self.emulator.set_count(self._channel, msg.count)
+            self._count_received_ns = time.monotonic_ns()
+            self._count_stamp_ns = stamp_ns
 
     def sample(self) -> EncoderReading | None:
         """Read the counter and publish the reading; return it, or None if withheld."""
+        with self._lock:
+            return self._sample()
+
+    def _on_sample_error(self, exc: BaseException) -> None:
+        self.get_logger().fatal(f'sampling thread failed: {type(exc).__name__}: {exc}')
+
+    def _sample(self) -> EncoderReading | None:
         now_ns = time.monotonic_ns()
         if self.emulator is not None:
             if self._count_received_ns is None:
@@ -410,7 +476,9 @@ class EncoderNode(Node):
             self._port.close()
 
     def destroy_node(self) -> None:
-        """Close the port device and destroy the node."""
+        """Stop the sampling thread, close the port device and destroy the node."""
+        if self.sample_loop is not None:
+            self.sample_loop.stop()
         self._close_port()
         super().destroy_node()
 
@@ -443,9 +511,23 @@ def main(argv: Sequence[str] | None = None) -> int:
         except (PortAccessError, ISC3NStartError) as exc:
             logger.error(f'cannot use the ISC3N card: {exc}')
             return 1
-        executor = SingleThreadedExecutor()
+        executor = (EventsExecutor() if node.get_parameter('executor').value == 'events'
+                    else SingleThreadedExecutor())
         executor.add_node(node)
-        executor.spin()
+        loop = node.sample_loop
+        if loop is not None:
+            sys.setswitchinterval(SWITCH_INTERVAL)
+            priority = loop.settings.priority
+            if priority:
+                others = set_process_fifo(max(priority - 1, 1), (loop.native_id,))
+                logger.info(f'other threads: {others}')
+        if node.get_parameter('gc_freeze').value:
+            logger.info(f'gc.freeze: {freeze_gc()} objects of the start-up frozen')
+        # EventsExecutor.spin() does not return to Python for signals: spin_once in a loop.
+        while loop is None or loop.error is None:
+            executor.spin_once(timeout_sec=SPIN_TIMEOUT)
+        msg = f'sampling thread failed: {loop.error!r}'
+        raise RuntimeError(msg)
     except KeyboardInterrupt:
         return 0
     except Exception:  # reported; the finally block still shuts down cleanly

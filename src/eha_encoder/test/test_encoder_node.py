@@ -201,7 +201,9 @@ def test_stale_counts_stop_publication_until_counts_resume(harness_factory):
 
 
 def test_implausible_jump_is_withheld_and_reported(harness_factory):
-    harness = harness_factory()
+    # The test calls the sample step itself: no sampling thread, and the timer only fires
+    # while the executor spins.
+    harness = harness_factory(scheduler='timer')
     node = harness.node
     assert harness.send_and_wait(0, stamp_ns=0)
     # From here the test calls the node's sample step itself, one call per sample.

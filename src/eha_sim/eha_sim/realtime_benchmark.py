@@ -1,4 +1,4 @@
-r"""Real-time benchmark of the live graph: is the controller a 1 kHz real-time loop?
+r"""Real-time benchmark of the live graph: does the controller run as a 1 kHz loop.
 
 ::
 
@@ -62,7 +62,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
-from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
 from eha_msgs.msg import AmplifierStatus, ControllerState, EncoderReading, MotorCommand
@@ -94,6 +94,9 @@ KEEP_ALL = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPol
 READING_CAPTURE_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT)
 """Best effort as the publisher, a deep queue: a stall of the benchmark costs nothing."""
+
+MAX_DOMAIN_ID = 232
+"""Largest ROS domain id whose DDS ports are valid on Linux."""
 
 _CLOCK_TICKS = os.sysconf('SC_CLK_TCK')
 _POLICIES = {0: 'OTHER', 1: 'FIFO', 2: 'RR', 3: 'BATCH', 5: 'IDLE', 6: 'DEADLINE'}
@@ -237,8 +240,11 @@ def run_baseline(duration: float) -> None:
 def _start_baseline(duration: float) -> subprocess.Popen:
     code = ('import sys; from eha_sim.realtime_benchmark import run_baseline; '
             'run_baseline(float(sys.argv[1]))')
+    # Discovery off: a participant joining the graph's domain would stall its publishers
+    # (Fast DDS opens a shared-memory port to it, see docs/performance.md).
+    env = {**os.environ, 'ROS_AUTOMATIC_DISCOVERY_RANGE': 'OFF'}
     return subprocess.Popen([sys.executable, '-c', code, str(duration)],
-                            stdout=subprocess.PIPE, text=True)
+                            stdout=subprocess.PIPE, text=True, env=env)
 
 
 def _baseline_result(process: subprocess.Popen) -> PeriodStatistics:
@@ -340,28 +346,58 @@ def _stop_graph(graph: subprocess.Popen) -> int:
         return graph.wait()
 
 
-def _bag_stamps(bag: Path, topic: str) -> np.ndarray:
+def _stamp_arrays(bag: Path, topic: str, *fields: str) -> list[np.ndarray]:
+    """Return, per stamp field of ``topic``'s messages in the bag, the stamps [ns]."""
+    names = [f'{f}.{part}' for f in fields for part in ('sec', 'nanosec')]
     try:
-        _, values = topic_arrays(bag, topic, ['header.stamp.sec', 'header.stamp.nanosec'])
-    except ValueError:
-        return np.array([], dtype=np.int64)
-    return (values['header.stamp.sec'].astype(np.int64) * 1_000_000_000
-            + values['header.stamp.nanosec'].astype(np.int64))
+        _, values = topic_arrays(bag, topic, names)
+    except ValueError:  # the topic is not in the bag
+        return [np.array([], dtype=np.int64) for _ in fields]
+    return [values[f'{f}.sec'].astype(np.int64) * 1_000_000_000
+            + values[f'{f}.nanosec'].astype(np.int64) for f in fields]
 
 
-def recorder_drops(bag: Path, capture: Capture) -> dict[str, int]:
-    """Return per topic the messages the recorder dropped (see the module docstring)."""
-    captured = {STATE_TOPIC: capture.tick_ns, COMMAND_TOPIC: capture.command_ns,
-                READING_TOPIC: capture.reading_ns}
-    in_bag = {topic: set(_bag_stamps(bag, topic).tolist())
-              for topic in (*captured, TRUTH_TOPIC, COUNT_TOPIC)}
-    missing = {topic: len(set(stamps) - in_bag[topic]) for topic, stamps in captured.items()}
-    missing[TRUTH_TOPIC] = len(in_bag[COUNT_TOPIC] - in_bag[TRUTH_TOPIC])
-    missing[COUNT_TOPIC] = len(in_bag[TRUTH_TOPIC] - in_bag[COUNT_TOPIC])
-    drops = {topic: max(n, 0) for topic, n in missing.items()}
+@dataclass
+class Streams:
+    """The 1 kHz streams as the benchmark and the bag saw them together (stamps [ns])."""
+
+    tick_ns: np.ndarray
+    """Controller state stamps, sorted, each once."""
+    used_ns: np.ndarray
+    """Stamp of the reading each of those ticks used (0: none yet)."""
+    reading_ns: np.ndarray
+    """Encoder reading stamps, sorted, each once."""
+    drops: dict[str, int]
+    """Per topic, messages the recorder dropped."""
+
+
+def merge_streams(capture: Capture, bag: Path) -> Streams:
+    """Merge the benchmark's capture with the bag; count what the recorder dropped.
+
+    Either side may miss messages (a reliable publisher's history overwrites what a slow
+    subscriber has not acknowledged), so ticks and readings are their union. A message the
+    benchmark received that is not in the bag was dropped by the recorder; so was a plant
+    truth without its encoder count of the same stamp, and the reverse.
+    """
+    bag_ticks, bag_used = _stamp_arrays(bag, STATE_TOPIC, 'header.stamp', 'position_stamp')
+    (bag_readings,) = _stamp_arrays(bag, READING_TOPIC, 'header.stamp')
+    (bag_commands,) = _stamp_arrays(bag, COMMAND_TOPIC, 'header.stamp')
+    (truth,) = _stamp_arrays(bag, TRUTH_TOPIC, 'header.stamp')
+    (counts,) = _stamp_arrays(bag, COUNT_TOPIC, 'header.stamp')
+    ticks = np.concatenate([np.asarray(capture.tick_ns, dtype=np.int64), bag_ticks])
+    used = np.concatenate([np.asarray(capture.used_ns, dtype=np.int64), bag_used])
+    tick_ns, first = np.unique(ticks, return_index=True)
+    seen = {STATE_TOPIC: (capture.tick_ns, bag_ticks),
+            COMMAND_TOPIC: (capture.command_ns, bag_commands),
+            READING_TOPIC: (capture.reading_ns, bag_readings),
+            TRUTH_TOPIC: (counts, truth), COUNT_TOPIC: (truth, counts)}
+    drops = {topic: len(set(np.asarray(other).tolist()) - set(recorded.tolist()))
+             for topic, (other, recorded) in seen.items()}
     for topic, (_, _, lost, write_errors) in capture.recorder.items():
         drops[topic] = max(drops.get(topic, 0), lost + write_errors)
-    return drops
+    readings = np.unique(np.concatenate([np.asarray(capture.reading_ns, dtype=np.int64),
+                                         bag_readings]))
+    return Streams(tick_ns, used[first], readings, drops)
 
 
 @dataclass
@@ -383,21 +419,13 @@ class Results:
     cpu: list[ProcessCpu]
 
 
-def _window(values: Sequence[int], start: int, end: int) -> np.ndarray:
-    array = np.asarray(values, dtype=np.int64)
-    return array[(array >= start) & (array <= end)]
-
-
 def analyse(capture: Capture, window: tuple[int, int], bag: Path) -> dict[str, object]:
     """Compute the tick, latency, miss, amplifier and drop figures of the window [ns]."""
     start, end = window
-    ticks = np.asarray(capture.tick_ns, dtype=np.int64)
-    used = np.asarray(capture.used_ns, dtype=np.int64)
-    inside = (ticks >= start) & (ticks <= end)
-    tick_ns, used_ns = ticks[inside], used[inside]
-    bag_readings = _bag_stamps(bag, READING_TOPIC).tolist()
-    readings = np.unique(np.concatenate([
-        _window(capture.reading_ns, start, end), _window(bag_readings, start, end)]))
+    streams = merge_streams(capture, bag)
+    inside = (streams.tick_ns >= start) & (streams.tick_ns <= end)
+    tick_ns, used_ns = streams.tick_ns[inside], streams.used_ns[inside]
+    readings = streams.reading_ns[(streams.reading_ns >= start) & (streams.reading_ns <= end)]
     # A reading taken just before the window's end is used by a tick after it.
     published = readings[readings <= end - 2 * PERIOD_NS]
     samples, latencies = first_use_latencies(tick_ns, used_ns)
@@ -415,11 +443,11 @@ def analyse(capture: Capture, window: tuple[int, int], bag: Path) -> dict[str, o
         'ticks': PeriodStatistics.of(np.diff(tick_ns)),
         'readings': PeriodStatistics.of(np.diff(readings)),
         'latency_us': latencies * 1e-3,
-        'missed': missed_samples(published.tolist(), used.tolist()),
+        'missed': missed_samples(published.tolist(), streams.used_ns.tolist()),
         'published': int(published.size),
         'wire_latency_ms': wire,
         'command_rate': rate,
-        'drops': recorder_drops(bag, capture),
+        'drops': streams.drops,
     }
 
 
@@ -445,9 +473,14 @@ def _parse(argv: Sequence[str]) -> tuple[argparse.Namespace, list[str]]:
                         'directory, removed)')
     parser.add_argument('--startup-timeout', type=float, default=120.0, metavar='S',
                         help='longest wait for the graph to run (default: 120 s)')
+    parser.add_argument('--domain-id', type=int, default=200 + os.getpid() % 30, metavar='N',
+                        help='ROS_DOMAIN_ID of the benchmark and its graph, apart from other '
+                        'graphs on the host (default: 200 + pid %% 30)')
     options = parser.parse_args(own)
     if not options.duration > 0:
         parser.error(f'--duration: must be positive, got {options.duration}')
+    if not 0 <= options.domain_id <= MAX_DOMAIN_ID:
+        parser.error(f'--domain-id: must be 0 to {MAX_DOMAIN_ID}, got {options.domain_id}')
     return options, ros_args
 
 
@@ -472,6 +505,10 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 def _run(options: argparse.Namespace, ros_args: list[str], workdir: Path) -> int:
     duration = options.duration
+    # The graph and this node in a domain of their own: a participant that joins the domain
+    # (another graph on the host, a ros2 command) stalls the publishers (docs/performance.md).
+    os.environ['ROS_DOMAIN_ID'] = str(options.domain_id)
+    say(f'ROS_DOMAIN_ID {options.domain_id}')
     baseline = None
     if options.baseline == 'before':
         say(f'baseline: bare rclpy 1 kHz timer alone for {duration:g} s')
@@ -482,7 +519,15 @@ def _run(options: argparse.Namespace, ros_args: list[str], workdir: Path) -> int
     node = CaptureNode()
     executor = EventsExecutor()
     executor.add_node(node)
-    spinner = threading.Thread(target=executor.spin, name='capture', daemon=True)
+    spinning = threading.Event()
+    spinning.set()
+
+    def spin() -> None:
+        # EventsExecutor.spin() never returns control to Python: spin_once in a loop.
+        while spinning.is_set():
+            executor.spin_once(timeout_sec=0.1)
+
+    spinner = threading.Thread(target=spin, name='capture', daemon=True)
     spinner.start()
     bag, log = workdir / 'bag', workdir / 'graph.log'
     command = [sys.executable, '-m', 'eha_sim.graph', '--controller', options.controller,
@@ -534,8 +579,9 @@ def _run(options: argparse.Namespace, ros_args: list[str], workdir: Path) -> int
         if baseline_process is not None:
             baseline_process.kill()
             baseline_process.wait()
+        spinning.clear()
+        spinner.join()
         executor.shutdown()
-        spinner.join(5.0)
         node.destroy_node()
         rclpy.try_shutdown()
         for signum, handler in handlers.items():
@@ -600,6 +646,6 @@ if __name__ == '__main__':
     raise SystemExit(main())
 
 
-__all__ = ['Capture', 'CaptureNode', 'PeriodStatistics', 'ProcessCpu', 'Results', 'analyse',
-           'child_processes', 'cpu_seconds', 'first_use_latencies', 'main', 'missed_samples',
-           'recorder_drops', 'report', 'run_baseline', 'scheduling_of']
+__all__ = ['Capture', 'CaptureNode', 'PeriodStatistics', 'ProcessCpu', 'Results', 'Streams',
+           'analyse', 'child_processes', 'cpu_seconds', 'first_use_latencies', 'main',
+           'merge_streams', 'missed_samples', 'report', 'run_baseline', 'scheduling_of']

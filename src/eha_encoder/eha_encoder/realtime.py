@@ -1,4 +1,4 @@
-"""Real-time helpers of the 1 kHz nodes: a deadline loop thread, SCHED_FIFO, CPU affinity, gc.
+"""Real-time helpers of the 1 kHz nodes (encoder, controller): deadline loop, SCHED_FIFO, gc.
 
 :class:`DeadlineLoop` calls a function in its own thread at absolute deadlines
 ``k * period + phase`` of ``CLOCK_MONOTONIC``: the thread sleeps in ``clock_nanosleep`` with
@@ -76,6 +76,24 @@ def set_fifo(priority: int) -> str:
     return f'SCHED_FIFO {priority}'
 
 
+def set_process_fifo(priority: int, skip: tuple[int, ...] = ()) -> str:
+    """Put every thread of the process but those in ``skip`` (thread ids) in SCHED_FIFO.
+
+    Threads they start later inherit it. Returns what :func:`set_fifo` returns.
+    """
+    for name in os.listdir('/proc/self/task'):
+        tid = int(name)
+        if tid in skip:
+            continue
+        try:
+            os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(priority))
+        except PermissionError as exc:
+            return f'SCHED_OTHER (SCHED_FIFO {priority} not permitted: {exc.strerror})'
+        except ProcessLookupError:  # the thread ended meanwhile
+            continue
+    return f'SCHED_FIFO {priority}'
+
+
 def freeze_gc() -> int:
     """Collect, then move every object alive into the permanent generation; return their count.
 
@@ -137,7 +155,7 @@ class DeadlineLoop:
     def __init__(self, function: Callable[[], None], settings: LoopSettings,
                  name: str = 'deadline-loop',
                  on_error: Callable[[BaseException], None] | None = None) -> None:
-        """Prepare the thread; ``on_error`` is called from it with an exception ``function`` raised."""
+        """Prepare the thread; ``on_error`` gets, in the thread, what ``function`` raised."""
         self.settings = settings
         self.overruns = 0
         self.scheduling = ''
@@ -154,6 +172,11 @@ class DeadlineLoop:
         """Return the first deadline of the grid after ``now_ns`` [ns of CLOCK_MONOTONIC]."""
         period, phase = self._period_ns, self._phase_ns
         return ((now_ns - phase) // period + 1) * period + phase
+
+    @property
+    def native_id(self) -> int | None:
+        """Thread id of the loop thread (for the scheduler), None before :meth:`start`."""
+        return self._thread.native_id
 
     def start(self) -> None:
         """Start the thread; return once it has set its scheduling."""
@@ -201,5 +224,5 @@ class DeadlineLoop:
                 self._on_error(exc)
 
 
-__all__ = ['DeadlineLoop', 'LoopSettings', 'freeze_gc', 'set_fifo', 'set_timer_slack',
-           'sleep_until']
+__all__ = ['DeadlineLoop', 'LoopSettings', 'freeze_gc', 'set_fifo', 'set_process_fifo',
+           'set_timer_slack', 'sleep_until']
