@@ -161,6 +161,11 @@ RELIABLE_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE
 )
 """Reliable, depth 10 (docs/architecture.md)."""
+OUTPUT_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE
+)
+"""Reliable; the history holds 1 s of ticks, so a subscriber that stalls for less (the
+recorder's flush, a loaded host) still gets every command and state (docs/performance.md)."""
 
 REFERENCE_MODES = (*REFERENCE_KINDS, 'topic')
 """Values of parameter ``reference``."""
@@ -385,8 +390,8 @@ class ControllerNode(Node):
         self._command_msg = MotorCommand()
         self._state_msg = ControllerState()
         self._state_msg.header.frame_id = FRAME_ID
-        self._command_pub = self.create_publisher(MotorCommand, COMMAND_TOPIC, RELIABLE_QOS)
-        self._state_pub = self.create_publisher(ControllerState, STATE_TOPIC, RELIABLE_QOS)
+        self._command_pub = self.create_publisher(MotorCommand, COMMAND_TOPIC, OUTPUT_QOS)
+        self._state_pub = self.create_publisher(ControllerState, STATE_TOPIC, OUTPUT_QOS)
         self._diagnostics_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, 10)
         self.create_subscription(EncoderReading, READING_TOPIC, self._on_reading, READING_QOS)
         self.create_subscription(Reference, REFERENCE_TOPIC, self._on_reference, RELIABLE_QOS)
@@ -853,11 +858,22 @@ def main(argv: Sequence[str] | None = None, controller: str = DEFAULT_CONTROLLER
                 logger.info(f'other threads: {others}')
         if node.get_parameter('gc_freeze').value:
             logger.info(f'gc.freeze: {freeze_gc()} objects of the start-up frozen')
-        # EventsExecutor.spin() does not return to Python for signals: spin_once in a loop.
-        while loop is None or loop.error is None:
+        # EventsExecutor.spin() does not return to Python, and a handler that raises would
+        # raise inside a callback: from here a signal only asks the loop below to stop.
+        stop: list[int] = []
+
+        def request_stop(signum: int, frame: FrameType | None) -> None:
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
+            signal.signal(signal.SIGTERM, signal.SIG_IGN)
+            stop.append(signum)
+
+        for signum in handlers:
+            signal.signal(signum, request_stop)
+        while not stop and (loop is None or loop.error is None):
             executor.spin_once(timeout_sec=SPIN_TIMEOUT)
-        msg = f'tick thread failed: {loop.error!r}'
-        raise RuntimeError(msg)
+        if not stop:
+            msg = f'tick thread failed: {loop.error!r}'
+            raise RuntimeError(msg)
     except KeyboardInterrupt:
         return 0
     except Exception:  # reported; the finally block still commands 0 V first

@@ -523,11 +523,16 @@ def main(argv: Sequence[str] | None = None) -> int:
                 logger.info(f'other threads: {others}')
         if node.get_parameter('gc_freeze').value:
             logger.info(f'gc.freeze: {freeze_gc()} objects of the start-up frozen')
-        # EventsExecutor.spin() does not return to Python for signals: spin_once in a loop.
-        while loop is None or loop.error is None:
+        # EventsExecutor.spin() does not return to Python, and a handler that raises would
+        # raise inside a callback: from here a signal only asks the loop below to stop.
+        stop: list[int] = []
+        for signum in handlers:
+            signal.signal(signum, lambda signum, frame: stop.append(signum))
+        while not stop and (loop is None or loop.error is None):
             executor.spin_once(timeout_sec=SPIN_TIMEOUT)
-        msg = f'sampling thread failed: {loop.error!r}'
-        raise RuntimeError(msg)
+        if not stop:
+            msg = f'sampling thread failed: {loop.error!r}'
+            raise RuntimeError(msg)
     except KeyboardInterrupt:
         return 0
     except Exception:  # reported; the finally block still shuts down cleanly

@@ -3,26 +3,28 @@ r"""Real-time benchmark of the live graph: does the controller run as a 1 kHz lo
 ::
 
     realtime_benchmark [--duration S] [--controller fuzzy] [--baseline during|before]
-                       [--output DIR] [--ros-args ...]
+                       [--settle S] [--domain-id N] [--output DIR] [--ros-args ...]
 
 Runs the whole simulated graph with the recorder (``python -m eha_sim.graph --record``,
 arguments from ``--ros-args`` on passed through, e.g. ``-p controller:scheduler:=timer``)
-and, in the same run, a bare rclpy node with a 1 kHz timer on a SingleThreadedExecutor as
-the baseline (``during``: started with the measurement, same duration; ``before``: run
-alone before the graph). The measurement starts when the graph says it runs and lasts
-``--duration`` seconds; then the graph is stopped and its bag is read.
+in a ROS domain of its own, and, in the same run, a bare rclpy node with a 1 kHz timer on
+a SingleThreadedExecutor as the baseline (``during``: started with the measurement, same
+duration, DDS discovery off; ``before``: alone before the graph starts). The measurement
+starts ``--settle`` seconds after the graph says it runs and lasts ``--duration`` seconds;
+then the graph is stopped and its bag is read.
 
-What is measured, and how:
+What is measured, and how (stamps of the node clocks of one host):
 
-- tick period: differences of consecutive ``/eha/controller/state`` header stamps (the
-  controller takes them at the start of each tick), received reliable, keep all;
-  p50/p99/p99.9/max of the period, periods over 1.5 ms and over 2 ms, and the jitter
-  p99, the 99th percentile of ``|period - 1 ms|``; the baseline's from its timer
-  callbacks' ``time.monotonic_ns``;
-- sample to command: for each encoder reading the first tick that used it (state
-  ``position_stamp``), that tick's stamp minus the reading's stamp (both node clocks of the
-  same host: the encoder stamps at the counter read, the controller at the tick start);
-- samples missed: readings published in the window (received by the benchmark or in the
+- tick period: differences of consecutive ``/eha/controller/state`` header stamps, which
+  the controller takes at the start of each tick; the states are those the benchmark
+  received (reliable, keep all) together with those in the bag, since a reliable
+  publisher drops what a subscriber stalled past its history has not acknowledged.
+  p50/p99/p99.9/max of the period, periods over 1.5 ms and over 2 ms, and the jitter p99,
+  the 99th percentile of ``|period - 1 ms|``; the baseline's from its timer callbacks'
+  ``time.monotonic_ns``;
+- sample to command: for each encoder reading, the first tick that used it (state
+  ``position_stamp``): that tick's stamp minus the reading's stamp (taken at the read);
+- samples missed: readings stamped in the window (received by the benchmark or in the
   bag) that no tick used;
 - amplifier command to wire: ``/eha/amplifier/status`` ``command_to_wire_latency``
   (the amplifier's mean per report), weighted by the frames of each report, and its worst
@@ -469,8 +471,10 @@ def _parse(argv: Sequence[str]) -> tuple[argparse.Namespace, list[str]]:
                         help='run the bare-timer baseline during the measurement (default) '
                         'or alone before it')
     parser.add_argument('--output', type=Path, metavar='DIR',
-                        help='keep the bag and graph.log in DIR (default: a temporary '
-                        'directory, removed)')
+                        help='keep the bag, graph.log and the stamps received (capture.npz) '
+                        'in DIR (default: a temporary directory, removed)')
+    parser.add_argument('--settle', type=float, default=2.0, metavar='S',
+                        help='start measuring this long after the graph runs (default: 2 s)')
     parser.add_argument('--startup-timeout', type=float, default=120.0, metavar='S',
                         help='longest wait for the graph to run (default: 120 s)')
     parser.add_argument('--domain-id', type=int, default=200 + os.getpid() % 30, metavar='N',
@@ -479,6 +483,8 @@ def _parse(argv: Sequence[str]) -> tuple[argparse.Namespace, list[str]]:
     options = parser.parse_args(own)
     if not options.duration > 0:
         parser.error(f'--duration: must be positive, got {options.duration}')
+    if not options.settle >= 0:
+        parser.error(f'--settle: must not be negative, got {options.settle}')
     if not 0 <= options.domain_id <= MAX_DOMAIN_ID:
         parser.error(f'--domain-id: must be 0 to {MAX_DOMAIN_ID}, got {options.domain_id}')
     return options, ros_args
@@ -542,6 +548,7 @@ def _run(options: argparse.Namespace, ros_args: list[str], workdir: Path) -> int
             print(''.join(log.read_text(errors='replace').splitlines(True)[-30:]),
                   file=sys.stderr)
             return 1
+        time.sleep(options.settle)
         cpu = [ProcessCpu(name, pid) for name, pid in child_processes(graph.pid).items()]
         cpu += [ProcessCpu('graph', graph.pid), ProcessCpu('benchmark', os.getpid())]
         if baseline is None:
@@ -586,8 +593,13 @@ def _run(options: argparse.Namespace, ros_args: list[str], workdir: Path) -> int
         rclpy.try_shutdown()
         for signum, handler in handlers.items():
             signal.signal(signum, handler)
+    capture = node.capture
+    if options.output is not None:
+        np.savez(workdir / 'capture.npz', window_ns=np.array([start_ns, end_ns]),
+                 tick_ns=capture.tick_ns, used_ns=capture.used_ns,
+                 reading_ns=capture.reading_ns, command_ns=capture.command_ns)
     say(f'reading the bag {bag}')
-    figures = analyse(node.capture, (start_ns, end_ns), bag)
+    figures = analyse(capture, (start_ns, end_ns), bag)
     results = Results(elapsed, options.controller, (load_start, load_end),
                       baseline=baseline, cpu=cpu, **figures)
     print(report(results))
