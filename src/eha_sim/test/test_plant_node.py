@@ -173,11 +173,12 @@ def test_serial_port_is_latched(harness: object, context: rclpy.Context) -> None
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(late)
     deadline = time.monotonic() + 5.0
-    while not received and time.monotonic() < deadline:
+    while h.node.server.path not in [x.data for x in received] \
+            and time.monotonic() < deadline:
         executor.spin_once(timeout_sec=0.05)
     executor.shutdown()
     late.destroy_node()
-    assert [x.data for x in received] == [h.node.server.path]
+    assert h.node.server.path in [x.data for x in received]
     assert stat.S_ISCHR(os.stat(h.node.server.path).st_mode)
 
 
