@@ -161,11 +161,6 @@ RELIABLE_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE
 )
 """Reliable, depth 10 (docs/architecture.md)."""
-OUTPUT_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE
-)
-"""Reliable; the history holds 1 s of ticks, so a subscriber that stalls for less (the
-recorder's flush, a loaded host) still gets every command and state (docs/performance.md)."""
 
 REFERENCE_MODES = (*REFERENCE_KINDS, 'topic')
 """Values of parameter ``reference``."""
@@ -390,8 +385,10 @@ class ControllerNode(Node):
         self._command_msg = MotorCommand()
         self._state_msg = ControllerState()
         self._state_msg.header.frame_id = FRAME_ID
-        self._command_pub = self.create_publisher(MotorCommand, COMMAND_TOPIC, OUTPUT_QOS)
-        self._state_pub = self.create_publisher(ControllerState, STATE_TOPIC, OUTPUT_QOS)
+        # A deeper history than 10 ms of ticks made a lagging recorder lose more, not less
+        # (retransmissions on a saturated host; docs/performance.md): depth 10 it stays.
+        self._command_pub = self.create_publisher(MotorCommand, COMMAND_TOPIC, RELIABLE_QOS)
+        self._state_pub = self.create_publisher(ControllerState, STATE_TOPIC, RELIABLE_QOS)
         self._diagnostics_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, 10)
         self.create_subscription(EncoderReading, READING_TOPIC, self._on_reading, READING_QOS)
         self.create_subscription(Reference, REFERENCE_TOPIC, self._on_reference, RELIABLE_QOS)

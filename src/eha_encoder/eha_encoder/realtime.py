@@ -95,12 +95,13 @@ def set_process_fifo(priority: int, skip: tuple[int, ...] = ()) -> str:
 
 
 def freeze_gc() -> int:
-    """Collect, then move every object alive into the permanent generation; return their count.
+    """Move every object alive into the permanent generation; return their count.
 
     Call it once start-up is done: later collections no longer traverse the start-up
-    objects (modules, message types, the node), so they stay short.
+    objects (modules, message types, the node). A full collection of those would hold the
+    interpreter lock for about 10 to 20 ms (measured in the encoder and controller), so no
+    collection runs first: the start-up's garbage stays, frozen.
     """
-    gc.collect()
     gc.freeze()
     return gc.get_freeze_count()
 

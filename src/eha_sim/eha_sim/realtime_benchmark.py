@@ -46,6 +46,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import shutil
 import signal
@@ -99,6 +100,10 @@ READING_CAPTURE_QOS = QoSProfile(
 
 MAX_DOMAIN_ID = 232
 """Largest ROS domain id whose DDS ports are valid on Linux."""
+DOMAIN_CANDIDATES = range(1, 20)
+"""Domains tried for the run (the workspace's tests use 20 and above, manual runs 0)."""
+DISCOVERY_WAIT = 1.5
+"""Time to listen for other participants in a candidate domain [s]."""
 
 _CLOCK_TICKS = os.sysconf('SC_CLK_TCK')
 _POLICIES = {0: 'OTHER', 1: 'FIFO', 2: 'RR', 3: 'BATCH', 5: 'IDLE', 6: 'DEADLINE'}
@@ -177,6 +182,26 @@ def cpu_seconds(pid: int) -> float:
         return float('nan')
     fields = text[text.rindex(')') + 2:].split()
     return (int(fields[11]) + int(fields[12])) / _CLOCK_TICKS
+
+
+def all_cpu_seconds() -> dict[int, float]:
+    """Return ``utime + stime`` [s] of every process of the host by pid."""
+    times = {}
+    for entry in Path('/proc').iterdir():
+        if entry.name.isdigit() and not math.isnan(seconds := cpu_seconds(int(entry.name))):
+            times[int(entry.name)] = seconds
+    return times
+
+
+def others_cpu_seconds(start: dict[int, float], end: dict[int, float],
+                       ours: Iterable[int]) -> float:
+    """Return the CPU time [s] processes other than ``ours`` used between two snapshots.
+
+    A lower bound: processes that started and ended between the snapshots are not seen.
+    """
+    skip = set(ours)
+    return sum(seconds - start.get(pid, 0.0) for pid, seconds in end.items()
+               if pid not in skip)
 
 
 def scheduling_of(pid: int) -> str:
@@ -313,6 +338,31 @@ class CaptureNode(Node):
 # --- the run ---------------------------------------------------------------------------
 
 
+def foreign_nodes(node: Node, ours: set[str]) -> list[str]:
+    """Return the nodes in ``node``'s domain that are neither ``ours`` nor the graph's."""
+    graph = {'recorder', 'plant', 'encoder', 'amplifier', 'controller', 'graph'}
+    return sorted(set(node.get_node_names()) - graph - ours)
+
+
+def free_domain(candidates: Iterable[int]) -> int | None:
+    """Return the first domain of ``candidates`` where no node is discovered, None if none."""
+    for domain in candidates:
+        context = rclpy.Context()
+        rclpy.init(context=context, domain_id=domain,
+                   signal_handler_options=SignalHandlerOptions.NO)
+        try:
+            probe = Node('realtime_benchmark_probe', context=context)
+            time.sleep(DISCOVERY_WAIT)
+            others = foreign_nodes(probe, {probe.get_name()})
+            probe.destroy_node()
+        finally:
+            rclpy.try_shutdown(context=context)
+        if not others:
+            return domain
+        say(f'domain {domain} in use ({", ".join(others)}), trying the next')
+    return None
+
+
 def say(text: str) -> None:
     """Print a progress line on stderr."""
     print(f'[realtime_benchmark] {text}', file=sys.stderr, flush=True)
@@ -409,6 +459,10 @@ class Results:
     duration: float
     controller: str
     load: tuple[tuple[float, float, float], tuple[float, float, float]]
+    others_cpu: float
+    """CPU time of the host's other processes over the window, a lower bound [s]."""
+    intruders: list[str]
+    """Nodes of other processes seen in the domain during the window."""
     ticks: PeriodStatistics
     baseline: PeriodStatistics
     readings: PeriodStatistics
@@ -477,15 +531,16 @@ def _parse(argv: Sequence[str]) -> tuple[argparse.Namespace, list[str]]:
                         help='start measuring this long after the graph runs (default: 2 s)')
     parser.add_argument('--startup-timeout', type=float, default=120.0, metavar='S',
                         help='longest wait for the graph to run (default: 120 s)')
-    parser.add_argument('--domain-id', type=int, default=200 + os.getpid() % 30, metavar='N',
-                        help='ROS_DOMAIN_ID of the benchmark and its graph, apart from other '
-                        'graphs on the host (default: 200 + pid %% 30)')
+    parser.add_argument('--domain-id', type=int, metavar='N',
+                        help='ROS_DOMAIN_ID of the benchmark and its graph (default: the first '
+                        f'of {DOMAIN_CANDIDATES.start} to {DOMAIN_CANDIDATES.stop - 1} where no '
+                        'node is found)')
     options = parser.parse_args(own)
     if not options.duration > 0:
         parser.error(f'--duration: must be positive, got {options.duration}')
     if not options.settle >= 0:
         parser.error(f'--settle: must not be negative, got {options.settle}')
-    if not 0 <= options.domain_id <= MAX_DOMAIN_ID:
+    if options.domain_id is not None and not 0 <= options.domain_id <= MAX_DOMAIN_ID:
         parser.error(f'--domain-id: must be 0 to {MAX_DOMAIN_ID}, got {options.domain_id}')
     return options, ros_args
 
@@ -513,8 +568,14 @@ def _run(options: argparse.Namespace, ros_args: list[str], workdir: Path) -> int
     duration = options.duration
     # The graph and this node in a domain of their own: a participant that joins the domain
     # (another graph on the host, a ros2 command) stalls the publishers (docs/performance.md).
-    os.environ['ROS_DOMAIN_ID'] = str(options.domain_id)
-    say(f'ROS_DOMAIN_ID {options.domain_id}')
+    domain = options.domain_id
+    if domain is None:
+        domain = free_domain(DOMAIN_CANDIDATES)
+        if domain is None:
+            say(f'no free domain among {list(DOMAIN_CANDIDATES)}; give one with --domain-id')
+            return 1
+    os.environ['ROS_DOMAIN_ID'] = str(domain)
+    say(f'ROS_DOMAIN_ID {domain}')
     baseline = None
     if options.baseline == 'before':
         say(f'baseline: bare rclpy 1 kHz timer alone for {duration:g} s')
@@ -555,22 +616,30 @@ def _run(options: argparse.Namespace, ros_args: list[str], workdir: Path) -> int
             baseline_process = _start_baseline(duration)
             cpu.append(ProcessCpu('baseline', baseline_process.pid))
         load_start = os.getloadavg()
+        host_start = all_cpu_seconds()
         start_ns = node.get_clock().now().nanoseconds
         wall = time.monotonic()
         for process in cpu:
             process.start = cpu_seconds(process.pid)
             process.scheduling = scheduling_of(process.pid)
         say(f'measuring for {duration:g} s')
+        intruders: set[str] = set()
+        checked = wall
         while time.monotonic() - wall < duration and not stop.requested:
             if graph.poll() is not None:
                 say(f'the graph exited with {graph.returncode} during the measurement')
                 return 1
+            if time.monotonic() - checked > 1.0:
+                checked = time.monotonic()
+                intruders.update(foreign_nodes(node, {node.get_name()}))
             time.sleep(0.1)
         for process in cpu:
             process.end = cpu_seconds(process.pid)
         elapsed = time.monotonic() - wall
         end_ns = node.get_clock().now().nanoseconds
         load_end = os.getloadavg()
+        ours = {p.pid for p in cpu} | set(child_processes(os.getpid()).values())
+        others_cpu = others_cpu_seconds(host_start, all_cpu_seconds(), ours)
         # Let the controller's last states reach us before the controller stops.
         time.sleep(0.5)
         say('stopping the graph')
@@ -600,8 +669,8 @@ def _run(options: argparse.Namespace, ros_args: list[str], workdir: Path) -> int
                  reading_ns=capture.reading_ns, command_ns=capture.command_ns)
     say(f'reading the bag {bag}')
     figures = analyse(capture, (start_ns, end_ns), bag)
-    results = Results(elapsed, options.controller, (load_start, load_end),
-                      baseline=baseline, cpu=cpu, **figures)
+    results = Results(elapsed, options.controller, (load_start, load_end), others_cpu,
+                      sorted(intruders), baseline=baseline, cpu=cpu, **figures)
     print(report(results))
     return 0
 
@@ -641,6 +710,11 @@ def report(r: Results) -> str:
         + ', '.join(f'{topic} {n}' for topic, n in sorted(r.drops.items())) + ')',
         'CPU [% of one CPU] and scheduling: ' + ', '.join(
             f'{p.name} {p.percent(r.duration):.0f}% ({p.scheduling})' for p in r.cpu),
+        f'other processes of the host: at least {100 * r.others_cpu / r.duration:.0f}% of '
+        f'one CPU; these: {sum(p.percent(r.duration) for p in r.cpu):.0f}%',
+        'other nodes in the domain during the run: ' + (
+            ', '.join(r.intruders) + ' (each joining participant stalls the publishers)'
+            if r.intruders else 'none'),
         '',
         'goals: jitter p99 <= 50 us: {}; no period > 2 ms: {}; latency p99 <= 300 us: {}; '
         'no sample missed: {}; recorder keeps every message: {}'.format(*(
@@ -659,5 +733,6 @@ if __name__ == '__main__':
 
 
 __all__ = ['Capture', 'CaptureNode', 'PeriodStatistics', 'ProcessCpu', 'Results', 'Streams',
-           'analyse', 'child_processes', 'cpu_seconds', 'first_use_latencies', 'main',
+           'all_cpu_seconds', 'analyse', 'child_processes', 'cpu_seconds',
+           'first_use_latencies', 'main', 'others_cpu_seconds',
            'merge_streams', 'missed_samples', 'report', 'run_baseline', 'scheduling_of']

@@ -13,10 +13,12 @@ import numpy as np
 
 from eha_sim.realtime_benchmark import (
     PeriodStatistics,
+    all_cpu_seconds,
     child_processes,
     cpu_seconds,
     first_use_latencies,
     missed_samples,
+    others_cpu_seconds,
     scheduling_of,
 )
 
@@ -58,11 +60,17 @@ def test_latency_is_taken_at_the_first_tick_that_used_a_sample():
 
 
 def test_cpu_seconds_follow_the_process_work():
-    before = cpu_seconds(os.getpid())
+    before, snapshot = cpu_seconds(os.getpid()), all_cpu_seconds()
     deadline = time.process_time() + 0.05
     while time.process_time() < deadline:
         pass
-    assert cpu_seconds(os.getpid()) >= before + 0.04  # clock ticks of 10 ms at worst
+    worked = cpu_seconds(os.getpid()) - before
+    assert worked >= 0.04  # clock ticks of 10 ms at worst
+    later = all_cpu_seconds()
+    # Our own work counts only when we are not among "ours".
+    assert others_cpu_seconds(snapshot, later, ()) >= worked - 0.02
+    assert others_cpu_seconds(snapshot, later, (os.getpid(),)) < others_cpu_seconds(
+        snapshot, later, ())
     assert np.isnan(cpu_seconds(2**22 + 1))  # above pid_max's default: no such process
 
 
