@@ -10,6 +10,7 @@ from __future__ import annotations
 import ast
 import os
 import subprocess
+import sys
 import threading
 import time
 from pathlib import Path
@@ -23,7 +24,14 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from rclpy.serialization import deserialize_message
 
 from eha_msgs.msg import EncoderReading, MotorCommand, PlantTruth
-from eha_sim.graph import CONTROLLERS, GraphNode, executable_path, graph_nodes
+from eha_sim.graph import (
+    CONTROLLERS,
+    GraphNode,
+    _preexec,
+    executable_path,
+    graph_nodes,
+    realtime_permitted,
+)
 
 ROOT = Path(__file__).resolve().parents[1]
 LAUNCH_FILE = ROOT / 'src/eha_sim/launch/sim.launch.py'
@@ -213,3 +221,18 @@ def test_graph_runs_the_proportional_loop_and_stops_cleanly() -> None:
     assert abs(reference - truths[-1].position) < 0.2 * step
     assert max(t.position for t in truths) < reference + 0.2 * step
     assert readings[-1].position == pytest.approx(truths[-1].position, abs=1e-6)
+
+
+def test_children_start_in_sched_fifo_where_permitted():
+    probe = [sys.executable, '-c', 'import os; print(os.sched_getscheduler(0), '
+             'os.sched_getparam(0).sched_priority)']
+    fifo = subprocess.run(probe, preexec_fn=_preexec(10), capture_output=True, text=True,
+                          check=True).stdout.split()
+    other = subprocess.run(probe, preexec_fn=_preexec(0), capture_output=True, text=True,
+                           check=True).stdout.split()
+    assert other == [str(os.SCHED_OTHER), '0']
+    if realtime_permitted():
+        assert fifo == [str(os.SCHED_FIFO), '10']
+    else:
+        assert fifo == other
+    assert os.sched_getscheduler(0) == os.SCHED_OTHER  # the check left this process as it was

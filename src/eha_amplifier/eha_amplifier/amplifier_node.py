@@ -30,7 +30,8 @@ and ERROR on ``/diagnostics``, and stays there until an operator configures it
 again: no reopen loop. A fault during the init sequence does the same from
 ``configure`` (which returns ERROR), without ending the process. The link
 reports faults from its own threads; the node only records them there and
-handles them in the executor thread through a guard condition.
+handles them in the executor thread, which checks for them every ``FAULT_CHECK_PERIOD``
+(10 ms; the link has already sent ``CV0000`` and ``stop.txt`` by then).
 
 The watchdog is the link's: a demand older than ``watchdog_time`` is replaced by
 0 rpm. MotorCommand's ``speed_word`` is sent as is; when it is not the word
@@ -69,7 +70,7 @@ from rcl_interfaces.msg import (
     SetParametersResult,
 )
 from rclpy.exceptions import ParameterException
-from rclpy.executors import SingleThreadedExecutor
+from rclpy.experimental import EventsExecutor
 from rclpy.lifecycle import LifecycleNode, State, TransitionCallbackReturn
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
@@ -110,6 +111,10 @@ SERIAL_PORT_TOPIC = '/eha/sim/serial_port'
 DIAGNOSTICS_TOPIC = '/diagnostics'
 DIAGNOSTICS_PERIOD = 1.0
 """Seconds between two ``/diagnostics`` reports (docs/architecture.md: 1 Hz)."""
+FAULT_CHECK_PERIOD = 0.01
+"""Seconds between two checks of the executor thread for faults the link threads reported."""
+SPIN_TIMEOUT = 0.1
+"""Longest time [s] main waits in the executor before it checks for a stop."""
 
 COMMAND_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE
@@ -223,7 +228,8 @@ class AmplifierNode(LifecycleNode):
         self._diagnostics_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, 10)
         self.create_subscription(
             String, SERIAL_PORT_TOPIC, self._on_serial_port, SERIAL_PORT_QOS)
-        self._fault_guard = self.create_guard_condition(self._handle_link_faults)
+        # A timer, not a guard condition: rclpy's EventsExecutor has no guard conditions.
+        self.create_timer(FAULT_CHECK_PERIOD, self._handle_link_faults)
         self.create_timer(1.0 / status_rate, self.publish_status)
         self.create_timer(DIAGNOSTICS_PERIOD, self.publish_diagnostics)
         self._autostart_pending = self.autostart
@@ -421,7 +427,6 @@ class AmplifierNode(LifecycleNode):
     def _link_faulted(self, link: SerialLink, fault: LinkFault) -> None:
         """Take a fault from a link thread: hand it to the executor thread."""
         self._faults.put((link, fault))
-        self._fault_guard.trigger()
 
     def _handle_link_faults(self) -> None:
         while True:
@@ -571,9 +576,25 @@ def main(argv: Sequence[str] | None = None) -> int:
         except ParameterException as exc:
             logger.error(f'invalid parameter: {exc}')
             return 2
-        executor = SingleThreadedExecutor()
+        # EventsExecutor: about a third of the CPU per 1 kHz command of the
+        # SingleThreadedExecutor (docs/performance.md). Its spin_once returns to Python at
+        # least every SPIN_TIMEOUT; a signal from here on only asks this loop to stop, as
+        # a handler that raises would raise inside a callback.
+        executor = EventsExecutor()
         executor.add_node(node)
-        executor.spin_until_future_complete(node.startup_failure)
+        stop: list[int] = []
+
+        def request_stop(signum: int, frame: FrameType | None) -> None:
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
+            signal.signal(signal.SIGTERM, signal.SIG_IGN)
+            stop.append(signum)
+
+        for signum in handlers:
+            signal.signal(signum, request_stop)
+        while not stop and not node.startup_failure.done():
+            executor.spin_once(timeout_sec=SPIN_TIMEOUT)
+        if stop:
+            return 0
         logger.error(f'autostart failed, exiting: {node.startup_failure.result()}')
         return 1
     except KeyboardInterrupt:

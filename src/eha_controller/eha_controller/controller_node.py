@@ -1,7 +1,9 @@
 """Controller node: the EHA position controller at 1 kHz (thesis chapters 4 to 6).
 
 The node wires a :class:`~eha_controller.loop.ControllerLoop` to the graph. Every ``1/rate``
-:meth:`ControllerNode.tick` takes the newest ``/eha/encoder/reading``, computes the
+:meth:`ControllerNode.tick` takes the newest ``/eha/encoder/reading`` (a polled
+subscription, :mod:`eha_encoder.intake`: the tick takes the readings, not the executor),
+computes the
 reference, runs the control law and publishes ``/eha/motor_command`` and
 ``/eha/controller/state``. ``tick`` does not depend on how it is scheduled; every callback
 that touches the loop takes the same lock.
@@ -107,6 +109,7 @@ from rclpy.signals import SignalHandlerOptions
 from std_srvs.srv import Trigger
 
 from eha_amplifier.protocol import NegativeEncoding
+from eha_encoder.intake import PolledSubscription, intake_node
 from eha_encoder.realtime import DeadlineLoop, LoopSettings, freeze_gc, set_process_fifo
 from eha_msgs.msg import ControllerState, EncoderReading, MotorCommand, Reference
 
@@ -379,7 +382,6 @@ class ControllerNode(Node):
             raise InvalidParametersError(
                 f'sample_wait: phase + sample_wait = {values["phase"] + self._sample_wait:g} s '
                 f'must be shorter than a period (1/rate = {1.0 / rate:g} s)')
-        self._new_reading = threading.Event()
         self._reading_ages: list[int] = []
 
         self._command_msg = MotorCommand()
@@ -390,7 +392,10 @@ class ControllerNode(Node):
         self._command_pub = self.create_publisher(MotorCommand, COMMAND_TOPIC, RELIABLE_QOS)
         self._state_pub = self.create_publisher(ControllerState, STATE_TOPIC, RELIABLE_QOS)
         self._diagnostics_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, 10)
-        self.create_subscription(EncoderReading, READING_TOPIC, self._on_reading, READING_QOS)
+        # The readings are taken by the tick itself (eha_encoder.intake), not by the executor.
+        self._intake = intake_node(self)
+        self._readings: PolledSubscription[EncoderReading] = PolledSubscription(
+            self._intake, EncoderReading, READING_TOPIC, READING_QOS)
         self.create_subscription(Reference, REFERENCE_TOPIC, self._on_reference, RELIABLE_QOS)
         self.create_service(Trigger, '~/reset_fault', self._on_reset_fault)
         self.add_pre_set_parameters_callback(self._follow_law_defaults)
@@ -606,16 +611,19 @@ class ControllerNode(Node):
     def _now(self) -> float:
         return (self._clock.now().nanoseconds - self._origin_ns) * 1e-9
 
-    def _on_reading(self, msg: EncoderReading) -> None:
-        now_ns = self._clock.now().nanoseconds
-        t = (now_ns - self._origin_ns) * 1e-9
+    def _take_readings(self) -> None:
+        """Take the readings that arrived since the last tick, the newest last."""
+        for msg, info in self._readings.take_all():
+            self._on_reading(msg, info.received_ns)
+
+    def _on_reading(self, msg: EncoderReading, received_ns: int) -> None:
+        t = (received_ns - self._origin_ns) * 1e-9
         position = msg.position
         stamp = msg.header.stamp
         with self._lock:
             self._position, self._position_time = position, t
             self._position_stamp = stamp
-            self._reading_ages.append(now_ns - stamp.sec * 1_000_000_000 - stamp.nanosec)
-            self._new_reading.set()
+            self._reading_ages.append(received_ns - stamp.sec * 1_000_000_000 - stamp.nanosec)
             self._loop.on_position(t, position)
             if self._started:
                 return
@@ -677,8 +685,7 @@ class ControllerNode(Node):
 
     def _tick_on_reading(self) -> None:
         """At a tick deadline: wait up to ``sample_wait`` for a new reading, then tick."""
-        self._new_reading.wait(self._sample_wait)
-        self._new_reading.clear()
+        self._readings.wait(self._sample_wait)
         self.tick()
 
     def tick(self) -> None:
@@ -686,6 +693,7 @@ class ControllerNode(Node):
 
         Independent of its scheduling; after :meth:`safe_stop` it publishes nothing.
         """
+        self._take_readings()
         now = self._clock.now()
         ns = now.nanoseconds
         with self._lock:
@@ -816,6 +824,7 @@ class ControllerNode(Node):
     def destroy_node(self) -> None:
         """Stop the ticks (the tick thread first: it publishes) and destroy the node."""
         self._stop_ticks()
+        self._intake.destroy_node()
         super().destroy_node()
 
 

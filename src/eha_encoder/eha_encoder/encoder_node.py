@@ -67,6 +67,7 @@ from rclpy.time import Time
 
 from eha_msgs.msg import EncoderCount, EncoderReading
 
+from .intake import PolledSubscription, intake_node
 from .isc3n import (
     CHANNELS,
     COUNTER_MASK,
@@ -278,10 +279,13 @@ class EncoderNode(Node):
 
         self._reading_pub = self.create_publisher(EncoderReading, READING_TOPIC, READING_QOS)
         self._diagnostics_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, 10)
+        self._intake: Node | None = None
+        self._counts: PolledSubscription[EncoderCount] | None = None
         if self.emulator is not None:
-            self.create_subscription(
-                EncoderCount, COUNT_TOPIC, self.receive_count, qos_profile_sensor_data
-            )
+            # Taken at each sampling deadline, not by the executor (eha_encoder.intake).
+            self._intake = intake_node(self)
+            self._counts = PolledSubscription(self._intake, EncoderCount, COUNT_TOPIC,
+                                              qos_profile_sensor_data)
         self.create_timer(par['diagnostics_period'], self.publish_diagnostics)
         self.sample_loop: DeadlineLoop | None = None
         if par['scheduler'] == 'timer':
@@ -348,7 +352,13 @@ class EncoderNode(Node):
             self._count_stamp_ns = stamp_ns
 
     def sample(self) -> EncoderReading | None:
-        """Read the counter and publish the reading; return it, or None if withheld."""
+        """Read the counter and publish the reading; return it, or None if withheld.
+
+        With ``backend:=sim`` the newest simulator count queued since the last sample
+        moves the emulated counter first.
+        """
+        if self._counts is not None and (newest := self._counts.take_newest()) is not None:
+            self.receive_count(newest[0])
         with self._lock:
             return self._sample()
 
@@ -480,6 +490,8 @@ class EncoderNode(Node):
         if self.sample_loop is not None:
             self.sample_loop.stop()
         self._close_port()
+        if self._intake is not None:
+            self._intake.destroy_node()
         super().destroy_node()
 
 

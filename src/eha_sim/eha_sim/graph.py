@@ -12,6 +12,11 @@ overrides the file; ``-p <node>:<name>:=<value>`` targets one node (e.g.
 ``-p plant:seed:=3``). ``--record BAG`` also runs the ``recorder`` of eha_sim into ``BAG``
 (skipped with a message while it is not installed).
 
+Where the process may (root, ``CAP_SYS_NICE``, ``RLIMIT_RTPRIO``), plant, amplifier and
+recorder start in SCHED_FIFO (:data:`START_PRIORITIES`; ``--no-realtime``: not), below the
+encoder's and controller's own loop threads; ``ros2 launch`` starts them SCHED_OTHER
+unless given a ``prefix`` such as ``chrt -f 70``.
+
 Start-up goes in stages, each waiting for the previous one to work: (recorder,) plant
 until its pty path is on ``/eha/sim/serial_port``, encoder until a reading arrives,
 amplifier until ``/eha/amplifier/status`` says ``active``, controller until its first
@@ -28,6 +33,7 @@ status is 0 only when every node started and exited with 0.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import ctypes
 import json
 import os
@@ -78,6 +84,11 @@ _LATCHED = QoSProfile(
     durability=DurabilityPolicy.TRANSIENT_LOCAL,
 )
 _POLL = 0.05
+START_PRIORITIES = {'plant': 70, 'amplifier': 70, 'recorder': 60}
+"""SCHED_FIFO priority each node starts with where permitted (docs/performance.md). The
+encoder and the controller set their own (their loop threads 80, the rest 79); the plant
+stands in for the hardware, the amplifier's link threads carry the commands, the recorder
+must keep up with five 1 kHz topics, all above the host's other work."""
 """Seconds between two checks of the children while waiting."""
 
 
@@ -125,18 +136,37 @@ def _yaml_string(text: str) -> str:
     return "'" + text.replace("'", "''") + "'"
 
 
-def _parent_death_signal() -> Callable[[], None] | None:
-    """Return a pre-exec function that makes a child get SIGTERM when we die (Linux)."""
+def _preexec(priority: int) -> Callable[[], None]:
+    """Return a child's pre-exec function: SIGTERM when we die (Linux), SCHED_FIFO ``priority``.
+
+    The scheduling is kept across ``exec`` and inherited by every thread the node starts;
+    where SCHED_FIFO is not permitted the child keeps SCHED_OTHER (its log says nothing:
+    :func:`realtime_permitted` tells before the start).
+    """
     try:
         prctl = ctypes.CDLL(None, use_errno=True).prctl
     except (AttributeError, OSError):
-        return None
+        prctl = None
     pr_set_pdeathsig = 1
 
-    def set_signal() -> None:
-        prctl(pr_set_pdeathsig, int(signal.SIGTERM))
+    def prepare() -> None:
+        if prctl is not None:
+            prctl(pr_set_pdeathsig, int(signal.SIGTERM))
+        if priority:
+            with contextlib.suppress(PermissionError):
+                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
 
-    return set_signal
+    return prepare
+
+
+def realtime_permitted() -> bool:
+    """Return whether this process may start children in SCHED_FIFO."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
+    except PermissionError:
+        return False
+    os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    return True
 
 
 def say(text: str) -> None:
@@ -158,13 +188,13 @@ class Graph:
     """Starts, watches and stops the graph's processes (see the module docstring)."""
 
     def __init__(self, ros_args: Sequence[str], startup_timeout: float,
-                 stop_timeout: float) -> None:
+                 stop_timeout: float, realtime: bool = False) -> None:
         self.ros_args = list(ros_args)
+        self.realtime = realtime
         self.startup_timeout = startup_timeout
         self.stop_timeout = stop_timeout
         self.children: list[Child] = []
         self.signal: int | None = None
-        self._preexec = _parent_death_signal()
         self._params = parameters_file()
         self._node: Node | None = None
 
@@ -212,8 +242,10 @@ class Graph:
         """Start one node with ``sim.yaml``, the extra and the user's ROS arguments."""
         command = [str(path), '--ros-args', '-r', f'__node:={node.name}',
                    '--params-file', str(self._params), *extra, *self.ros_args]
-        say(f'starting {node.name}: {path}')
-        process = subprocess.Popen(command, process_group=0, preexec_fn=self._preexec)
+        priority = START_PRIORITIES.get(node.name, 0) if self.realtime else 0
+        scheduling = f' (SCHED_FIFO {priority})' if priority else ''
+        say(f'starting {node.name}: {path}{scheduling}')
+        process = subprocess.Popen(command, process_group=0, preexec_fn=_preexec(priority))
         self.children.append(Child(node, process))
 
     def exited(self) -> Child | None:
@@ -296,6 +328,9 @@ def _parse(argv: Sequence[str]) -> tuple[argparse.Namespace, list[str]]:
                         help='longest wait for each start-up stage (default: 60 s)')
     parser.add_argument('--stop-timeout', type=_positive, default=10.0, metavar='S',
                         help='longest wait for each node to exit (default: 10 s)')
+    parser.add_argument('--no-realtime', dest='realtime', action='store_false',
+                        help='start plant, amplifier and recorder in SCHED_OTHER (default: '
+                        'SCHED_FIFO where permitted, see START_PRIORITIES)')
     return parser.parse_args(own), ros_args
 
 
@@ -329,7 +364,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             return 1
     nodes = [node for node in nodes if node.name in paths]
 
-    graph = Graph(ros_args, options.startup_timeout, options.stop_timeout)
+    realtime = options.realtime and realtime_permitted()
+    if options.realtime and not realtime:
+        say('SCHED_FIFO not permitted (needs root, CAP_SYS_NICE or an RLIMIT_RTPRIO): '
+            'plant, amplifier and recorder run SCHED_OTHER')
+    graph = Graph(ros_args, options.startup_timeout, options.stop_timeout, realtime)
     handlers = {signum: signal.signal(signum, graph.on_signal)
                 for signum in (signal.SIGINT, signal.SIGTERM)}
     rclpy.init(args=[argv[0], *ros_args], signal_handler_options=SignalHandlerOptions.NO)

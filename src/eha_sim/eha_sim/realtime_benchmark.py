@@ -68,6 +68,7 @@ from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
+from eha_encoder.intake import PolledSubscription, intake_node
 from eha_msgs.msg import AmplifierStatus, ControllerState, EncoderReading, MotorCommand
 
 from .bag import topic_arrays
@@ -97,6 +98,8 @@ KEEP_ALL = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPol
 READING_CAPTURE_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT)
 """Best effort as the publisher, a deep queue: a stall of the benchmark costs nothing."""
+CAPTURE_POLL_PERIOD = 0.01
+"""Time between two takes of the benchmark's 1 kHz subscriptions [s]."""
 
 MAX_DOMAIN_ID = 232
 """Largest ROS domain id whose DDS ports are valid on Linux."""
@@ -299,30 +302,40 @@ class Capture:
 
 
 class CaptureNode(Node):
-    """Subscribes to the controller's outputs, the readings, the amplifier and diagnostics."""
+    """Subscribes to the controller's outputs, the readings, the amplifier and diagnostics.
+
+    The three 1 kHz topics are polled subscriptions taken every :data:`CAPTURE_POLL_PERIOD`
+    (eha_encoder.intake), so the benchmark's own view costs the graph's CPUs little.
+    """
 
     def __init__(self) -> None:
         """Create the subscriptions."""
         super().__init__('realtime_benchmark')
         self.capture = Capture()
-        self.create_subscription(ControllerState, STATE_TOPIC, self._on_state, KEEP_ALL)
-        self.create_subscription(MotorCommand, COMMAND_TOPIC, self._on_command, KEEP_ALL)
-        self.create_subscription(EncoderReading, READING_TOPIC, self._on_reading,
-                                 READING_CAPTURE_QOS)
+        self._intake = intake_node(self)
+        self._states = PolledSubscription(self._intake, ControllerState, STATE_TOPIC, KEEP_ALL)
+        self._commands = PolledSubscription(self._intake, MotorCommand, COMMAND_TOPIC, KEEP_ALL)
+        self._readings = PolledSubscription(self._intake, EncoderReading, READING_TOPIC,
+                                            READING_CAPTURE_QOS)
+        self.create_timer(CAPTURE_POLL_PERIOD, self.poll)
         self.create_subscription(AmplifierStatus, STATUS_TOPIC, self.capture.statuses.append,
                                  KEEP_ALL)
         self.create_subscription(DiagnosticArray, DIAGNOSTICS_TOPIC, self._on_diagnostics,
                                  QoSProfile(depth=100))
 
-    def _on_state(self, msg: ControllerState) -> None:
-        self.capture.tick_ns.append(_ns(msg.header.stamp))
-        self.capture.used_ns.append(_ns(msg.position_stamp))
+    def poll(self) -> None:
+        """Take the stamps of everything queued on the 1 kHz topics."""
+        capture = self.capture
+        for msg, _ in self._states.take_all():
+            capture.tick_ns.append(_ns(msg.header.stamp))
+            capture.used_ns.append(_ns(msg.position_stamp))
+        capture.command_ns.extend(_ns(msg.header.stamp) for msg, _ in self._commands.take_all())
+        capture.reading_ns.extend(_ns(msg.header.stamp) for msg, _ in self._readings.take_all())
 
-    def _on_command(self, msg: MotorCommand) -> None:
-        self.capture.command_ns.append(_ns(msg.header.stamp))
-
-    def _on_reading(self, msg: EncoderReading) -> None:
-        self.capture.reading_ns.append(_ns(msg.header.stamp))
+    def destroy_node(self) -> None:
+        """Destroy the intake node, then this one."""
+        self._intake.destroy_node()
+        super().destroy_node()
 
     def _on_diagnostics(self, msg: DiagnosticArray) -> None:
         for status in msg.status:
@@ -340,8 +353,10 @@ class CaptureNode(Node):
 
 def foreign_nodes(node: Node, ours: set[str]) -> list[str]:
     """Return the nodes in ``node``'s domain that are neither ``ours`` nor the graph's."""
-    graph = {'recorder', 'plant', 'encoder', 'amplifier', 'controller', 'graph'}
-    return sorted(set(node.get_node_names()) - graph - ours)
+    known = {'recorder', 'plant', 'encoder', 'amplifier', 'controller', 'graph'} | ours
+    return sorted(name for name in set(node.get_node_names())
+                  if name not in known  # nor one's hidden intake node (eha_encoder.intake):
+                  and name.removeprefix('_').removesuffix('_intake') not in known)
 
 
 def free_domain(candidates: Iterable[int]) -> int | None:

@@ -1,15 +1,19 @@
 r"""Recorder node: writes every topic of the graph into one crash-safe rosbag2 bag.
 
-Subscriptions are raw (``raw=True``): the serialized CDR bytes go straight into
-BagRecorder, stamped with the receive time, without deserialisation. Each subscription
-uses the reliability and durability of the topic's publishers (docs/architecture.md) and a
-deep queue, so a flush (fsync) does not overflow it.
+Subscriptions are polled (:mod:`eha_encoder.intake`): every ``poll_period`` the node takes
+everything queued on every topic, in batches, instead of an executor callback per message
+(a callback costs several times the CPU of a take in a batch; five 1 kHz topics made the
+recorder fall behind on two shared cores, docs/performance.md). They are raw: the
+serialized CDR bytes go straight into BagRecorder, stamped with the middleware's reception
+time, without deserialisation. Each subscription uses the reliability and durability of
+the topic's publishers (docs/architecture.md) and a queue of ``SUBSCRIPTION_DEPTH``, so a
+flush (fsync) does not overflow it.
 
 Every ``flush_period`` the bag's pending chunk is flushed to disk, so a recorder killed
 with SIGKILL loses at most that much; ``eha_bag recover BAG`` completes such a bag.
 SIGINT and SIGTERM close the bag properly. ``/diagnostics`` reports, per topic, messages
-received, written, lost before reception (the middleware's message-lost count) and failed
-writes.
+received, written, lost before reception (gaps in the publisher's sequence numbers, or a
+queue that overflowed) and failed writes.
 
 Example (``metadata_json`` quoted twice: ROS parses ``-p`` values as YAML)::
 
@@ -24,19 +28,19 @@ import json
 import signal
 from dataclasses import dataclass
 from datetime import datetime
-from functools import partial
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
-from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.exceptions import ParameterException
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
+
+from eha_encoder.intake import PolledSubscription, intake_node
 
 from .bag import GRAPH_TOPICS, BagRecorder
 
@@ -75,7 +79,7 @@ class TopicCounters:
     Attributes:
         received: Delivered to the recorder's callback.
         written: Written to the bag.
-        lost: Lost by the middleware before delivery (message-lost event).
+        lost: Lost before delivery (gaps in the publisher's sequence numbers).
         write_errors: Received but not written (storage error).
 
     """
@@ -134,26 +138,32 @@ class RecorderNode(Node):
         diagnostics_period = self.declare_parameter('diagnostics_period', 1.0, _descriptor(
             'period of the status on /diagnostics [s]', floating=(0.01, 60.0)
         )).value
+        poll_period = self.declare_parameter('poll_period', 0.01, _descriptor(
+            'time between two takes of everything queued [s]; at most the queue '
+            f'({SUBSCRIPTION_DEPTH} messages) at the fastest topic rate',
+            floating=(0.001, 0.5),
+        )).value
 
         path = Path(bag_path or f'eha_{datetime.now():%Y%m%d-%H%M%S}')
         self.recorder = BagRecorder(path, json.loads(metadata_json), flush_period)
         self.counters = {topic: TopicCounters() for topic in topics}
         self._last_error = ''
         self._received_at_last_report = 0
+        self._intake = intake_node(self)
+        self._polled: dict[str, PolledSubscription[bytes]] = {}
         try:
             for topic in topics:
                 spec = GRAPH_TOPICS[topic]
                 self.recorder.add_topic(topic, spec.msgtype, spec.qos)
-                self.create_subscription(
-                    message_class(spec.msgtype), topic, partial(self.receive, topic),
-                    qos_profile(spec.qos, SUBSCRIPTION_DEPTH), raw=True,
-                    event_callbacks=SubscriptionEventCallbacks(
-                        message_lost=partial(self._message_lost, topic)),
-                )
+                self._polled[topic] = PolledSubscription(
+                    self._intake, message_class(spec.msgtype), topic,
+                    qos_profile(spec.qos, SUBSCRIPTION_DEPTH), raw=True)
         except BaseException:
             self.recorder.close()
+            self._intake.destroy_node()
             raise
         self._diagnostics_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, 10)
+        self.create_timer(poll_period, self.poll)
         self.create_timer(flush_period / 2, self.recorder.flush_if_due)
         self.create_timer(diagnostics_period, self.publish_diagnostics)
         self.get_logger().info(f'recording {len(topics)} topics into {path}')
@@ -184,20 +194,24 @@ class RecorderNode(Node):
                         successful=False, reason='topics: a topic is listed twice')
         return SetParametersResult(successful=True)
 
-    def receive(self, topic: str, data: bytes) -> None:
-        """Write one serialized message, stamped with the receive time."""
+    def poll(self) -> None:
+        """Write everything queued on every topic, stamped with its reception time."""
+        for topic, subscription in self._polled.items():
+            for data, info in subscription.take_all():
+                self.receive(topic, data, info.received_ns)
+            self.counters[topic].lost = subscription.lost
+
+    def receive(self, topic: str, data: bytes, received_ns: int) -> None:
+        """Write one serialized message received at ``received_ns`` [ns]."""
         counters = self.counters[topic]
         counters.received += 1
         try:
-            self.recorder.write(topic, self.get_clock().now().nanoseconds, data)
+            self.recorder.write(topic, received_ns, data)
         except OSError as exc:
             counters.write_errors += 1
             self._last_error = f'{topic}: {exc}'
             return
         counters.written += 1
-
-    def _message_lost(self, topic: str, status: object) -> None:
-        self.counters[topic].lost = status.total_count
 
     def diagnostic_status(self) -> DiagnosticStatus:
         """Summarise the recording; lost messages or failed writes make it an error."""
@@ -233,8 +247,10 @@ class RecorderNode(Node):
         self._diagnostics_pub.publish(array)
 
     def destroy_node(self) -> None:
-        """Close the bag (summary, footer, metadata.yaml) and destroy the node."""
+        """Write what is still queued, close the bag (summary, footer, metadata.yaml), destroy."""
+        self.poll()
         self.recorder.close()
+        self._intake.destroy_node()
         super().destroy_node()
 
 

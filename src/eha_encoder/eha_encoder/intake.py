@@ -1,0 +1,143 @@
+"""Polled subscriptions for the 1 kHz topics: taken in batches or at a deadline, not by callback.
+
+An executor delivers every message with a thread wake-up and callback dispatch. On this
+project's machines that costs about 50 to 120 us of CPU per message (rclpy's
+SingleThreadedExecutor about 300 us), against about 10 us for a take in a batch
+(docs/performance.md), and at 1 kHz per topic the graph's consumers (recorder, benchmark,
+encoder, controller) would spend most of two cores on it. A :class:`PolledSubscription`
+is read by its owner when the owner needs the data: the recorder takes everything queued
+every few milliseconds, the encoder takes the newest count at its sampling deadline, the
+controller waits for the sample of its tick on a wait set in its tick thread.
+
+Polled subscriptions live on a hidden node of their own (``_<owner>_intake``, not shown by
+``ros2 node list``; same process and DDS participant), which no executor spins, so the
+owner's executor never takes their messages.
+
+Lost messages are counted from the publisher's sequence numbers (rmw message info) while
+the topic has one publisher, as all the 1 kHz topics of the graph have; with several
+publishers (``/diagnostics``) the numbers interleave and nothing is counted.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any, Generic, TypeVar
+
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+from rclpy.node import Node
+
+if TYPE_CHECKING:
+    from rclpy.qos import QoSProfile
+
+MessageT = TypeVar('MessageT')
+
+
+@dataclass(frozen=True)
+class MessageInfo:
+    """Middleware information of one taken message.
+
+    Attributes:
+        source_ns: Publication time at the publisher [ns, system clock].
+        received_ns: Reception time in this process's middleware [ns, system clock].
+        sequence: The publisher's sequence number of the message.
+
+    """
+
+    source_ns: int
+    received_ns: int
+    sequence: int
+
+
+def intake_node(owner: Node) -> Node:
+    """Return a hidden node beside ``owner`` for its polled subscriptions (never spun)."""
+    return Node(f'_{owner.get_name()}_intake', namespace=owner.get_namespace(),
+                context=owner.context, start_parameter_services=False,
+                enable_rosout=False)
+
+
+class PolledSubscription(Generic[MessageT]):
+    """A subscription its owner reads with :meth:`take_all`, :meth:`take_newest` or :meth:`wait`.
+
+    Args:
+        node: The node to subscribe on; one that no executor spins (:func:`intake_node`).
+        msg_type: Message class.
+        topic: Topic name.
+        qos: QoS; its depth is how much a poll may fall behind before messages are lost.
+        raw: Take serialized CDR bytes instead of message objects.
+
+    Attributes:
+        taken: Messages taken so far.
+        lost: Messages missing from the publisher's sequence while the topic had one
+            publisher (see the module doc).
+
+    """
+
+    def __init__(self, node: Node, msg_type: type, topic: str, qos: QoSProfile,
+                 raw: bool = False) -> None:
+        self._subscription = node.create_subscription(msg_type, topic, _never_called, qos,
+                                                      raw=raw)
+        self._handle = self._subscription.handle
+        self._msg_type = msg_type
+        self._raw = raw
+        self._last_sequence: int | None = None
+        self._wait_set = _rclpy.WaitSet(1, 0, 0, 0, 0, 0, node.context.handle)
+        self.taken = 0
+        self.lost = 0
+
+    @property
+    def topic(self) -> str:
+        """The subscription's topic name (remapped and expanded)."""
+        return self._subscription.topic_name
+
+    def publisher_count(self) -> int:
+        """Return how many publishers the subscription has matched."""
+        return self._subscription.get_publisher_count()
+
+    def _account(self, info: dict[str, Any]) -> MessageInfo:
+        sequence = info['publication_sequence_number']
+        last = self._last_sequence
+        # Sequence numbers are per publisher: a gap means loss only while there is one.
+        if last is not None and sequence > last + 1 and self.publisher_count() == 1:
+            self.lost += sequence - last - 1
+        self._last_sequence = sequence
+        self.taken += 1
+        return MessageInfo(info['source_timestamp'], info['received_timestamp'], sequence)
+
+    def take(self) -> tuple[MessageT, MessageInfo] | None:
+        """Take the oldest queued message with its info; None when the queue is empty."""
+        with self._handle:
+            taken = self._handle.take_message(self._msg_type, self._raw)
+        if taken is None:
+            return None
+        return taken[0], self._account(taken[1])
+
+    def take_all(self) -> list[tuple[MessageT, MessageInfo]]:
+        """Take every queued message, oldest first."""
+        out = []
+        append, take, account = out.append, self._handle.take_message, self._account
+        msg_type, raw = self._msg_type, self._raw
+        with self._handle:
+            while (taken := take(msg_type, raw)) is not None:
+                append((taken[0], account(taken[1])))
+        return out
+
+    def take_newest(self) -> tuple[MessageT, MessageInfo] | None:
+        """Take every queued message and return the newest; None when none was queued."""
+        batch = self.take_all()
+        return batch[-1] if batch else None
+
+    def wait(self, timeout: float) -> bool:
+        """Wait up to ``timeout`` [s], the GIL released; True if a message is queued."""
+        wait_set = self._wait_set
+        wait_set.clear_entities()
+        wait_set.add_subscription(self._handle)
+        wait_set.wait(max(round(timeout * 1e9), 0))
+        return bool(wait_set.get_ready_entities('subscription'))
+
+
+def _never_called(message: object) -> None:  # pragma: no cover - no executor spins the node
+    msg = 'a polled subscription was spun by an executor'
+    raise RuntimeError(msg)
+
+
+__all__ = ['MessageInfo', 'PolledSubscription', 'intake_node']
