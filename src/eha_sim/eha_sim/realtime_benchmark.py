@@ -15,24 +15,24 @@ then the graph is stopped and its bag is read.
 
 What is measured, and how (stamps of the node clocks of one host):
 
+- everything at 1 kHz is read from the recorder's bag afterwards: the benchmark does not
+  subscribe to those topics, so it adds no load to their publishers (a delivery costs the
+  graph tens of microseconds of CPU, docs/performance.md), and a message the recorder
+  missed is counted as dropped;
 - tick period: differences of consecutive ``/eha/controller/state`` header stamps, which
-  the controller takes at the start of each tick; the states are those the benchmark
-  received (reliable, keep all) together with those in the bag, since a reliable
-  publisher drops what a subscriber stalled past its history has not acknowledged.
-  p50/p99/p99.9/max of the period, periods over 1.5 ms and over 2 ms, and the jitter p99,
+  the controller takes at the start of each tick. p50/p99/p99.9/max of the period,
+  periods over 1.5 ms and over 2 ms, and the jitter p99,
   the 99th percentile of ``|period - 1 ms|``; the baseline's from its timer callbacks'
   ``time.monotonic_ns``;
 - sample to command: for each encoder reading, the first tick that used it (state
   ``position_stamp``): that tick's stamp minus the reading's stamp (taken at the read);
-- samples missed: readings stamped in the window (received by the benchmark or in the
-  bag) that no tick used;
+- samples missed: readings stamped in the window that no tick used;
 - amplifier command to wire: ``/eha/amplifier/status`` ``command_to_wire_latency``
   (the amplifier's mean per report), weighted by the frames of each report, and its worst
   report;
-- recorder drops: per topic the larger of the recorder's own count (``/diagnostics``: lost
-  before reception plus failed writes) and the messages missing from the bag that the
-  benchmark received (controller state, motor command, encoder reading) or that the bag's
-  twin topic holds (plant truth and encoder count carry the same stamps);
+- recorder drops: per topic the larger of the recorder's own count (``/diagnostics``: gaps
+  in the publisher's sequence numbers plus failed writes) and, for plant truth and encoder
+  count, which carry the same stamps, the messages one has in the bag and the other not;
 - CPU per process: ``utime + stime`` of ``/proc/<pid>/stat`` over the window, in % of one
   CPU, with each process's scheduling (its highest-priority thread).
 
@@ -68,8 +68,7 @@ from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
-from eha_encoder.intake import PolledSubscription, intake_node
-from eha_msgs.msg import AmplifierStatus, ControllerState, EncoderReading, MotorCommand
+from eha_msgs.msg import AmplifierStatus
 
 from .bag import topic_arrays
 
@@ -94,13 +93,7 @@ TRUTH_TOPIC = '/eha/sim/truth'
 COUNT_TOPIC = '/eha/sim/encoder_count'
 
 KEEP_ALL = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE)
-"""Reliable, keep all: the benchmark's view of the controller is complete."""
-READING_CAPTURE_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT)
-"""Best effort as the publisher, a deep queue: a stall of the benchmark costs nothing."""
-CAPTURE_POLL_PERIOD = 0.01
-"""Time between two takes of the benchmark's 1 kHz subscriptions [s]."""
-
+"""Reliable, keep all: every amplifier status of the run."""
 MAX_DOMAIN_ID = 232
 """Largest ROS domain id whose DDS ports are valid on Linux."""
 DOMAIN_CANDIDATES = range(1, 20)
@@ -290,52 +283,24 @@ def _baseline_result(process: subprocess.Popen) -> PeriodStatistics:
 
 @dataclass
 class Capture:
-    """What the benchmark's subscriptions received."""
+    """What the benchmark's subscriptions received (the 1 kHz topics come from the bag)."""
 
-    tick_ns: list[int] = field(default_factory=list)
-    used_ns: list[int] = field(default_factory=list)
-    command_ns: list[int] = field(default_factory=list)
-    reading_ns: list[int] = field(default_factory=list)
     statuses: list[AmplifierStatus] = field(default_factory=list)
     recorder: dict[str, list[int]] = field(default_factory=dict)
     """Recorder's latest per-topic received/written/lost/write_errors."""
 
 
 class CaptureNode(Node):
-    """Subscribes to the controller's outputs, the readings, the amplifier and diagnostics.
-
-    The three 1 kHz topics are polled subscriptions taken every :data:`CAPTURE_POLL_PERIOD`
-    (eha_encoder.intake), so the benchmark's own view costs the graph's CPUs little.
-    """
+    """Subscribes to the amplifier's status and the recorder's diagnostics."""
 
     def __init__(self) -> None:
         """Create the subscriptions."""
         super().__init__('realtime_benchmark')
         self.capture = Capture()
-        self._intake = intake_node(self)
-        self._states = PolledSubscription(self._intake, ControllerState, STATE_TOPIC, KEEP_ALL)
-        self._commands = PolledSubscription(self._intake, MotorCommand, COMMAND_TOPIC, KEEP_ALL)
-        self._readings = PolledSubscription(self._intake, EncoderReading, READING_TOPIC,
-                                            READING_CAPTURE_QOS)
-        self.create_timer(CAPTURE_POLL_PERIOD, self.poll)
         self.create_subscription(AmplifierStatus, STATUS_TOPIC, self.capture.statuses.append,
                                  KEEP_ALL)
         self.create_subscription(DiagnosticArray, DIAGNOSTICS_TOPIC, self._on_diagnostics,
                                  QoSProfile(depth=100))
-
-    def poll(self) -> None:
-        """Take the stamps of everything queued on the 1 kHz topics."""
-        capture = self.capture
-        for msg, _ in self._states.take_all():
-            capture.tick_ns.append(_ns(msg.header.stamp))
-            capture.used_ns.append(_ns(msg.position_stamp))
-        capture.command_ns.extend(_ns(msg.header.stamp) for msg, _ in self._commands.take_all())
-        capture.reading_ns.extend(_ns(msg.header.stamp) for msg, _ in self._readings.take_all())
-
-    def destroy_node(self) -> None:
-        """Destroy the intake node, then this one."""
-        self._intake.destroy_node()
-        super().destroy_node()
 
     def _on_diagnostics(self, msg: DiagnosticArray) -> None:
         for status in msg.status:
@@ -426,7 +391,7 @@ def _stamp_arrays(bag: Path, topic: str, *fields: str) -> list[np.ndarray]:
 
 @dataclass
 class Streams:
-    """The 1 kHz streams as the benchmark and the bag saw them together (stamps [ns])."""
+    """The 1 kHz streams as the bag holds them (stamps [ns])."""
 
     tick_ns: np.ndarray
     """Controller state stamps, sorted, each once."""
@@ -438,33 +403,23 @@ class Streams:
     """Per topic, messages the recorder dropped."""
 
 
-def merge_streams(capture: Capture, bag: Path) -> Streams:
-    """Merge the benchmark's capture with the bag; count what the recorder dropped.
+def bag_streams(capture: Capture, bag: Path) -> Streams:
+    """Read the 1 kHz streams from the bag; count what the recorder dropped.
 
-    Either side may miss messages (a reliable publisher's history overwrites what a slow
-    subscriber has not acknowledged), so ticks and readings are their union. A message the
-    benchmark received that is not in the bag was dropped by the recorder; so was a plant
-    truth without its encoder count of the same stamp, and the reverse.
+    Drops per topic: the recorder's own count (sequence gaps and failed writes, from its
+    last ``/diagnostics``) or, for plant truth and encoder count, which the plant stamps
+    alike, the stamps of one missing from the other, whichever is larger.
     """
     bag_ticks, bag_used = _stamp_arrays(bag, STATE_TOPIC, 'header.stamp', 'position_stamp')
     (bag_readings,) = _stamp_arrays(bag, READING_TOPIC, 'header.stamp')
-    (bag_commands,) = _stamp_arrays(bag, COMMAND_TOPIC, 'header.stamp')
     (truth,) = _stamp_arrays(bag, TRUTH_TOPIC, 'header.stamp')
     (counts,) = _stamp_arrays(bag, COUNT_TOPIC, 'header.stamp')
-    ticks = np.concatenate([np.asarray(capture.tick_ns, dtype=np.int64), bag_ticks])
-    used = np.concatenate([np.asarray(capture.used_ns, dtype=np.int64), bag_used])
-    tick_ns, first = np.unique(ticks, return_index=True)
-    seen = {STATE_TOPIC: (capture.tick_ns, bag_ticks),
-            COMMAND_TOPIC: (capture.command_ns, bag_commands),
-            READING_TOPIC: (capture.reading_ns, bag_readings),
-            TRUTH_TOPIC: (counts, truth), COUNT_TOPIC: (truth, counts)}
-    drops = {topic: len(set(np.asarray(other).tolist()) - set(recorded.tolist()))
-             for topic, (other, recorded) in seen.items()}
+    tick_ns, first = np.unique(bag_ticks, return_index=True)
+    drops = {TRUTH_TOPIC: len(set(counts.tolist()) - set(truth.tolist())),
+             COUNT_TOPIC: len(set(truth.tolist()) - set(counts.tolist()))}
     for topic, (_, _, lost, write_errors) in capture.recorder.items():
         drops[topic] = max(drops.get(topic, 0), lost + write_errors)
-    readings = np.unique(np.concatenate([np.asarray(capture.reading_ns, dtype=np.int64),
-                                         bag_readings]))
-    return Streams(tick_ns, used[first], readings, drops)
+    return Streams(tick_ns, bag_used[first], np.unique(bag_readings), drops)
 
 
 @dataclass
@@ -493,7 +448,7 @@ class Results:
 def analyse(capture: Capture, window: tuple[int, int], bag: Path) -> dict[str, object]:
     """Compute the tick, latency, miss, amplifier and drop figures of the window [ns]."""
     start, end = window
-    streams = merge_streams(capture, bag)
+    streams = bag_streams(capture, bag)
     inside = (streams.tick_ns >= start) & (streams.tick_ns <= end)
     tick_ns, used_ns = streams.tick_ns[inside], streams.used_ns[inside]
     readings = streams.reading_ns[(streams.reading_ns >= start) & (streams.reading_ns <= end)]
@@ -540,7 +495,7 @@ def _parse(argv: Sequence[str]) -> tuple[argparse.Namespace, list[str]]:
                         help='run the bare-timer baseline during the measurement (default) '
                         'or alone before it')
     parser.add_argument('--output', type=Path, metavar='DIR',
-                        help='keep the bag, graph.log and the stamps received (capture.npz) '
+                        help='keep the bag, graph.log and the measurement window (window.json) '
                         'in DIR (default: a temporary directory, removed)')
     parser.add_argument('--settle', type=float, default=2.0, metavar='S',
                         help='start measuring this long after the graph runs (default: 2 s)')
@@ -677,13 +632,11 @@ def _run(options: argparse.Namespace, ros_args: list[str], workdir: Path) -> int
         rclpy.try_shutdown()
         for signum, handler in handlers.items():
             signal.signal(signum, handler)
-    capture = node.capture
     if options.output is not None:
-        np.savez(workdir / 'capture.npz', window_ns=np.array([start_ns, end_ns]),
-                 tick_ns=capture.tick_ns, used_ns=capture.used_ns,
-                 reading_ns=capture.reading_ns, command_ns=capture.command_ns)
+        (workdir / 'window.json').write_text(json.dumps({'start_ns': start_ns,
+                                                         'end_ns': end_ns}))
     say(f'reading the bag {bag}')
-    figures = analyse(capture, (start_ns, end_ns), bag)
+    figures = analyse(node.capture, (start_ns, end_ns), bag)
     results = Results(elapsed, options.controller, (load_start, load_end), others_cpu,
                       sorted(intruders), baseline=baseline, cpu=cpu, **figures)
     print(report(results))
@@ -750,4 +703,4 @@ if __name__ == '__main__':
 __all__ = ['Capture', 'CaptureNode', 'PeriodStatistics', 'ProcessCpu', 'Results', 'Streams',
            'all_cpu_seconds', 'analyse', 'child_processes', 'cpu_seconds',
            'first_use_latencies', 'main', 'others_cpu_seconds',
-           'merge_streams', 'missed_samples', 'report', 'run_baseline', 'scheduling_of']
+           'bag_streams', 'missed_samples', 'report', 'run_baseline', 'scheduling_of']
