@@ -169,6 +169,8 @@ class CommandScheduler:
         stop_frames: Sequence[bytes] = (speed_frame(0),),
     ) -> None:
         self.config = config or SchedulerConfig()
+        self._prompt_timeout = self.config.prompt_timeout
+        self._watchdog_time = self.config.watchdog_time
         self._stop_frames = tuple(stop_frames)
         self._state = SchedulerState.RUNNING
         self._fault: LinkFault | None = None
@@ -285,21 +287,23 @@ class CommandScheduler:
         """Earliest time at which :meth:`poll` may act without new input, or None."""
         deadlines = []
         if self._in_flight is not None:
-            deadlines.append(self._in_flight.sent_at + self.config.prompt_timeout)
+            deadlines.append(self._in_flight.sent_at + self._prompt_timeout)
         if self._watchdog_armed():
-            deadlines.append(self._demand_time + self.config.watchdog_time)
+            deadlines.append(self._demand_time + self._watchdog_time)
         return min(deadlines, default=None)
 
     def poll(self, t: float) -> bytes | None:
         """Return the frame to write at time ``t``, or None."""
-        if self._watchdog_armed() and t - self._demand_time >= self.config.watchdog_time:
+        watchdog = self._watchdog_time
+        if (watchdog is not None and t - self._demand_time >= watchdog
+                and self._watchdog_armed()):
             self._counts['watchdog_trips'] += 1
             self._demand = 0
-            self._demand_time += self.config.watchdog_time
+            self._demand_time += watchdog
             self._demand_fresh = True
         flight = self._in_flight
         if flight is not None:
-            if t - flight.sent_at < self.config.prompt_timeout:
+            if t - flight.sent_at < self._prompt_timeout:
                 return None
             self._counts['timeouts'] += 1
             self._rejected = False
@@ -344,7 +348,7 @@ class CommandScheduler:
 
     def _watchdog_armed(self) -> bool:
         return (
-            self.config.watchdog_time is not None
+            self._watchdog_time is not None
             and self._state is SchedulerState.RUNNING
             and self._demand not in (None, 0)
         )

@@ -110,6 +110,9 @@ class NegativeEncoding(StrEnum):
 
 
 _FLOAT32 = struct.Struct('f')
+_SPEED_FRAME = SPEED_COMMAND.encode('ascii') + b'%04X' + TERMINATOR
+_pack_float32 = _FLOAT32.pack
+_unpack_float32 = _FLOAT32.unpack
 
 
 def byte_time(baudrate: float = BAUD_RATE) -> float:
@@ -144,9 +147,11 @@ def volts_to_speed_word(
             raise ValueError(
                 f'negative_encoding must be one of {names}, got {negative_encoding!r}'
             ) from None
+    if not -VOLTS_LIMIT <= volts <= VOLTS_LIMIT:  # outside the range, or NaN
+        volts = clamp_volts(volts)
     # C float (single precision) rounding of the scaled value, as the driver's float_val.
-    float_val = _FLOAT32.unpack(
-        _FLOAT32.pack(clamp_volts(volts) * RPM_PER_VOLT * FULL_SCALE_WORD / MAX_RPM))[0]
+    float_val = _unpack_float32(
+        _pack_float32(volts * RPM_PER_VOLT * FULL_SCALE_WORD / MAX_RPM))[0]
     if float_val >= 0:
         return int(float_val + 0.5)
     magnitude = int(-float_val + 0.5)
@@ -184,7 +189,7 @@ def speed_word_to_rpm(word: int) -> float:
 
 def speed_frame(word: int) -> bytes:
     """Return the ``CV`` frame for a speed word: ``b'CV'``, four upper-case hex digits, CR."""
-    return f'{SPEED_COMMAND}{check_speed_word(word):04X}'.encode('ascii') + TERMINATOR
+    return _SPEED_FRAME % check_speed_word(word)
 
 
 def command_frame(command: str) -> bytes:

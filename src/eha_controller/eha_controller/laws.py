@@ -204,20 +204,33 @@ def clamp_volts(volts: float) -> tuple[float, bool]:
     return volts, False
 
 
+_INF = math.inf
+_new_output = tuple.__new__
+"""Builds a :class:`ControlOutput` from a tuple of all five fields, without the named
+constructor's keyword handling (half its cost, once per tick)."""
+
+
 def _check_step(error: float, dt: float) -> None:
-    if not math.isfinite(error):
+    """Raise ``ValueError`` unless ``error`` is finite and ``dt`` finite and >= 0."""
+    if not -_INF < error < _INF:
         raise ValueError(f'error must be finite, got {error}')
-    if not (math.isfinite(dt) and dt >= 0.0):
+    if not 0.0 <= dt < _INF:
         raise ValueError(f'dt must be finite and >= 0, got {dt}')
 
 
 class _GainLaw(ABC):
-    """Memoryless law ``u = gain(e) * e`` with threshold and clamp."""
+    """Memoryless law ``u = gain(e) * e`` with threshold and clamp.
+
+    The output of the last non-zero error is kept: the position moves in 50 nm encoder
+    counts, so most 1 kHz updates repeat the previous error and return the same output.
+    """
 
     name = ''
 
     def __init__(self, motor_speed_threshold: float) -> None:
         self._threshold = motor_speed_threshold
+        self._last_error = 0.0
+        self._last_output = ControlOutput(0.0, 0.0, False, False)
 
     @abstractmethod
     def gain(self, error: float) -> float:
@@ -225,11 +238,17 @@ class _GainLaw(ABC):
 
     def update(self, error: float, dt: float) -> ControlOutput:
         """Return the demand for ``error`` [m]; ``dt`` [s] is unused by memoryless laws."""
-        _check_step(error, dt)
+        if not (-_INF < error < _INF and 0.0 <= dt < _INF):
+            _check_step(error, dt)
+        if error == self._last_error and error != 0.0:  # a zero error keeps its sign: recompute
+            return self._last_output
         gain = self.gain(error)
         volts, raised = apply_motor_speed_threshold(gain * error, error, self._threshold)
         volts, clamped = clamp_volts(volts)
-        return ControlOutput(volts, gain, clamped, raised)
+        self._last_error = error
+        output = self._last_output = _new_output(ControlOutput, (volts, gain, clamped, raised,
+                                                                 0.0))
+        return output
 
     def reset(self) -> None:
         """Forget internal state: memoryless laws have none."""
@@ -333,7 +352,8 @@ class NonlinearPILaw:
 
     def update(self, error: float, dt: float) -> ControlOutput:
         """Integrate (if inside the threshold) and return the demand for ``error`` [m]."""
-        _check_step(error, dt)
+        if not (-_INF < error < _INF and 0.0 <= dt < _INF):
+            _check_step(error, dt)
         p = self.params
         proportional = p.kp * error
         if abs(error) < p.integrator_threshold:
@@ -346,7 +366,7 @@ class NonlinearPILaw:
             proportional + self._integral_volts, error, p.motor_speed_threshold
         )
         volts, clamped = clamp_volts(volts)
-        return ControlOutput(volts, p.kp, clamped, raised, self._integral_volts)
+        return _new_output(ControlOutput, (volts, p.kp, clamped, raised, self._integral_volts))
 
     def reset(self) -> None:
         """Zero the integrator."""

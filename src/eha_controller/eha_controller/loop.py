@@ -22,6 +22,8 @@ if TYPE_CHECKING:
     from eha_controller.laws import ControlLaw
     from eha_controller.reference import Reference
 
+_INF = math.inf
+
 DEFAULT_ENCODER_TIMEOUT = 0.005
 """Longest accepted age of the newest encoder reading [s] (issue: default 5 ms)."""
 
@@ -80,6 +82,10 @@ class ControllerLoop:
         self._position_time = -math.inf
         self._reference_value = math.nan
         self._last_time: float | None = None
+        self._word_volts = math.nan
+        """Demand [V] of the last speed word computed (the demand repeats on most ticks)."""
+        self._word_encoding = self.negative_encoding
+        self._word = 0
 
     def on_position(self, t: float, position: float) -> None:
         """Take an encoder reading [m] made at time ``t`` [s]."""
@@ -107,39 +113,47 @@ class ControllerLoop:
         """Run one tick at time ``t`` [s]; the returned state is reused by the next tick."""
         s = self.state
         s.time = t
-        dt = 0.0 if self._last_time is None else t - self._last_time
+        last = self._last_time
+        dt = 0.0 if last is None else t - last
         self._last_time = t
-        ref = self.reference.value(t) if self.reference is not None else self._reference_value
+        reference = self.reference
+        ref = reference.value(t) if reference is not None else self._reference_value
         s.reference = ref
         position = self._position
         s.position = position
-        if not s.fault:
-            if not math.isfinite(position):
-                if self._position_time == -math.inf:
-                    self.latch_fault('no encoder reading yet')
-                else:
-                    self.latch_fault(f'encoder reading is not finite ({position})')
-            elif t - self._position_time > self.encoder_timeout:
-                age = (t - self._position_time) * 1e3
-                self.latch_fault(f'no encoder reading for {age:.1f} ms '
-                                 f'(timeout {self.encoder_timeout * 1e3:g} ms)')
-            elif not math.isfinite(ref):
-                self.latch_fault('no reference received')
+        if not s.fault and not (-_INF < position < _INF and -_INF < ref < _INF
+                                and t - self._position_time <= self.encoder_timeout):
+            self._check_inputs(t, position, ref)
         if s.fault:
             s.error = ref - position if math.isfinite(position) else 0.0
             s.gain = 0.0
             s.integral = 0.0
-            s.volts = 0.0
+            volts = s.volts = 0.0
             s.clamped = False
             s.threshold_raised = False
         else:
-            s.error = ref - position
-            out = self.law.update(s.error, dt)
-            s.gain = out.gain
-            s.integral = out.integral
-            s.volts = out.volts
-            s.clamped = out.clamped
-            s.threshold_raised = out.threshold_raised
-        s.speed_rpm = s.volts * RPM_PER_VOLT
-        s.speed_word = volts_to_speed_word(s.volts, self.negative_encoding)
+            error = s.error = ref - position
+            volts, s.gain, s.clamped, s.threshold_raised, s.integral = self.law.update(error, dt)
+            s.volts = volts
+        s.speed_rpm = volts * RPM_PER_VOLT
+        encoding = self.negative_encoding
+        if volts != self._word_volts or encoding is not self._word_encoding:
+            self._word = volts_to_speed_word(volts, encoding)
+            self._word_volts = volts
+            self._word_encoding = encoding
+        s.speed_word = self._word
         return s
+
+    def _check_inputs(self, t: float, position: float, ref: float) -> None:
+        """Latch the fault of a missing, stale or non-finite reading or reference, if any."""
+        if not math.isfinite(position):
+            if self._position_time == -math.inf:
+                self.latch_fault('no encoder reading yet')
+            else:
+                self.latch_fault(f'encoder reading is not finite ({position})')
+        elif t - self._position_time > self.encoder_timeout:
+            age = (t - self._position_time) * 1e3
+            self.latch_fault(f'no encoder reading for {age:.1f} ms '
+                             f'(timeout {self.encoder_timeout * 1e3:g} ms)')
+        elif not math.isfinite(ref):
+            self.latch_fault('no reference received')

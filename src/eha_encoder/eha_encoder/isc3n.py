@@ -620,10 +620,13 @@ class ISC3NDriver:
         The arithmetic half of :meth:`read_position_counts`, for a count that was read
         already (the batch simulator hands the plant's counter straight to it).
         """
-        if self._previous_raw is None:
+        previous = self._previous_raw
+        if raw == previous:
+            return self._position_counts  # no count since the last read (most 1 kHz reads)
+        if previous is None:
             self._position_counts = to_signed32(raw)
         else:
-            self._position_counts += to_signed32(raw - self._previous_raw)
+            self._position_counts += to_signed32(raw - previous)
         self._previous_raw = raw
         return self._position_counts
 

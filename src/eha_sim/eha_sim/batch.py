@@ -17,6 +17,7 @@ analysis.
 
 from __future__ import annotations
 
+import itertools
 import math
 import time
 from collections.abc import Callable, Mapping
@@ -262,42 +263,52 @@ def simulate(
     advance = plant.advance_recording
     unwrap = driver.unwrap_counts
     resolution = params.encoder_resolution
+    if loop is not None:
+        on_position, tick = loop.on_position, loop.tick
     offer, poll, on_bytes = scheduler.offer, scheduler.poll, scheduler.on_bytes
     receive, pending = amplifier.receive, amplifier.pending_output
     next_output = amplifier.next_output_time
+    due = next_output()  # the next reply byte; changes only when bytes are sent or taken
+    due = math.inf if due is None else due
+    nan = math.nan
     report_every = max(1, n // 20)
     t = 0.0
-    for k in range(n):
-        count = advance(TICK, speed_rpm(t), truth, k)
-        t = (k + 1) * TICK
-        position = unwrap(count) * resolution
-        if loop is None:
-            volts = 0.0
-            row = (math.nan, position, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0, 0, 0)
-            word = 0
-        else:
-            loop.on_position(t, position)
-            s = loop.tick(t)
-            volts = s.volts
-            word = s.speed_word
-            row = (s.reference, position, s.error, s.gain, s.integral, volts, s.speed_rpm,
-                   word, s.clamped, s.threshold_raised, s.fault)
-        append(row)
-        if digital:
-            offer(word, t)
-            frame = poll(t)
-            if frame:
-                receive(frame, t)
-                frames.append((t, frame))
-            due = next_output()
-            if due is not None and due <= t:
-                on_bytes(pending(t), t)
-        else:
-            amplifier.set_analog_input(clamp_volts(volts), t)
-        if progress is not None and (k + 1) % report_every == 0:
-            progress((k + 1) / n)
+    for first in range(0, n, report_every):
+        end = min(first + report_every, n)
+        for k in range(first, end):
+            count = advance(TICK, speed_rpm(t), truth, k)
+            t = (k + 1) * TICK
+            position = unwrap(count) * resolution
+            if loop is None:
+                volts = 0.0
+                word = 0
+                append((nan, position, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0, 0, 0))
+            else:
+                on_position(t, position)
+                s = tick(t)
+                volts = s.volts
+                word = s.speed_word
+                append((s.reference, position, s.error, s.gain, s.integral, volts, s.speed_rpm,
+                        word, s.clamped, s.threshold_raised, s.fault))
+            if digital:
+                offer(word, t)
+                frame = poll(t)
+                if frame:
+                    receive(frame, t)
+                    frames.append((t, frame))
+                    due = next_output()
+                    due = math.inf if due is None else due
+                if due <= t:
+                    on_bytes(pending(t), t)
+                    due = next_output()
+                    due = math.inf if due is None else due
+            else:
+                amplifier.set_analog_input(clamp_volts(volts), t)
+        if progress is not None and end % report_every == 0:
+            progress(end / n)
 
-    control = np.array(rows, dtype=float)
+    control = np.fromiter(itertools.chain.from_iterable(rows), float,
+                          n * len(CONTROL_FIELDS)).reshape(n, len(CONTROL_FIELDS))
     stats = scheduler.stats()
     wall = time.perf_counter() - wall_start
     metadata = {

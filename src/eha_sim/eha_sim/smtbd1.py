@@ -88,6 +88,8 @@ _LF = 0x0A
 _CR = TERMINATOR[0]
 _XON = XON[0]
 _XOFF = XOFF[0]
+_CONTROL_BYTES = frozenset((_LF, _CR, _XON, _XOFF))
+"""Bytes that are not part of a command line (LF is ignored)."""
 _SYNTAX = re.compile(rb'([A-Z]{2})([0-9A-Z]*)')
 _CV_ARGUMENT = re.compile(rb'[0-9A-F]{4}')
 
@@ -141,6 +143,14 @@ class _Drive:
     speed_word: int
 
 
+def _drive_time(drive: _Drive) -> float:
+    return drive.time
+
+
+def _analog_time(entry: tuple[float, float]) -> float:
+    return entry[0]
+
+
 class SMTBD1Emulator:
     """SMT-BD1 serial side in virtual time (seconds, non-decreasing across calls).
 
@@ -159,7 +169,6 @@ class SMTBD1Emulator:
         self.overruns = 0
         """Commands that began arriving while a reply was still being sent."""
         self._line = bytearray()
-        self._line_start = 0.0
         self._selecting = False
         self._selected: AmplifierMode | None = None
         self._drive = [_Drive(float('-inf'), AmplifierMode.DISCONNECTED, False, 0)]
@@ -197,13 +206,26 @@ class SMTBD1Emulator:
     def receive(self, data: bytes, t: float) -> None:
         """Take bytes the host wrote at time ``t``; they arrive at 10 bits a byte."""
         self._advance(t)
-        for byte in data:
-            start = max(t, self._rx_free_at)
-            arrival = start + self.byte_time
+        self.received += data
+        arrival = max(t, self._rx_free_at)
+        step = self.byte_time
+        if self.silent:
+            for _ in data:
+                arrival += step
             self._rx_free_at = arrival
-            self.received.append(byte)
-            if not self.silent:
-                self._on_byte(byte, arrival)
+            return
+        line = self._line
+        for byte in data:
+            arrival += step
+            if byte in _CONTROL_BYTES:
+                self._rx_free_at = arrival
+                self._on_control_byte(byte, arrival)
+                continue
+            if not line and (arrival < self._reply_done_at or self._held):
+                self.overruns += 1
+            if len(line) <= MAX_LINE:
+                line.append(byte)
+        self._rx_free_at = arrival
 
     def inject_output(self, data: bytes, t: float) -> None:
         """Send raw bytes from time ``t`` on (line noise, a test's garbage)."""
@@ -233,44 +255,37 @@ class SMTBD1Emulator:
         """Return the motor speed demand in effect at time ``t`` in rpm."""
         self._advance(t)
         drives = self._drive
-        if len(drives) == 1 and drives[0] is self._digital_speed[0]:
-            return self._digital_speed[1]  # nothing changed since the last call (1 kHz path)
-        index = bisect.bisect_right(drives, t, key=lambda drive: drive.time) - 1
-        drive = drives[index]
-        del drives[:index]
+        if len(drives) > 1 and drives[1].time <= t:
+            del drives[:bisect.bisect_right(drives, t, key=_drive_time) - 1]
+        drive = drives[0]
+        cached, rpm = self._digital_speed
+        if drive is cached:
+            return rpm  # the drive state is the one of the last call (the 1 kHz path)
         if not drive.enabled:
-            self._digital_speed = (drive, 0.0)
-            return 0.0
-        if drive.mode is AmplifierMode.MANUAL:
-            self._digital_speed = (drive, speed_word_to_rpm(drive.speed_word))
-            return self._digital_speed[1]
-        analog_index = bisect.bisect_right(self._analog, t, key=lambda entry: entry[0]) - 1
-        volts = self._analog[analog_index][1]
-        del self._analog[:analog_index]
-        return min(max(volts * RPM_PER_VOLT, -MAX_RPM), MAX_RPM)
+            rpm = 0.0
+        elif drive.mode is AmplifierMode.MANUAL:
+            rpm = speed_word_to_rpm(drive.speed_word)
+        else:
+            analog_index = bisect.bisect_right(self._analog, t, key=_analog_time) - 1
+            volts = self._analog[analog_index][1]
+            del self._analog[:analog_index]
+            return min(max(volts * RPM_PER_VOLT, -MAX_RPM), MAX_RPM)
+        self._digital_speed = (drive, rpm)
+        return rpm
 
     def _advance(self, t: float) -> None:
         if t < self._now:
             raise ValueError(f'time must not decrease: got {t!r} after {self._now!r}')
         self._now = t
 
-    def _on_byte(self, byte: int, arrival: float) -> None:
+    def _on_control_byte(self, byte: int, arrival: float) -> None:
         if byte == _XOFF:
             self._pause(arrival)
         elif byte == _XON:
             self._resume(arrival)
-        elif byte == _LF:
-            return
         elif byte == _CR:
             self._execute(bytes(self._line), arrival)
             self._line.clear()
-        else:
-            if not self._line:
-                self._line_start = arrival
-                if arrival < self._reply_done_at or self._held:
-                    self.overruns += 1
-            if len(self._line) <= MAX_LINE:
-                self._line.append(byte)
 
     def _execute(self, line: bytes, t: float) -> None:
         ready = t + self.config.processing_time
