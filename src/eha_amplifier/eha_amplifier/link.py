@@ -84,6 +84,10 @@ class SchedulerState(StrEnum):
     """Nothing more will be sent."""
 
 
+_RUNNING = SchedulerState.RUNNING
+"""A module name for the member: an enum class attribute costs 70 ns a lookup (1 kHz path)."""
+
+
 @dataclass(frozen=True)
 class SchedulerConfig:
     """Timing of a :class:`CommandScheduler` (seconds)."""
@@ -239,7 +243,7 @@ class CommandScheduler:
         Ignored unless the scheduler is running.
         """
         check_speed_word(word)
-        if self._state is not SchedulerState.RUNNING:
+        if self._state is not _RUNNING:
             return
         if self._demand_fresh:
             self._counts['superseded'] += 1
@@ -349,7 +353,7 @@ class CommandScheduler:
     def _watchdog_armed(self) -> bool:
         return (
             self._watchdog_time is not None
-            and self._state is SchedulerState.RUNNING
+            and self._state is _RUNNING
             and self._demand not in (None, 0)
         )
 

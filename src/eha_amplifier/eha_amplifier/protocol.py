@@ -109,6 +109,8 @@ class NegativeEncoding(StrEnum):
     """``-round(|value|) & 0xffff``, the exact negative."""
 
 
+_ONES_COMPLEMENT = NegativeEncoding.ONES_COMPLEMENT
+"""A module name for the member: an enum class attribute costs 70 ns a lookup."""
 _FLOAT32 = struct.Struct('f')
 _SPEED_FRAME = SPEED_COMMAND.encode('ascii') + b'%04X' + TERMINATOR
 _pack_float32 = _FLOAT32.pack
@@ -155,7 +157,7 @@ def volts_to_speed_word(
     if float_val >= 0:
         return int(float_val + 0.5)
     magnitude = int(-float_val + 0.5)
-    if encoding is NegativeEncoding.ONES_COMPLEMENT:
+    if encoding is _ONES_COMPLEMENT:
         return ~magnitude & WORD_MASK
     return -magnitude & WORD_MASK
 
@@ -170,6 +172,8 @@ def rpm_to_speed_word(
 
 def check_speed_word(word: int) -> int:
     """Return ``word`` if it is a 16-bit speed word, else raise ``ValueError``."""
+    if word.__class__ is int and 0 <= word <= WORD_MASK:
+        return word  # the common case, without the isinstance checks (1 kHz path)
     if not isinstance(word, int) or isinstance(word, bool) or not 0 <= word <= WORD_MASK:
         raise ValueError(f'speed word must be an int in 0..0xFFFF, got {word!r}')
     return word

@@ -186,12 +186,25 @@ def test_fuzzy_law_rejects_a_two_input_system(tmp_path):
         make_law('fuzzy', fis_path=str(path))
 
 
-def test_update_rejects_non_finite_error_and_negative_dt():
-    law = make_law('nonlinear_pi')
-    with pytest.raises(ValueError, match='error must be finite'):
-        law.update(math.inf, 1e-3)
-    with pytest.raises(ValueError, match='dt must be'):
-        law.update(1e-6, -1e-3)
+@pytest.mark.parametrize('name', ['proportional', 'switched_gain', 'fuzzy'])
+def test_memoryless_laws_give_a_repeated_error_the_output_of_a_fresh_law(name):
+    law = make_law(name)
+    errors = [3e-6, 3e-6, -2e-4, -2e-4, 0.0, -0.0, -0.0, 0.0, 0.02, 3e-6]
+    for error in errors:
+        out, fresh = law.update(error, 1e-3), make_law(name).update(error, 1e-3)
+        assert out == fresh
+        assert math.copysign(1.0, out.volts) == math.copysign(1.0, fresh.volts)
+
+
+@pytest.mark.parametrize('name', LAW_NAMES)
+def test_update_rejects_non_finite_error_and_negative_dt(name):
+    law = make_law(name)
+    for error in (math.inf, -math.inf, math.nan):
+        with pytest.raises(ValueError, match='error must be finite'):
+            law.update(error, 1e-3)
+    for dt in (-1e-3, math.inf, math.nan):
+        with pytest.raises(ValueError, match='dt must be'):
+            law.update(1e-6, dt)
 
 
 def test_parameter_specs_describe_every_parameter():

@@ -7,9 +7,14 @@ talking byte by byte, in virtual time at 9600 baud, to the SMT-BD1 emulator, and
 driver reading the plant's counter through the card's register emulator. Per 1 ms tick:
 
 1. the plant advances one tick with the speed demand the emulator has in effect;
-2. the encoder driver reads the card's counter (register sequence of appendix A);
+2. the encoder driver unwraps the card's counter;
 3. the controller ticks on the newest position and offers its speed word to the link;
 4. the link writes the next frame when the ':' prompt has come back.
+
+The plant does step 1 for several ticks in one call while the emulator's demand is known
+not to change (until the frame in flight acts, or one written at the next tick could:
+:meth:`~eha_sim.smtbd1.SMTBD1Emulator.speed_fixed_until`); steps 2 to 4 then run tick by
+tick on its counts, so the run is the same as advancing it one tick at a time.
 
 Every tick is recorded as columns (the topics of the live graph) for the bag and the
 analysis.
@@ -256,10 +261,11 @@ def simulate(
     n = round(scenario.duration / TICK)
     times = np.arange(1, n + 1) * TICK
     truth = np.empty((n, len(TRUTH_FIELDS)))
+    counts = np.empty(n, dtype=np.int64)
     rows: list[tuple] = []
     append = rows.append
     frames: list[tuple[float, bytes]] = []
-    speed_rpm = amplifier.speed_rpm
+    speed_rpm, speed_fixed_until = amplifier.speed_rpm, amplifier.speed_fixed_until
     advance = plant.advance_recording
     unwrap = driver.unwrap_counts
     resolution = params.encoder_resolution
@@ -272,40 +278,49 @@ def simulate(
     due = math.inf if due is None else due
     nan = math.nan
     report_every = max(1, n // 20)
-    t = 0.0
     for first in range(0, n, report_every):
-        end = min(first + report_every, n)
-        for k in range(first, end):
-            count = advance(TICK, speed_rpm(t), truth, k)
-            t = (k + 1) * TICK
-            position = unwrap(count) * resolution
-            if loop is None:
-                volts = 0.0
-                word = 0
-                append((nan, position, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0, 0, 0))
-            else:
-                on_position(t, position)
-                s = tick(t)
-                volts = s.volts
-                word = s.speed_word
-                append((s.reference, position, s.error, s.gain, s.integral, volts, s.speed_rpm,
-                        word, s.clamped, s.threshold_raised, s.fault))
-            if digital:
-                offer(word, t)
-                frame = poll(t)
-                if frame:
-                    receive(frame, t)
-                    frames.append((t, frame))
-                    due = next_output()
-                    due = math.inf if due is None else due
-                if due <= t:
-                    on_bytes(pending(t), t)
-                    due = next_output()
-                    due = math.inf if due is None else due
-            else:
-                amplifier.set_analog_input(clamp_volts(volts), t)
-        if progress is not None and end % report_every == 0:
-            progress(end / n)
+        last = min(first + report_every, n)
+        k = first
+        while k < last:
+            # The plant runs ahead over the ticks whose demand is already known: until the
+            # frame in flight takes effect, or a frame written at this tick's end could.
+            rpm = speed_rpm(k * TICK)
+            end = k + 1
+            fixed_until = speed_fixed_until(end * TICK)
+            while end < last and end * TICK < fixed_until:
+                end += 1
+            advance(TICK, rpm, truth, counts, k, end)
+            for count in counts[k:end].tolist():
+                k += 1
+                t = k * TICK
+                position = unwrap(count) * resolution
+                if loop is None:
+                    volts = 0.0
+                    word = 0
+                    append((nan, position, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0, 0, 0))
+                else:
+                    on_position(t, position)
+                    s = tick(t)
+                    volts = s.volts
+                    word = s.speed_word
+                    append((s.reference, position, s.error, s.gain, s.integral, volts,
+                            s.speed_rpm, word, s.clamped, s.threshold_raised, s.fault))
+                if digital:
+                    offer(word, t)
+                    frame = poll(t)
+                    if frame:
+                        receive(frame, t)
+                        frames.append((t, frame))
+                        due = next_output()
+                        due = math.inf if due is None else due
+                    if due <= t:
+                        on_bytes(pending(t), t)
+                        due = next_output()
+                        due = math.inf if due is None else due
+                else:
+                    amplifier.set_analog_input(clamp_volts(volts), t)
+        if progress is not None and last % report_every == 0:
+            progress(last / n)
 
     control = np.fromiter(itertools.chain.from_iterable(rows), float,
                           n * len(CONTROL_FIELDS)).reshape(n, len(CONTROL_FIELDS))

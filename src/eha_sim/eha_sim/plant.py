@@ -589,21 +589,21 @@ TRUTH_FIELDS = ('time', 'position', 'velocity', 'p1', 'p2', 'pressure_difference
 
 @njit(cache=True)
 def _advance_recording(buf: np.ndarray, duration: float, demand_rpm: float,
-                       out: np.ndarray, row: int) -> int:
-    count = _advance(buf, duration, demand_rpm)
-    t = buf[_S_TIME]
-    x = buf[_S_X]
-    out[row, 0] = t
-    out[row, 1] = x
-    out[row, 2] = buf[_S_V]
-    out[row, 3] = buf[_S_P1]
-    out[row, 4] = buf[_S_P2]
-    out[row, 5] = buf[_S_P1] - buf[_S_P2]
-    out[row, 6] = buf[_S_W]
-    out[row, 7] = buf[_S_FRICTION]
-    out[row, 8] = _external_force(buf, t, x)
-    out[row, 9] = buf[_S_QDIS]
-    return count
+                       truth: np.ndarray, counts: np.ndarray, start: int, stop: int) -> None:
+    for row in range(start, stop):
+        counts[row] = _advance(buf, duration, demand_rpm)
+        t = buf[_S_TIME]
+        x = buf[_S_X]
+        truth[row, 0] = t
+        truth[row, 1] = x
+        truth[row, 2] = buf[_S_V]
+        truth[row, 3] = buf[_S_P1]
+        truth[row, 4] = buf[_S_P2]
+        truth[row, 5] = buf[_S_P1] - buf[_S_P2]
+        truth[row, 6] = buf[_S_W]
+        truth[row, 7] = buf[_S_FRICTION]
+        truth[row, 8] = _external_force(buf, t, x)
+        truth[row, 9] = buf[_S_QDIS]
 
 
 @njit(cache=True)
@@ -731,14 +731,16 @@ class Plant:
             raise ValueError(f'motor_speed_rpm must be one-dimensional, got {demands.shape}')
         return _advance_many(self._buf, float(tick), demands)
 
-    def advance_recording(self, duration: float, motor_speed_rpm: float,
-                          out: np.ndarray, row: int) -> int:
-        """Like :meth:`advance`, and write the truth after it into ``out[row]``.
+    def advance_recording(self, duration: float, motor_speed_rpm: float, truth: np.ndarray,
+                          counts: np.ndarray, start: int, stop: int) -> None:
+        """Advance ``stop - start`` ticks of ``duration`` s with the demand held, recording.
 
-        ``out`` is a float64 array of shape ``(n, len(TRUTH_FIELDS))``; one call per tick
-        costs about as much as :meth:`advance` (the batch runner's recording path).
+        After tick ``row`` (``start <= row < stop``) the encoder count goes to ``counts[row]``
+        and the truth to ``truth[row]`` (float64, shape ``(n, len(TRUTH_FIELDS))``; counts
+        int64). The same as :meth:`advance` and :meth:`truth` once per tick, in one call: the
+        batch runner's recording path, which advances until the demand may next change.
         """
-        return _advance_recording(self._buf, duration, motor_speed_rpm, out, row)
+        _advance_recording(self._buf, duration, motor_speed_rpm, truth, counts, start, stop)
 
     def encoder_count(self) -> int:
         """Return the ISC3N count ``(preset + floor(x / resolution + noise)) mod 2^32``."""

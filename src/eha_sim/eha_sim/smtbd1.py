@@ -55,7 +55,7 @@ import tty
 from collections import deque
 from dataclasses import dataclass
 from enum import StrEnum
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, NamedTuple
 
 from eha_amplifier.protocol import (
     BAUD_RATE,
@@ -88,10 +88,12 @@ _LF = 0x0A
 _CR = TERMINATOR[0]
 _XON = XON[0]
 _XOFF = XOFF[0]
+_SHORTEST_COMMAND = 3
+"""Bytes of the shortest command that changes the drive state (``MA``, ``AR`` and CR)."""
 _CONTROL_BYTES = frozenset((_LF, _CR, _XON, _XOFF))
 """Bytes that are not part of a command line (LF is ignored)."""
 _SYNTAX = re.compile(rb'([A-Z]{2})([0-9A-Z]*)')
-_CV_ARGUMENT = re.compile(rb'[0-9A-F]{4}')
+_CV_COMMAND = re.compile(rb'CV[0-9A-F]{4}')
 
 
 class AmplifierMode(StrEnum):
@@ -105,6 +107,11 @@ class AmplifierMode(StrEnum):
 
     AUTOMATIC = 'automatic'
     """Analog +-10 V speed input (``automatic.txt``)."""
+
+
+_MANUAL = AmplifierMode.MANUAL
+_AUTOMATIC = AmplifierMode.AUTOMATIC
+"""Module names for the members: an enum class attribute costs 70 ns a lookup."""
 
 
 @dataclass(frozen=True)
@@ -124,9 +131,8 @@ class SMTBD1Config:
             raise ValueError(f'processing_time must be >= 0, got {self.processing_time!r}')
 
 
-@dataclass(frozen=True)
-class CommandRecord:
-    """A command line as the emulator received it."""
+class CommandRecord(NamedTuple):
+    """A command line as the emulator received it (a named tuple: one per frame)."""
 
     time: float
     """When its CR had fully arrived, in seconds."""
@@ -135,8 +141,7 @@ class CommandRecord:
     accepted: bool
 
 
-@dataclass(frozen=True)
-class _Drive:
+class _Drive(NamedTuple):
     time: float
     mode: AmplifierMode
     enabled: bool
@@ -263,7 +268,7 @@ class SMTBD1Emulator:
             return rpm  # the drive state is the one of the last call (the 1 kHz path)
         if not drive.enabled:
             rpm = 0.0
-        elif drive.mode is AmplifierMode.MANUAL:
+        elif drive.mode is _MANUAL:
             rpm = speed_word_to_rpm(drive.speed_word)
         else:
             analog_index = bisect.bisect_right(self._analog, t, key=_analog_time) - 1
@@ -272,6 +277,25 @@ class SMTBD1Emulator:
             return min(max(volts * RPM_PER_VOLT, -MAX_RPM), MAX_RPM)
         self._digital_speed = (drive, rpm)
         return rpm
+
+    def speed_fixed_until(self, t: float) -> float:
+        """Return a time before which :meth:`speed_rpm` keeps the value it returned last.
+
+        That holds if nothing is written before ``t``. The time is the next change of the
+        drive state already received, or the earliest a command written from ``t`` on can
+        act: its bytes (the shortest, two letters and CR, or a CR that ends the line begun)
+        at 10 bits a byte, then the processing time. With the analog input in effect it is
+        ``t``: the input may change then.
+        """
+        drives = self._drive
+        for drive in drives:
+            if drive.enabled and drive.mode is _AUTOMATIC:
+                return t
+        arrival = max(t, self._rx_free_at)
+        for _ in range(1 if self._line else _SHORTEST_COMMAND):
+            arrival += self.byte_time  # as receive() sums it
+        ready = arrival + self.config.processing_time
+        return min(drives[1].time, ready) if len(drives) > 1 else ready
 
     def _advance(self, t: float) -> None:
         if t < self._now:
@@ -298,17 +322,18 @@ class SMTBD1Emulator:
         self._reply(PROMPT if accepted else REJECT_REPLY, ready)
 
     def _apply(self, line: bytes, t: float) -> bool:
+        drive = self._drive[-1]
+        if line.startswith(b'CV'):  # speed words, 90 a second: one pattern for the line
+            if not _CV_COMMAND.fullmatch(line):
+                return False
+            if drive.enabled and drive.mode is _MANUAL:
+                self._set_drive(t, drive.mode, True, int(line[2:], 16))
+            return True
         match = _SYNTAX.fullmatch(line)
         if match is None:
             return False
         mnemonic, argument = match.group(1).decode(), match.group(2)
-        drive = self._drive[-1]
-        if mnemonic == 'CV':
-            if not _CV_ARGUMENT.fullmatch(argument):
-                return False
-            if drive.enabled and drive.mode is AmplifierMode.MANUAL:
-                self._set_drive(t, drive.mode, True, int(argument, 16))
-        elif mnemonic == 'MS':
+        if mnemonic == 'MS':
             if not argument.isdigit() and argument:
                 return False
             if not argument:

@@ -9,6 +9,7 @@ from eha_sim.bag import bag_summary, topic_arrays
 from eha_sim.batch import CONTROL_FIELDS, load_scenarios, simulate, write_bag
 from eha_sim.experiment import plan
 from eha_sim.plant import PlantParameters
+from eha_sim.smtbd1 import SMTBD1Emulator
 
 SCENARIOS = load_scenarios()
 
@@ -49,6 +50,24 @@ def test_same_seed_same_run_other_seed_other_run():
     c = simulate(scenario, 'switched_gain', seed=5)
     assert np.array_equal(a.truth['position'], b.truth['position'])
     assert not np.array_equal(a.truth['position'], c.truth['position'])
+
+
+@pytest.mark.parametrize(('name', 'controller', 'duration'), [
+    ('step_1um', 'fuzzy', 1.5), ('paper_hammer', 'switched_gain', 2.1),
+    ('sine_100um_0.2hz', 'proportional', 1.5), ('drift_analog', 'open_loop', 0.5)])
+def test_running_the_plant_ahead_equals_advancing_it_tick_by_tick(
+        monkeypatch, name, controller, duration):
+    # The plant runs ahead while the speed demand is known; forced to one tick at a time
+    # (the emulator promising nothing beyond the next write), the run must be the same.
+    scenario = short(name, duration)
+    ahead = simulate(scenario, controller, seed=3)
+    monkeypatch.setattr(SMTBD1Emulator, 'speed_fixed_until', lambda self, t: t)
+    stepped = simulate(scenario, controller, seed=3)
+    for group in ('control', 'truth'):
+        for column, values in getattr(ahead, group).items():
+            assert np.array_equal(values, getattr(stepped, group)[column], equal_nan=True)
+    assert ahead.frames == stepped.frames
+    np.testing.assert_equal(ahead.link, stepped.link)
 
 
 def test_proportional_step_is_the_linear_loop_at_large_scale():

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from dataclasses import replace
+from dataclasses import astuple, fields, replace
 
 import control as ct
 import numpy as np
@@ -14,8 +14,10 @@ from eha_sim.plant import (
     DEFAULT_CONFIG,
     ENCODER_MODULUS,
     RPM_PER_VOLT,
+    TRUTH_FIELDS,
     Plant,
     PlantParameters,
+    PlantTruth,
 )
 
 DEFAULTS = PlantParameters()
@@ -365,6 +367,27 @@ def test_advance_many_equals_advance_and_partial_steps() -> None:
         one.advance(-1e-3, 0.0)
     with pytest.raises(ValueError):
         one.advance(1e-3, float('nan'))
+
+
+def test_advance_recording_equals_advance_and_truth_per_tick() -> None:
+    one = Plant(seed=6)
+    one.add_force_pulse(0.02, 0.005, 30.0)
+    rows = []
+    counts_one = []
+    for demand in (250.0, -120.0):
+        for _ in range(20):
+            counts_one.append(one.advance(TICK, demand))
+            rows.append(astuple(one.truth()))
+    spans = Plant(seed=6)
+    spans.add_force_pulse(0.02, 0.005, 30.0)
+    truth = np.zeros((40, len(TRUTH_FIELDS)))
+    counts = np.zeros(40, dtype=np.int64)
+    for start, stop, demand in ((0, 7, 250.0), (7, 20, 250.0), (20, 21, -120.0),
+                                (21, 40, -120.0)):
+        spans.advance_recording(TICK, demand, truth, counts, start, stop)
+    assert counts.tolist() == counts_one
+    assert [tuple(row) for row in truth.tolist()] == rows
+    assert [f.name for f in fields(PlantTruth)] == list(TRUTH_FIELDS)
 
 
 def test_encoder_counter_preset_and_wrap() -> None:

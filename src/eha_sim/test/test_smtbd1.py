@@ -98,6 +98,33 @@ def test_disconnect():
     assert emulator.speed_rpm(t) == 0.0
 
 
+def test_speed_is_fixed_until_the_earliest_command_effect():
+    emulator = SMTBD1Emulator(SMTBD1Config(processing_time=1e-3))
+    t = settled(emulator, MANUAL)
+    rpm = emulator.speed_rpm(t)
+    # Nothing pending: the shortest command (AR and CR) written at t acts 3 bytes + 1 ms on.
+    fixed = emulator.speed_fixed_until(t)
+    assert fixed == pytest.approx(t + 3 * BYTE + 1e-3, abs=1e-12)
+    emulator.receive(b'CV0333\rAR\r', t)
+    assert emulator.speed_fixed_until(t) == pytest.approx(t + 7 * BYTE + 1e-3, abs=1e-12)
+    assert emulator.speed_rpm(fixed - 1e-9) == rpm
+    # A frame in flight: its effect bounds the time, even for a later write.
+    t = settled(emulator, MANUAL, fixed)
+    emulator.speed_rpm(t)
+    emulator.receive(b'CV0052\r', t)
+    effect = t + 7 * BYTE + 1e-3
+    assert emulator.speed_fixed_until(t + 0.5) == pytest.approx(effect, abs=1e-12)
+    assert emulator.speed_rpm(effect - 1e-9) == 0.0 < emulator.speed_rpm(effect)
+    # A line begun needs only its CR.
+    emulator.receive(b'CV0333', effect + BYTE)
+    later = effect + 8 * BYTE
+    assert emulator.speed_fixed_until(later) == pytest.approx(later + BYTE + 1e-3, abs=1e-12)
+    # The analog input may change at any time.
+    analog = SMTBD1Emulator()
+    t = settled(analog, AUTOMATIC)
+    assert analog.speed_fixed_until(t) == t
+
+
 def test_demand_history_is_in_virtual_time():
     emulator = SMTBD1Emulator(SMTBD1Config(processing_time=0.0))
     t = settled(emulator, MANUAL)
