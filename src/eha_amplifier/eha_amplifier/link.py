@@ -533,7 +533,11 @@ class SerialLink:
             if scheduler.state is not SchedulerState.RUNNING:
                 raise RuntimeError(f'link on {self.config.port} is closing')
             scheduler.offer(word, self._clock())
-            self._cond.notify_all()
+            # While a frame waits for its prompt the writer has nothing to send: the reader
+            # wakes it when the prompt comes. Not waking it for each of the ~10 demands per
+            # frame saves a thread switch per command (1 kHz).
+            if scheduler.in_flight is None:
+                self._cond.notify_all()
 
     def close(self) -> None:
         """Send ``CV0000`` and the stop sequence, stop the threads, close the port."""
