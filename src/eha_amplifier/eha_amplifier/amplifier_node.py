@@ -56,27 +56,18 @@ from __future__ import annotations
 
 import math
 import queue
-import signal
 import time
-import traceback
 from typing import TYPE_CHECKING
 
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rcl_interfaces.msg import (
-    FloatingPointRange,
-    IntegerRange,
-    ParameterDescriptor,
-    SetParametersResult,
-)
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.exceptions import ParameterException
-from rclpy.experimental import EventsExecutor
 from rclpy.lifecycle import LifecycleNode, State, TransitionCallbackReturn
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
 from std_msgs.msg import String
 
+from eha_encoder.node_runtime import descriptor, future_failure, run_node
 from eha_msgs.msg import AmplifierStatus, MotorCommand
 
 from .link import (
@@ -100,7 +91,6 @@ SPEED_INPUTS = ('serial', 'analog')
 
 if TYPE_CHECKING:
     from collections.abc import Sequence
-    from types import FrameType
 
     from rclpy.parameter import Parameter
     from rclpy.subscription import Subscription
@@ -113,8 +103,6 @@ DIAGNOSTICS_PERIOD = 1.0
 """Seconds between two ``/diagnostics`` reports (docs/architecture.md: 1 Hz)."""
 FAULT_CHECK_PERIOD = 0.01
 """Seconds between two checks of the executor thread for faults the link threads reported."""
-SPIN_TIMEOUT = 0.1
-"""Longest time [s] main waits in the executor before it checks for a stop."""
 
 COMMAND_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE
@@ -136,24 +124,6 @@ _FAULT_TEXT = {
     LinkFault.DISCONNECT: 'the serial port failed (disconnected or I/O error)',
     LinkFault.GARBAGE: 'bytes that are neither prompt nor reply text arrived',
 }
-
-
-def _descriptor(
-    description: str,
-    floating: tuple[float, float] | None = None,
-    integer: tuple[int, int] | None = None,
-    read_only: bool = False,
-) -> ParameterDescriptor:
-    descriptor = ParameterDescriptor(description=description, read_only=read_only)
-    if floating is not None:
-        descriptor.floating_point_range = [
-            FloatingPointRange(from_value=floating[0], to_value=floating[1], step=0.0)
-        ]
-    if integer is not None:
-        descriptor.integer_range = [
-            IntegerRange(from_value=integer[0], to_value=integer[1], step=1)
-        ]
-    return descriptor
 
 
 class AmplifierNode(LifecycleNode):
@@ -178,31 +148,31 @@ class AmplifierNode(LifecycleNode):
         """
         super().__init__('amplifier', **kwargs)
         self.add_on_set_parameters_callback(self._check_parameters)
-        self.declare_parameter('port', '', _descriptor(
+        self.declare_parameter('port', '', descriptor(
             f'serial device of the SMT-BD1; empty: the pty path from {SERIAL_PORT_TOPIC}'))
-        self.declare_parameter('watchdog_time', 0.020, _descriptor(
+        self.declare_parameter('watchdog_time', 0.020, descriptor(
             'age of the newest demand after which 0 rpm (CV0000) is sent [s]',
             floating=(0.002, 10.0)))
-        self.declare_parameter('prompt_timeout', 0.1, _descriptor(
+        self.declare_parameter('prompt_timeout', 0.1, descriptor(
             'wait for the ":" prompt after a frame before resending it [s]',
             floating=(0.02, 10.0)))
-        self.declare_parameter('max_retries', 2, _descriptor(
+        self.declare_parameter('max_retries', 2, descriptor(
             'resends of a frame without prompt before the link faults', integer=(0, 10)))
         self.declare_parameter('negative_encoding', NegativeEncoding.ONES_COMPLEMENT.value,
-            _descriptor('encoding of negative speed words the commands are checked against: '
+            descriptor('encoding of negative speed words the commands are checked against: '
                         'ones_complement (serial_cstm) or twos_complement'))
-        self.declare_parameter('disconnect_at_cleanup', True, _descriptor(
+        self.declare_parameter('disconnect_at_cleanup', True, descriptor(
             'send disconnect.txt after stop.txt at cleanup, shutdown and exit'))
-        self.speed_input: str = self.declare_parameter('speed_input', 'serial', _descriptor(
+        self.speed_input: str = self.declare_parameter('speed_input', 'serial', descriptor(
             'speed demand input: serial (initiate + manual, CV frames from the motor command '
             'topic) or analog (initiate + automatic; the +-10 V line carries the demand, '
             'this node only sets the amplifier up and stops it)', read_only=True)).value
         if self.speed_input not in SPEED_INPUTS:
             msg = f'speed_input: {self.speed_input!r} is not one of {", ".join(SPEED_INPUTS)}'
             raise ParameterException(msg, ('speed_input',))
-        status_rate = self.declare_parameter('status_rate', 10.0, _descriptor(
+        status_rate = self.declare_parameter('status_rate', 10.0, descriptor(
             f'rate of {STATUS_TOPIC} [Hz]', floating=(0.1, 100.0), read_only=True)).value
-        self.autostart: bool = self.declare_parameter('autostart', True, _descriptor(
+        self.autostart: bool = self.declare_parameter('autostart', True, descriptor(
             'configure and activate at start-up', read_only=True)).value
 
         self.startup_failure = Future()
@@ -554,61 +524,14 @@ class AmplifierNode(LifecycleNode):
         self._diagnostics_pub.publish(array)
 
 
-def _raise_keyboard_interrupt(signum: int, frame: FrameType | None) -> None:
-    # The safe stop that follows must not be cut short by a second signal.
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.signal(signal.SIGTERM, signal.SIG_IGN)
-    raise KeyboardInterrupt
-
-
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the amplifier node; return 0, 1 on a failed autostart or error, 2 on a bad parameter."""
-    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
-    handlers = {
-        signum: signal.signal(signum, _raise_keyboard_interrupt)
-        for signum in (signal.SIGINT, signal.SIGTERM)
-    }
-    logger = rclpy.logging.get_logger('amplifier')
-    node = None
-    try:
-        try:
-            node = AmplifierNode()
-        except ParameterException as exc:
-            logger.error(f'invalid parameter: {exc}')
-            return 2
-        # EventsExecutor: about a third of the CPU per 1 kHz command of the
-        # SingleThreadedExecutor (docs/performance.md). Its spin_once returns to Python at
-        # least every SPIN_TIMEOUT; a signal from here on only asks this loop to stop, as
-        # a handler that raises would raise inside a callback.
-        executor = EventsExecutor()
-        executor.add_node(node)
-        stop: list[int] = []
-
-        def request_stop(signum: int, frame: FrameType | None) -> None:
-            signal.signal(signal.SIGINT, signal.SIG_IGN)
-            signal.signal(signal.SIGTERM, signal.SIG_IGN)
-            stop.append(signum)
-
-        for signum in handlers:
-            signal.signal(signum, request_stop)
-        while not stop and not node.startup_failure.done():
-            executor.spin_once(timeout_sec=SPIN_TIMEOUT)
-        if stop:
-            return 0
-        logger.error(f'autostart failed, exiting: {node.startup_failure.result()}')
-        return 1
-    except KeyboardInterrupt:
-        return 0
-    except Exception:  # reported; the finally block still stops the motor
-        logger.fatal(f'unexpected error:\n{traceback.format_exc()}')
-        return 1
-    finally:
-        if node is not None:
-            node.finish()
-            node.destroy_node()
-        rclpy.try_shutdown()
-        for signum, handler in handlers.items():
-            signal.signal(signum, handler)
+    # EventsExecutor: about a third of the CPU per 1 kHz command of the
+    # SingleThreadedExecutor (docs/performance.md).
+    return run_node(
+        'amplifier', argv, AmplifierNode, executor='events',
+        failure=lambda node: future_failure(node.startup_failure, 'autostart failed, exiting'),
+        finish=AmplifierNode.finish)
 
 
 if __name__ == '__main__':

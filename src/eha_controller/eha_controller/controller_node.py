@@ -82,35 +82,24 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import signal
-import sys
 import threading
-import traceback
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rcl_interfaces.msg import (
-    FloatingPointRange,
-    IntegerRange,
-    ParameterDescriptor,
-    SetParametersResult,
-)
+from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.duration import Duration
 from rclpy.exceptions import ParameterException
-from rclpy.executors import SingleThreadedExecutor
-from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.signals import SignalHandlerOptions
 from std_srvs.srv import Trigger
 
 from eha_amplifier.protocol import NegativeEncoding
 from eha_encoder.intake import PolledSubscription, intake_node
-from eha_encoder.realtime import DeadlineLoop, LoopSettings, freeze_gc, set_process_fifo
+from eha_encoder.node_runtime import EXECUTORS, descriptor, loop_failure, run_node, tune_for_loop
+from eha_encoder.realtime import DeadlineLoop, LoopSettings
 from eha_msgs.msg import ControllerState, EncoderReading, MotorCommand, Reference
 
 from .laws import LAW_NAMES, ParameterSpec, make_law, parameter_specs
@@ -119,7 +108,6 @@ from .reference import REFERENCE_KINDS, STROKE, Hold, make_reference
 
 if TYPE_CHECKING:
     from collections.abc import Mapping, Sequence
-    from types import FrameType
 
     from .laws import ControlLaw
     from .reference import Reference as ReferenceGenerator
@@ -140,18 +128,12 @@ STOP_ACK_TIMEOUT = 0.5
 """Longest wait [s] for the subscribers to acknowledge the zero command at exit."""
 SCHEDULERS = ('realtime', 'timer')
 """Values of parameter ``scheduler``."""
-EXECUTORS = ('events', 'single_threaded')
-"""Values of parameter ``executor``."""
 DEFAULT_PHASE = 3e-4
 """Tick deadline after the encoder's sample in the grid of CLOCK_MONOTONIC [s]."""
 DEFAULT_SAMPLE_WAIT = 5e-4
 """Longest wait [s] of a tick past its deadline for a reading newer than the last tick's."""
 DEFAULT_PRIORITY = 80
 """SCHED_FIFO priority of the tick thread (the encoder's sampler runs at the same)."""
-SWITCH_INTERVAL = 1e-4
-"""Interpreter switch interval [s]: a woken thread gets the GIL within this, not 5 ms."""
-SPIN_TIMEOUT = 0.1
-"""Longest time [s] main waits in the executor before it checks signals and the tick thread."""
 
 READING_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST,
@@ -201,21 +183,6 @@ def law_parameter_specs(controller: str) -> dict[str, ParameterSpec]:
     if controller in LAW_NAMES:
         specs.update({spec.name: spec for spec in parameter_specs(controller)})
     return specs
-
-
-def _descriptor(description: str, value_range: tuple[float, float] | None = None,
-                read_only: bool = False,
-                integer_range: tuple[int, int] | None = None) -> ParameterDescriptor:
-    descriptor = ParameterDescriptor(description=description, read_only=read_only)
-    if value_range is not None:
-        descriptor.floating_point_range = [
-            FloatingPointRange(from_value=value_range[0], to_value=value_range[1], step=0.0)
-        ]
-    if integer_range is not None:
-        descriptor.integer_range = [
-            IntegerRange(from_value=integer_range[0], to_value=integer_range[1], step=1)
-        ]
-    return descriptor
 
 
 def _same(a: Any, b: Any) -> bool:
@@ -427,52 +394,52 @@ class ControllerNode(Node):
             names.append(name)
             return self.declare_parameter(name, value, descriptor).value
 
-        law = declare('controller', controller, _descriptor(
+        law = declare('controller', controller, descriptor(
             f'control law: one of {", ".join(LAW_NAMES)}'))
         for spec in law_parameter_specs(law).values():
             laws = [n for n in LAW_NAMES if spec.name in {s.name for s in parameter_specs(n)}]
             text = f'{spec.description} [{spec.unit}]' if spec.unit else spec.description
             value_range = None if spec.minimum is None else (spec.minimum, spec.maximum)
-            declare(spec.name, spec.default, _descriptor(
+            declare(spec.name, spec.default, descriptor(
                 f'{text}; used by {", ".join(laws)}', value_range))
-        declare('reference', 'hold', _descriptor(
+        declare('reference', 'hold', descriptor(
             f'reference: one of {", ".join(REFERENCE_MODES)} (topic: {REFERENCE_TOPIC})'))
         nan_means = 'NaN: where the load is when the reference starts'
-        declare('reference_position', math.nan, _descriptor(f'hold position [m]; {nan_means}'))
-        declare('reference_amplitude', 0.0, _descriptor('step or sine amplitude [m]'))
-        declare('reference_start_position', math.nan, _descriptor(
+        declare('reference_position', math.nan, descriptor(f'hold position [m]; {nan_means}'))
+        declare('reference_amplitude', 0.0, descriptor('step or sine amplitude [m]'))
+        declare('reference_start_position', math.nan, descriptor(
             f'position before the step [m]; {nan_means}'))
-        declare('reference_delay', 1.0, _descriptor(
+        declare('reference_delay', 1.0, descriptor(
             'time from the start of the reference to the step or the start of the sine [s]',
             (0.0, 3600.0)))
-        declare('reference_frequency', 0.2, _descriptor('sine frequency [Hz]', (0.0, 500.0)))
-        declare('reference_bias', math.nan, _descriptor(f'sine centre [m]; {nan_means}'))
-        declare('stroke_min', STROKE[0], _descriptor('lowest reference allowed [m]'))
-        declare('stroke_max', STROKE[1], _descriptor('highest reference allowed [m]'))
-        declare('encoder_timeout', DEFAULT_ENCODER_TIMEOUT, _descriptor(
+        declare('reference_frequency', 0.2, descriptor('sine frequency [Hz]', (0.0, 500.0)))
+        declare('reference_bias', math.nan, descriptor(f'sine centre [m]; {nan_means}'))
+        declare('stroke_min', STROKE[0], descriptor('lowest reference allowed [m]'))
+        declare('stroke_max', STROKE[1], descriptor('highest reference allowed [m]'))
+        declare('encoder_timeout', DEFAULT_ENCODER_TIMEOUT, descriptor(
             'age of the newest encoder reading beyond which the output is 0 V and a fault '
             'latches [s]', (0.0, 1.0)))
-        declare('rate', 1000.0, _descriptor('tick rate [Hz]', (1.0, 10000.0), read_only=True))
-        declare('negative_encoding', NegativeEncoding.ONES_COMPLEMENT.value, _descriptor(
+        declare('rate', 1000.0, descriptor('tick rate [Hz]', (1.0, 10000.0), read_only=True))
+        declare('negative_encoding', NegativeEncoding.ONES_COMPLEMENT.value, descriptor(
             'encoding of negative speed words: ones_complement (serial_cstm) or '
             'twos_complement'))
-        declare('scheduler', 'realtime', _descriptor(
+        declare('scheduler', 'realtime', descriptor(
             'what calls the tick: realtime (a thread at absolute deadlines, see phase and '
             'realtime_priority) or timer (an rclpy timer of the executor)', read_only=True))
-        declare('executor', 'events', _descriptor(
+        declare('executor', 'events', descriptor(
             'executor of the subscriptions, services and timers: events (rclpy\'s '
             'EventsExecutor) or single_threaded', read_only=True))
-        declare('phase', DEFAULT_PHASE, _descriptor(
+        declare('phase', DEFAULT_PHASE, descriptor(
             'scheduler realtime: tick deadlines this long after the multiples of 1/rate of '
             'CLOCK_MONOTONIC, where the encoder samples [s]', (0.0, 1.0), read_only=True))
-        declare('realtime_priority', DEFAULT_PRIORITY, _descriptor(
+        declare('realtime_priority', DEFAULT_PRIORITY, descriptor(
             'scheduler realtime: SCHED_FIFO priority of the tick thread (main gives the '
-            'other threads one less); 0: SCHED_OTHER', read_only=True, integer_range=(0, 99)))
-        declare('sample_wait', DEFAULT_SAMPLE_WAIT, _descriptor(
+            'other threads one less); 0: SCHED_OTHER', read_only=True, integer=(0, 99)))
+        declare('sample_wait', DEFAULT_SAMPLE_WAIT, descriptor(
             'scheduler realtime: longest wait of a tick past its deadline for a reading newer '
             'than the previous tick\'s [s]; phase + sample_wait < 1/rate', (0.0, 1.0),
             read_only=True))
-        declare('gc_freeze', True, _descriptor(
+        declare('gc_freeze', True, descriptor(
             'freeze the objects of the start-up out of the garbage collector (gc.freeze)',
             read_only=True))
         return tuple(names)
@@ -828,71 +795,15 @@ class ControllerNode(Node):
         super().destroy_node()
 
 
-def _raise_keyboard_interrupt(signum: int, frame: FrameType | None) -> None:
-    # The safe stop that follows must not be cut short by a second signal.
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.signal(signal.SIGTERM, signal.SIG_IGN)
-    raise KeyboardInterrupt
-
-
 def main(argv: Sequence[str] | None = None, controller: str = DEFAULT_CONTROLLER) -> int:
     """Run the controller node; return 0, 1 on an unexpected error, 2 on a bad parameter."""
-    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
-    handlers = {
-        signum: signal.signal(signum, _raise_keyboard_interrupt)
-        for signum in (signal.SIGINT, signal.SIGTERM)
-    }
-    logger = rclpy.logging.get_logger('controller')
-    node = None
-    try:
-        try:
-            node = ControllerNode(controller)
-        except ParameterException as exc:
-            logger.error(f'invalid parameter: {exc}')
-            return 2
-        executor = (EventsExecutor() if node.get_parameter('executor').value == 'events'
-                    else SingleThreadedExecutor())
-        executor.add_node(node)
-        loop = node.tick_loop
-        if loop is not None:
-            sys.setswitchinterval(SWITCH_INTERVAL)
-            priority = loop.settings.priority
-            if priority:
-                # The executor and middleware threads feed the tick: they must not wait
-                # behind the machine's other processes either.
-                others = set_process_fifo(max(priority - 1, 1), (loop.native_id,))
-                logger.info(f'other threads: {others}')
-        if node.get_parameter('gc_freeze').value:
-            logger.info(f'gc.freeze: {freeze_gc()} objects of the start-up frozen')
-        # EventsExecutor.spin() does not return to Python, and a handler that raises would
-        # raise inside a callback: from here a signal only asks the loop below to stop.
-        stop: list[int] = []
-
-        def request_stop(signum: int, frame: FrameType | None) -> None:
-            signal.signal(signal.SIGINT, signal.SIG_IGN)
-            signal.signal(signal.SIGTERM, signal.SIG_IGN)
-            stop.append(signum)
-
-        for signum in handlers:
-            signal.signal(signum, request_stop)
-        while not stop and (loop is None or loop.error is None):
-            executor.spin_once(timeout_sec=SPIN_TIMEOUT)
-        if not stop:
-            msg = f'tick thread failed: {loop.error!r}'
-            raise RuntimeError(msg)
-    except KeyboardInterrupt:
-        return 0
-    except Exception:  # reported; the finally block still commands 0 V first
-        logger.fatal(f'unexpected error:\n{traceback.format_exc()}')
-        return 1
-    finally:
-        if node is not None:
-            node.safe_stop()
-            node.destroy_node()
-        rclpy.try_shutdown()
-        for signum, handler in handlers.items():
-            signal.signal(signum, handler)
-    return 0
+    return run_node(
+        'controller', argv, lambda: ControllerNode(controller),
+        executor=lambda node: node.get_parameter('executor').value,
+        prepare=lambda node, logger: tune_for_loop(
+            node.tick_loop, node.get_parameter('gc_freeze').value, logger),
+        failure=lambda node: loop_failure(node.tick_loop, 'tick thread'),
+        finish=ControllerNode.safe_stop)
 
 
 def main_proportional(argv: Sequence[str] | None = None) -> int:

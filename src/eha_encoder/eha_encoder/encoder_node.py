@@ -35,25 +35,14 @@ out of the garbage collector.
 
 from __future__ import annotations
 
-import signal
-import sys
 import threading
 import time
-import traceback
 from dataclasses import dataclass
+from functools import partial
 from typing import TYPE_CHECKING
 
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rcl_interfaces.msg import (
-    FloatingPointRange,
-    IntegerRange,
-    ParameterDescriptor,
-    SetParametersResult,
-)
-from rclpy.exceptions import ParameterException
-from rclpy.executors import SingleThreadedExecutor
-from rclpy.experimental import EventsExecutor
+from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.node import Node
 from rclpy.qos import (
     DurabilityPolicy,
@@ -62,7 +51,6 @@ from rclpy.qos import (
     ReliabilityPolicy,
     qos_profile_sensor_data,
 )
-from rclpy.signals import SignalHandlerOptions
 from rclpy.time import Time
 
 from eha_msgs.msg import EncoderCount, EncoderReading
@@ -85,11 +73,18 @@ from .isc3n import (
     PortAccessError,
     is_implausible_jump,
 )
-from .realtime import DeadlineLoop, LoopSettings, freeze_gc, set_process_fifo
+from .node_runtime import (
+    EXECUTORS,
+    INVALID_PARAMETER,
+    descriptor,
+    loop_failure,
+    run_node,
+    tune_for_loop,
+)
+from .realtime import DeadlineLoop, LoopSettings
 
 if TYPE_CHECKING:
     from collections.abc import Sequence
-    from types import FrameType
 
     from rclpy.parameter import Parameter
 
@@ -99,11 +94,6 @@ DIAGNOSTICS_TOPIC = '/diagnostics'
 FRAME_ID = 'eha_load'
 BACKENDS = ('isc3n', 'sim')
 SCHEDULERS = ('realtime', 'timer')
-EXECUTORS = ('events', 'single_threaded')
-SWITCH_INTERVAL = 1e-4
-"""Interpreter switch interval [s]: a woken thread gets the GIL within this, not 5 ms."""
-SPIN_TIMEOUT = 0.1
-"""Longest time [s] main waits in the executor before it checks signals and the thread."""
 
 READING_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST,
@@ -138,22 +128,8 @@ class SampleCounters:
     max_interval: float = 0.0
 
 
-def _descriptor(
-    description: str,
-    floating: tuple[float, float] | None = None,
-    integer: tuple[int, int] | None = None,
-) -> ParameterDescriptor:
-    """Describe a read-only parameter with an optional range."""
-    descriptor = ParameterDescriptor(description=description, read_only=True)
-    if floating is not None:
-        descriptor.floating_point_range = [
-            FloatingPointRange(from_value=floating[0], to_value=floating[1], step=0.0)
-        ]
-    if integer is not None:
-        descriptor.integer_range = [
-            IntegerRange(from_value=integer[0], to_value=integer[1], step=1)
-        ]
-    return descriptor
+_descriptor = partial(descriptor, read_only=True)
+"""Descriptor of an encoder parameter: all are read-only."""
 
 
 def _parameter_table() -> list[tuple[str, object, ParameterDescriptor]]:
@@ -495,72 +471,16 @@ class EncoderNode(Node):
         super().destroy_node()
 
 
-_STOP_REQUESTED = False
-"""Set by the SIGINT/SIGTERM handler: a stop was asked for."""
-
-
-def _raise_keyboard_interrupt(signum: int, frame: FrameType | None) -> None:
-    global _STOP_REQUESTED
-    _STOP_REQUESTED = True
-    raise KeyboardInterrupt
-
-
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the encoder node; return 0, 1 on a device or unexpected error, 2 on a bad parameter."""
-    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
-    handlers = {
-        signum: signal.signal(signum, _raise_keyboard_interrupt)
-        for signum in (signal.SIGINT, signal.SIGTERM)
-    }
-    logger = rclpy.logging.get_logger('encoder')
-    node = None
-    try:
-        try:
-            node = EncoderNode()
-        except ParameterException as exc:
-            logger.error(f'invalid parameter: {exc}')
-            return 2
-        except (PortAccessError, ISC3NStartError) as exc:
-            logger.error(f'cannot use the ISC3N card: {exc}')
-            return 1
-        executor = (EventsExecutor() if node.get_parameter('executor').value == 'events'
-                    else SingleThreadedExecutor())
-        executor.add_node(node)
-        loop = node.sample_loop
-        if loop is not None:
-            sys.setswitchinterval(SWITCH_INTERVAL)
-            priority = loop.settings.priority
-            if priority:
-                others = set_process_fifo(max(priority - 1, 1), (loop.native_id,))
-                logger.info(f'other threads: {others}')
-        if node.get_parameter('gc_freeze').value:
-            logger.info(f'gc.freeze: {freeze_gc()} objects of the start-up frozen')
-        # EventsExecutor.spin() does not return to Python, and a handler that raises would
-        # raise inside a callback: from here a signal only asks the loop below to stop.
-        stop: list[int] = []
-        for signum in handlers:
-            signal.signal(signum, lambda signum, frame: stop.append(signum))
-        while not stop and (loop is None or loop.error is None):
-            executor.spin_once(timeout_sec=SPIN_TIMEOUT)
-        if not stop:
-            msg = f'sampling thread failed: {loop.error!r}'
-            raise RuntimeError(msg)
-    except KeyboardInterrupt:
-        return 0
-    except Exception:  # reported; the finally block still shuts down cleanly
-        if _STOP_REQUESTED:
-            # The signal's KeyboardInterrupt surfaced inside rclpy's native code as another
-            # exception: still a requested stop, not a failure.
-            return 0
-        logger.fatal(f'unexpected error:\n{traceback.format_exc()}')
-        return 1
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-        for signum, handler in handlers.items():
-            signal.signal(signum, handler)
-    return 0
+    return run_node(
+        'encoder', argv, EncoderNode,
+        executor=lambda node: node.get_parameter('executor').value,
+        prepare=lambda node, logger: tune_for_loop(
+            node.sample_loop, node.get_parameter('gc_freeze').value, logger),
+        failure=lambda node: loop_failure(node.sample_loop, 'sampling thread'),
+        start_errors=(*INVALID_PARAMETER,
+                      ((PortAccessError, ISC3NStartError), 1, 'cannot use the ISC3N card')))
 
 
 __all__ = ['EncoderNode', 'SampleCounters', 'main']

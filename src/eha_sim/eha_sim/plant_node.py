@@ -36,26 +36,17 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import signal
-import sys
 import threading
 import time
 import traceback
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rcl_interfaces.msg import (
-    FloatingPointRange,
-    IntegerRange,
-    ParameterDescriptor,
-    SetParametersResult,
-)
-from rclpy.exceptions import ParameterException
-from rclpy.executors import SingleThreadedExecutor
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.qos import (
     DurabilityPolicy,
@@ -64,12 +55,12 @@ from rclpy.qos import (
     ReliabilityPolicy,
     qos_profile_sensor_data,
 )
-from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
 from rclpy.time import Time
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
+from eha_encoder.node_runtime import SWITCH_INTERVAL, descriptor, future_failure, run_node
 from eha_msgs.msg import EncoderCount, MotorCommand, PlantTruth
 from eha_sim.plant import (
     CALIBRATED_CONFIG,
@@ -83,7 +74,6 @@ from eha_sim.smtbd1 import PtyServer, SMTBD1Emulator
 
 if TYPE_CHECKING:
     from collections.abc import Sequence
-    from types import FrameType
 
     from rclpy.parameter import Parameter
 
@@ -127,22 +117,8 @@ def default_plant_config() -> Path:
     return CALIBRATED_CONFIG if CALIBRATED_CONFIG.exists() else DEFAULT_CONFIG
 
 
-def _descriptor(
-    description: str,
-    floating: tuple[float, float] | None = None,
-    integer: tuple[int, int] | None = None,
-    read_only: bool = True,
-) -> ParameterDescriptor:
-    descriptor = ParameterDescriptor(description=description, read_only=read_only)
-    if floating is not None:
-        descriptor.floating_point_range = [
-            FloatingPointRange(from_value=floating[0], to_value=floating[1], step=0.0)
-        ]
-    if integer is not None:
-        descriptor.integer_range = [
-            IntegerRange(from_value=integer[0], to_value=integer[1], step=1)
-        ]
-    return descriptor
+_descriptor = partial(descriptor, read_only=True)
+"""Descriptor of a plant parameter: read-only unless said otherwise."""
 
 
 def _load_config(path: str) -> PlantParameters:
@@ -480,45 +456,12 @@ class PlantNode(Node):
         super().destroy_node()
 
 
-def _raise_keyboard_interrupt(signum: int, frame: FrameType | None) -> None:
-    raise KeyboardInterrupt
-
-
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the plant node; return 0, 1 when the real-time thread fails, 2 on a bad parameter."""
-    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
-    handlers = {
-        signum: signal.signal(signum, _raise_keyboard_interrupt)
-        for signum in (signal.SIGINT, signal.SIGTERM)
-    }
     # The tick thread must get the interpreter soon after it wakes, not up to 5 ms later.
-    switch_interval = sys.getswitchinterval()
-    sys.setswitchinterval(1e-4)
-    logger = rclpy.logging.get_logger('plant')
-    node = None
-    try:
-        try:
-            node = PlantNode()
-        except ParameterException as exc:
-            logger.error(f'invalid parameter: {exc}')
-            return 2
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        executor.spin_until_future_complete(node.failure)
-        logger.error(f'stopping: {node.failure.result()}')
-        return 1
-    except KeyboardInterrupt:
-        return 0
-    except Exception:  # reported; the finally block still closes the pty
-        logger.fatal(f'unexpected error:\n{traceback.format_exc()}')
-        return 1
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-        sys.setswitchinterval(switch_interval)
-        for signum, handler in handlers.items():
-            signal.signal(signum, handler)
+    return run_node(
+        'plant', argv, PlantNode, switch_interval=SWITCH_INTERVAL,
+        failure=lambda node: future_failure(node.failure, 'stopping'))
 
 
 if __name__ == '__main__':

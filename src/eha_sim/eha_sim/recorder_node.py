@@ -25,28 +25,25 @@ from __future__ import annotations
 
 import importlib
 import json
-import signal
 from dataclasses import dataclass
 from datetime import datetime
+from functools import partial
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.exceptions import ParameterException
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.signals import SignalHandlerOptions
 
 from eha_encoder.intake import PolledSubscription, intake_node
+from eha_encoder.node_runtime import descriptor, run_node
 
 from .bag import GRAPH_TOPICS, BagRecorder
 
 if TYPE_CHECKING:
     from collections.abc import Sequence
-    from types import FrameType
 
     from rclpy.parameter import Parameter
     from rosbags.interfaces import Qos
@@ -90,15 +87,8 @@ class TopicCounters:
     write_errors: int = 0
 
 
-def _descriptor(
-    description: str, floating: tuple[float, float] | None = None
-) -> ParameterDescriptor:
-    descriptor = ParameterDescriptor(description=description, read_only=True)
-    if floating is not None:
-        descriptor.floating_point_range = [
-            FloatingPointRange(from_value=floating[0], to_value=floating[1], step=0.0)
-        ]
-    return descriptor
+_descriptor = partial(descriptor, read_only=True)
+"""Descriptor of a recorder parameter: all are read-only."""
 
 
 class RecorderNode(Node):
@@ -254,42 +244,10 @@ class RecorderNode(Node):
         super().destroy_node()
 
 
-def _raise_keyboard_interrupt(signum: int, frame: FrameType | None) -> None:
-    raise KeyboardInterrupt
-
-
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the recorder; return 0, 1 on an unexpected error, 2 on a bad parameter."""
-    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
-    handlers = {
-        signum: signal.signal(signum, _raise_keyboard_interrupt)
-        for signum in (signal.SIGINT, signal.SIGTERM)
-    }
-    logger = rclpy.logging.get_logger('recorder')
-    node = None
-    try:
-        try:
-            node = RecorderNode()
-        except (ParameterException, ValueError) as exc:
-            logger.error(f'invalid parameter: {exc}')
-            return 2
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        executor.spin()
-    except KeyboardInterrupt:
-        return 0
-    except Exception as exc:  # noqa: BLE001 - reported, then the bag is closed
-        logger.fatal(f'unexpected error: {type(exc).__name__}: {exc}')
-        return 1
-    finally:
-        for signum in handlers:  # a second signal must not interrupt closing the bag
-            signal.signal(signum, signal.SIG_IGN)
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-        for signum, handler in handlers.items():
-            signal.signal(signum, handler)
-    return 0
+    return run_node('recorder', argv, RecorderNode,
+                    start_errors=(((ParameterException, ValueError), 2, 'invalid parameter'),))
 
 
 __all__ = ['RecorderNode', 'TopicCounters', 'main', 'message_class', 'qos_profile']

@@ -22,20 +22,18 @@ as ROS parameters (``--ros-args -p bag_path:=BAG -p rate:=2.0``).
 from __future__ import annotations
 
 import argparse
-import signal
 import time
+from functools import partial
 from typing import TYPE_CHECKING
 
-import rclpy
-from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.exceptions import ParameterException
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.signals import SignalHandlerOptions
 from rclpy.utilities import remove_ros_args
 from rosbags.interfaces import QosDurability
 
+from eha_encoder.node_runtime import descriptor, run_node
 from eha_msgs.msg import Reference
 
 from .bag import GRAPH_TOPICS, REFERENCE_TOPIC, RELIABLE_QOS, open_bag, recorded_references
@@ -43,7 +41,6 @@ from .recorder_node import message_class, qos_profile
 
 if TYPE_CHECKING:
     from collections.abc import Iterator, Sequence
-    from types import FrameType
 
     from rclpy.publisher import Publisher
     from rosbags.interfaces import Connection
@@ -57,15 +54,8 @@ PUBLISHER_DEPTH = 1000
 FRAME_ID = 'eha_load'
 
 
-def _descriptor(
-    description: str, floating: tuple[float, float] | None = None
-) -> ParameterDescriptor:
-    descriptor = ParameterDescriptor(description=description, read_only=True)
-    if floating is not None:
-        descriptor.floating_point_range = [
-            FloatingPointRange(from_value=floating[0], to_value=floating[1], step=0.0)
-        ]
-    return descriptor
+_descriptor = partial(descriptor, read_only=True)
+"""Descriptor of a replay parameter: all are read-only."""
 
 
 class ReplayNode(Node):
@@ -210,10 +200,6 @@ class ReplayNode(Node):
         super().destroy_node()
 
 
-def _raise_keyboard_interrupt(signum: int, frame: FrameType | None) -> None:
-    raise KeyboardInterrupt
-
-
 def _overrides(argv: Sequence[str]) -> list[Parameter]:
     """Parameters given as ``replay BAG --rate R --loop --reference-only --topics ...``."""
     parser = argparse.ArgumentParser(prog='replay', description=__doc__.split('\n')[0])
@@ -235,36 +221,12 @@ def _overrides(argv: Sequence[str]) -> list[Parameter]:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the replay; return 0 when done, 1 on an unusable bag or error, 2 on bad parameters."""
-    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
-    handlers = {
-        signum: signal.signal(signum, _raise_keyboard_interrupt)
-        for signum in (signal.SIGINT, signal.SIGTERM)
-    }
-    logger = rclpy.logging.get_logger('replay')
-    node = None
-    try:
-        try:
-            overrides = _overrides(remove_ros_args(args=argv)[1:])
-            node = ReplayNode(parameter_overrides=overrides)
-        except (ParameterException, ValueError) as exc:
-            logger.error(f'invalid parameter: {exc}')
-            return 2
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        while not node.finished:
-            executor.spin_once(timeout_sec=0.1)
-    except KeyboardInterrupt:
-        return 0
-    except Exception as exc:  # noqa: BLE001 - reported, then the node shuts down cleanly
-        logger.fatal(f'cannot replay: {type(exc).__name__}: {exc}')
-        return 1
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-        for signum, handler in handlers.items():
-            signal.signal(signum, handler)
-    return 0
+    return run_node(
+        'replay', argv,
+        lambda: ReplayNode(parameter_overrides=_overrides(remove_ros_args(args=argv)[1:])),
+        done=lambda node: node.finished,
+        start_errors=(((ParameterException, ValueError), 2, 'invalid parameter'),
+                      ((Exception,), 1, 'cannot replay')))
 
 
 __all__ = ['ReplayNode', 'main']

@@ -1,0 +1,219 @@
+"""Node runtime: the ``main`` every EHA node runs, and its parameter descriptors.
+
+:func:`run_node` is the life of a node process: ``rclpy.init`` without rclpy's signal
+handlers, the node built (a bad parameter logs ``invalid parameter: ...`` and exits 2),
+an executor spun until SIGINT/SIGTERM, the node's ``done`` or its ``failure``, then the
+node's ``finish`` (its safe stop) and ``destroy_node``. Exit codes: 0 on a signal or when
+done, 1 on a failure or an unexpected exception (logged with its traceback), 2 on a bad
+parameter; a start-up error may map to another code.
+
+Signals. Until the spin loop runs, SIGINT and SIGTERM raise KeyboardInterrupt; from then
+on they only ask the loop to stop: rclpy's EventsExecutor runs its callbacks in native
+code, where a handler that raises would raise inside a callback, so the loop spins
+``spin_once(timeout_sec=SPIN_TIMEOUT)`` and checks the request in between. The first
+signal ignores any further one, and the safe stop runs with both ignored, so a second
+Ctrl-C cannot cut it short. An exception after a signal (the KeyboardInterrupt surfacing
+inside rclpy's native code as another exception) is a requested stop: exit 0.
+"""
+
+from __future__ import annotations
+
+import signal
+import sys
+import traceback
+from typing import TYPE_CHECKING, TypeVar
+
+import rclpy
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.exceptions import ParameterException
+from rclpy.executors import Executor, SingleThreadedExecutor
+from rclpy.experimental import EventsExecutor
+from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
+
+from .realtime import freeze_gc, set_process_fifo
+
+if TYPE_CHECKING:
+    from collections.abc import Callable, Sequence
+    from types import FrameType
+
+    from rclpy.impl.rcutils_logger import RcutilsLogger
+    from rclpy.task import Future
+
+    from .realtime import DeadlineLoop
+
+NodeT = TypeVar('NodeT', bound=Node)
+
+SIGNALS = (signal.SIGINT, signal.SIGTERM)
+"""The signals that stop a node."""
+EXECUTORS = ('events', 'single_threaded')
+"""Executor kinds: rclpy's EventsExecutor or SingleThreadedExecutor."""
+SPIN_TIMEOUT = 0.1
+"""Longest wait of one ``spin_once`` [s]: how late a stop request may be seen."""
+SWITCH_INTERVAL = 1e-4
+"""Interpreter switch interval of a process with a 1 kHz thread [s] (default 5 ms)."""
+
+StartError = tuple[tuple[type[Exception], ...], int, str]
+"""How an error building the node ends ``main``: (exception types, exit code, log prefix)."""
+INVALID_PARAMETER: tuple[StartError, ...] = (((ParameterException,), 2, 'invalid parameter'),)
+"""The start-up error every node has: a bad parameter exits 2."""
+
+
+def descriptor(
+    description: str,
+    floating: tuple[float, float] | None = None,
+    integer: tuple[int, int] | None = None,
+    *,
+    read_only: bool = False,
+) -> ParameterDescriptor:
+    """Describe a parameter, with an optional floating-point or integer range."""
+    result = ParameterDescriptor(description=description, read_only=read_only)
+    if floating is not None:
+        result.floating_point_range = [
+            FloatingPointRange(from_value=floating[0], to_value=floating[1], step=0.0)
+        ]
+    if integer is not None:
+        result.integer_range = [IntegerRange(from_value=integer[0], to_value=integer[1], step=1)]
+    return result
+
+
+def make_executor(kind: str) -> Executor:
+    """Return a new executor of ``kind`` (one of EXECUTORS)."""
+    return EventsExecutor() if kind == 'events' else SingleThreadedExecutor()
+
+
+def tune_for_loop(loop: DeadlineLoop | None, gc_freeze: bool, logger: RcutilsLogger) -> None:
+    """Prepare the process of a 1 kHz ``loop``: switch interval, thread priorities, gc.freeze.
+
+    With a loop, the interpreter's switch interval becomes SWITCH_INTERVAL and, under a
+    real-time priority, the process's other threads (executor, middleware: they feed the
+    loop) run SCHED_FIFO one priority lower. ``gc_freeze`` moves the start-up objects out
+    of the garbage collector.
+    """
+    if loop is not None:
+        sys.setswitchinterval(SWITCH_INTERVAL)
+        priority = loop.settings.priority
+        if priority:
+            others = set_process_fifo(max(priority - 1, 1), (loop.native_id,))
+            logger.info(f'other threads: {others}')
+    if gc_freeze:
+        logger.info(f'gc.freeze: {freeze_gc()} objects of the start-up frozen')
+
+
+def future_failure(future: Future, text: str) -> str | None:
+    """Return ``text: result`` once ``future`` is done, else None."""
+    return f'{text}: {future.result()}' if future.done() else None
+
+
+def loop_failure(loop: DeadlineLoop | None, what: str) -> str | None:
+    """Return ``what failed: error`` once ``loop``'s thread has failed, else None."""
+    if loop is None or loop.error is None:
+        return None
+    return f'{what} failed: {loop.error!r}'
+
+
+def _ignore_signals() -> None:
+    for signum in SIGNALS:
+        signal.signal(signum, signal.SIG_IGN)
+
+
+def _never_done(node: Node) -> bool:
+    return False
+
+
+def _no_failure(node: Node) -> str | None:
+    return None
+
+
+def run_node(
+    name: str,
+    argv: Sequence[str] | None,
+    make: Callable[[], NodeT],
+    *,
+    executor: str | Callable[[NodeT], str] = 'single_threaded',
+    prepare: Callable[[NodeT, RcutilsLogger], None] | None = None,
+    done: Callable[[NodeT], bool] = _never_done,
+    failure: Callable[[NodeT], str | None] = _no_failure,
+    finish: Callable[[NodeT], None] | None = None,
+    start_errors: Sequence[StartError] = INVALID_PARAMETER,
+    switch_interval: float | None = None,
+) -> int:
+    """Run a node process until a signal, ``done`` or a ``failure``; return the exit code.
+
+    Args:
+        name: Logger name of ``main``.
+        argv: Command line (None: ``sys.argv``), ROS arguments included.
+        make: Builds the node (after ``rclpy.init``).
+        executor: Kind of executor (EXECUTORS), or a function of the node returning it.
+        prepare: Called with the node and logger once its executor holds it.
+        done: True when the node has finished its work (exit 0).
+        failure: Why the node cannot go on (logged, exit 1), None while it can.
+        finish: The node's safe stop, before ``destroy_node`` (signals ignored).
+        start_errors: How an error of ``make`` ends, the first match wins (after a
+            signal every error is the requested stop).
+        switch_interval: Interpreter switch interval [s] for the whole run, None: unchanged.
+
+    """
+    stop: list[int] = []
+
+    def interrupt(signum: int, frame: FrameType | None) -> None:
+        _ignore_signals()
+        stop.append(signum)
+        raise KeyboardInterrupt
+
+    def request_stop(signum: int, frame: FrameType | None) -> None:
+        _ignore_signals()
+        stop.append(signum)
+
+    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
+    handlers = {signum: signal.signal(signum, interrupt) for signum in SIGNALS}
+    previous_switch_interval = sys.getswitchinterval()
+    if switch_interval is not None:
+        sys.setswitchinterval(switch_interval)
+    logger = rclpy.logging.get_logger(name)
+    node = None
+    try:
+        try:
+            node = make()
+        except Exception as exc:
+            for types, code, prefix in () if stop else start_errors:
+                if isinstance(exc, types):
+                    logger.error(f'{prefix}: {exc}')
+                    return code
+            raise
+        spinner = make_executor(executor if isinstance(executor, str) else executor(node))
+        spinner.add_node(node)
+        if prepare is not None:
+            prepare(node, logger)
+        for signum in SIGNALS:
+            signal.signal(signum, request_stop)
+        reason = None
+        while not stop and not done(node) and (reason := failure(node)) is None:
+            spinner.spin_once(timeout_sec=SPIN_TIMEOUT)
+        if reason is not None:
+            logger.error(reason)
+            return 1
+        return 0
+    except KeyboardInterrupt:
+        return 0
+    except Exception:  # reported; the finally block still stops the node safely
+        if stop:
+            return 0
+        logger.fatal(f'unexpected error:\n{traceback.format_exc()}')
+        return 1
+    finally:
+        _ignore_signals()
+        if node is not None:
+            if finish is not None:
+                finish(node)
+            node.destroy_node()
+        rclpy.try_shutdown()
+        sys.setswitchinterval(previous_switch_interval)
+        for signum, handler in handlers.items():
+            signal.signal(signum, handler)
+
+
+__all__ = [
+    'EXECUTORS', 'INVALID_PARAMETER', 'SIGNALS', 'SPIN_TIMEOUT', 'SWITCH_INTERVAL', 'StartError',
+    'descriptor', 'future_failure', 'loop_failure', 'make_executor', 'run_node', 'tune_for_loop',
+]

@@ -1,0 +1,192 @@
+"""The shared node main (eha_encoder.node_runtime): exit codes, signals, safe stop."""
+
+import os
+import signal
+import sys
+
+import pytest
+from rclpy.exceptions import ParameterException
+from rclpy.node import Node
+
+from eha_encoder.node_runtime import (
+    EXECUTORS,
+    INVALID_PARAMETER,
+    descriptor,
+    loop_failure,
+    run_node,
+)
+
+ARGV = ['probe']
+
+
+@pytest.fixture(autouse=True)
+def domain(monkeypatch):
+    monkeypatch.setenv('ROS_DOMAIN_ID', str(180 + os.getpid() % 50))
+
+
+class Probe(Node):
+    """A node whose timer runs ``action``; it records what main does to it."""
+
+    def __init__(self, events, action=None):
+        super().__init__('probe')
+        self.events = events
+        self.ticks = 0
+        self.action = action
+        self.create_timer(0.001, self._tick)
+        events.append('made')
+
+    def _tick(self):
+        self.ticks += 1
+        if self.action is not None:
+            self.action(self)
+
+    def finish(self):
+        # A second signal during the safe stop must not cut it short.
+        os.kill(os.getpid(), signal.SIGINT)
+        self.events.append(('finish', signal.getsignal(signal.SIGINT) is signal.SIG_IGN))
+
+    def destroy_node(self):
+        self.events.append('destroyed')
+        super().destroy_node()
+
+
+def run(events, action=None, **kwargs):
+    kwargs.setdefault('finish', Probe.finish)
+    return run_node('probe', ARGV, lambda: Probe(events, action), **kwargs)
+
+
+def send(signum):
+    def action(node):
+        if node.ticks == 3:
+            os.kill(os.getpid(), signum)
+    return action
+
+
+def test_descriptor_carries_the_description_ranges_and_read_only():
+    d = descriptor('gain [V/m]', (0.0, 2.5), read_only=True)
+    assert (d.description, d.read_only) == ('gain [V/m]', True)
+    ranges = d.floating_point_range
+    assert [(r.from_value, r.to_value, r.step) for r in ranges] == [(0.0, 2.5, 0.0)]
+    assert list(d.integer_range) == []
+    d = descriptor('priority', integer=(0, 99))
+    assert not d.read_only
+    assert [(r.from_value, r.to_value, r.step) for r in d.integer_range] == [(0, 99, 1)]
+    assert list(d.floating_point_range) == []
+
+
+@pytest.mark.parametrize('kind', EXECUTORS)
+@pytest.mark.parametrize('signum', [signal.SIGINT, signal.SIGTERM])
+def test_a_signal_while_spinning_stops_safely_and_exits_0(kind, signum):
+    handlers = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+    interval = sys.getswitchinterval()
+    events = []
+    assert run(events, send(signum), executor=kind, switch_interval=1e-4) == 0
+    assert events == ['made', ('finish', True), 'destroyed']
+    assert {s: signal.getsignal(s) for s in handlers} == handlers
+    assert sys.getswitchinterval() == interval
+
+
+def test_a_signal_while_the_node_is_made_exits_0_without_a_node():
+    events = []
+
+    def make():
+        os.kill(os.getpid(), signal.SIGTERM)
+        return Probe(events)
+
+    assert run_node('probe', ARGV, make) == 0
+    assert events == []
+
+
+def test_an_exception_after_a_signal_is_the_requested_stop(capfd):
+    # The signal's KeyboardInterrupt may surface inside rclpy's native code as another error.
+    def make():
+        try:
+            os.kill(os.getpid(), signal.SIGINT)
+        except KeyboardInterrupt as exc:
+            raise RuntimeError('interrupted in native code') from exc
+
+    errors = (*INVALID_PARAMETER, ((RuntimeError,), 1, 'cannot start'))
+    assert run_node('probe', ARGV, make, start_errors=errors) == 0
+    assert 'cannot start' not in capfd.readouterr().err
+
+
+def test_a_bad_parameter_exits_2_with_the_reason_and_no_traceback(capfd):
+    def make():
+        raise ParameterException('gain must be positive', 'gain')
+
+    assert run_node('probe', ARGV, make) == 2
+    err = capfd.readouterr().err
+    assert 'invalid parameter: ' in err
+    assert 'must be positive' in err
+    assert 'Traceback' not in err
+
+
+def test_start_errors_map_in_order_and_others_are_unexpected(capfd):
+    errors = (((FileNotFoundError,), 3, 'no device'), ((OSError,), 1, 'cannot open'))
+
+    def raising(exc):
+        def make():
+            raise exc
+        return make
+
+    assert run_node('probe', ARGV, raising(FileNotFoundError('/dev/port')),
+                    start_errors=errors) == 3
+    assert 'no device: /dev/port' in capfd.readouterr().err
+    assert run_node('probe', ARGV, raising(PermissionError('/dev/port')),
+                    start_errors=errors) == 1
+    assert 'cannot open: /dev/port' in capfd.readouterr().err
+    assert run_node('probe', ARGV, raising(ParameterException('bad gain', 'gain')),
+                    start_errors=errors) == 1  # not mapped: unexpected
+    err = capfd.readouterr().err
+    assert 'unexpected error' in err
+    assert 'Traceback' in err
+
+
+def test_done_exits_0_and_failure_exits_1_with_the_reason(capfd):
+    events = []
+    assert run(events, done=lambda node: node.ticks >= 5) == 0
+    assert events == ['made', ('finish', True), 'destroyed']
+    events = []
+    assert run(events, failure=lambda node: 'thread failed: boom' if node.ticks >= 5 else None,
+               executor='events') == 1
+    assert events == ['made', ('finish', True), 'destroyed']
+    assert 'thread failed: boom' in capfd.readouterr().err
+
+
+@pytest.mark.parametrize('kind', EXECUTORS)
+def test_an_exception_in_a_callback_still_stops_safely_and_exits_1(kind, capfd):
+    def broken(node):
+        if node.ticks == 3:
+            raise RuntimeError('status failed')
+
+    events = []
+    assert run(events, broken, executor=kind) == 1
+    assert events == ['made', ('finish', True), 'destroyed']
+    err = capfd.readouterr().err
+    assert 'unexpected error' in err
+    assert 'RuntimeError: status failed' in err
+
+
+def test_prepare_sees_the_node_and_its_failure_still_stops_with_signals_ignored():
+    events = []
+    seen = []
+
+    def prepare(node, logger):
+        seen.append(node.get_name())
+        raise RuntimeError('cannot prepare')
+
+    assert run(events, prepare=prepare,
+               executor=lambda node: 'events' if isinstance(node, Probe) else 'none') == 1
+    assert seen == ['probe']
+    assert events == ['made', ('finish', True), 'destroyed']
+
+
+def test_loop_failure_reports_the_threads_error():
+    class Loop:
+        error = None
+
+    loop = Loop()
+    assert loop_failure(None, 'tick thread') is None
+    assert loop_failure(loop, 'tick thread') is None
+    loop.error = OSError(5, 'I/O error')
+    assert loop_failure(loop, 'tick thread') == "tick thread failed: OSError(5, 'I/O error')"
