@@ -55,6 +55,11 @@ coulomb_friction: 5.0         # F_c (N), guess: appendix E Table 1's extra dampi
 static_friction: 8.0          # F_s (N), guess: stick-slip of ~1 um (appendix D Fig. 12) and
                               # the ~1 um analog-noise wander of Fig. 6.1
 stribeck_velocity: 1.0e-3     # v_s (m/s), guess
+friction_memory_time: 0.0     # tau_f (s) of the frictional memory, off here (calibrated):
+                              # the breakaway rises with dwell time (contact ageing within
+                              # tau_f at rest) and a long move wipes it (within the slip
+                              # distance v_s tau_f), so a load stopping after a long move
+                              # slides closer than one starting from rest (Tables 6.1-6.4)
 quadratic_friction: 0.0       # N s^2/m^2 for a v|v| term (Fig. 2.10 parabola), off: B is
                               # Chinniah's linear fit of that curve
 pressure_friction: 0.0        # seal friction per N of hydraulic force (fraction), off

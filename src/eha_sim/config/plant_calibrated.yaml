@@ -1,13 +1,16 @@
-# Plant parameters fitted by `calibrate` (2 seeds, 70 evaluations) on the
-# proportional and switched-gain rows of thesis Tables 6.1-6.14; cost 19.253.
-# The fuzzy results were not used. Regenerate: ros2 run eha_sim calibrate
+# Plant parameters fitted by `calibrate` (3 seeds, 1 evaluations) on the
+# proportional and switched-gain rows of thesis Tables 6.1-6.14 and appendix E's swept sines; cost 19.388
+# (17.456 tables + 1.932 appendix E). See config/README.md for the
+# fitted parameters. The fuzzy results were not used. Regenerate: ros2 run eha_sim calibrate
+# Search: calibrate --seeds 3 --evaluations 70 --start (memory and motor friction on);
+# its best point (printed to 3 digits) re-scored with --evaluations 1 --start <that point>.
 area: 0.000505
 mass: 20.0
 viscous_friction: 760.0
 bulk_modulus: 210000000.0
 volume: 6.1e-05
 pump_displacement: 1.6925e-07
-cross_port_leakage: 1.759283121780121e-13
+cross_port_leakage: 1.8599999999999996e-13
 leakage: 2.0e-15
 stroke: 0.12
 accumulator_pressure: 480000.0
@@ -18,19 +21,20 @@ gv_numerator_s: 0.2779
 gv_denominator_s2: 5.78e-05
 gv_denominator_s: 0.01061
 max_motor_speed_rpm: 4000.0
-motor_deadband: 0.00018520362692958138
-motor_low_speed_voltage: 0.0
-motor_static_friction: 1.3234167362995228e-05
-motor_coulomb_friction: 1.3141521825739332e-05
+motor_deadband: 2.520000000000001e-05
+motor_low_speed_voltage: 1.2600000000000003e-05
+motor_static_friction: 0.0644
+motor_coulomb_friction: 0.0644
 pump_tooth_count: 12
 pump_flow_ripple: 0.0
-tooth_dip_compliance: 4.386493001344748e-15
-coulomb_friction: 6.313965646569869
-static_friction: 6.313965646569869
-stribeck_velocity: 0.0010791711791424759
+tooth_dip_compliance: 5.2099999999999896e-15
+coulomb_friction: 1.8
+static_friction: 13.099999999999998
+stribeck_velocity: 0.00011499999999999996
+friction_memory_time: 1.91
 quadratic_friction: 0.0
 pressure_friction: 0.0
-static_friction_spread_run: 0.1449313212718705
+static_friction_spread_run: 0.274
 static_friction_spread_event: 0.1
 spring_attached: false
 spring_rate: 9880.0

@@ -2,21 +2,24 @@
 
 ``ros2 run eha_sim calibrate`` runs the thesis-table scenarios (Tables 6.1-6.14) with the
 proportional and switched-gain controllers over a few seeds for each candidate parameter
-set, scores every cell against ``config/thesis_results.yaml`` and minimises the score with
-scipy's bounded Nelder-Mead over the uncertain parameters (friction, leakage, low-speed motor
-behaviour, pump dips). The fuzzy controller's results are never used: they are the held-out
-check of whether the fit generalises. The fitted set is written to
-``config/plant_calibrated.yaml``, which the simulator loads by default, with the cost and
-every parameter printed.
+set, scores every cell against ``config/thesis_results.yaml``, adds appendix E's open-loop
+identification (swept sines at 0.1, 0.35 and 1.0 V RMS: -40 dB and ~8 Hz at 0.1 V, -37 dB
+and ~55 Hz from 0.35 V up), and minimises the score with scipy's bounded Nelder-Mead over
+the uncertain parameters (friction and its memory, leakage, low-speed motor behaviour, pump
+dips). The fuzzy controller's results are never used: they are the held-out check of
+whether the fit generalises. The fitted set is written to ``config/plant_calibrated.yaml``,
+which the simulator loads by default, with the cost and every parameter printed.
 
 Cost per cell: ``log(ours / thesis)^2`` (a factor of 2 costs 0.48), and for thesis values
 under 100 nm ``(|ours - thesis| / 50 nm)^2`` when that is smaller (the issue's goal); plus 1
-for every table whose proportional/switched-gain ordering of a metric flips.
+for every table whose proportional/switched-gain ordering of a metric flips; plus per
+identified magnitude ``((gain - paper) / 3 dB)^2 + log(bandwidth / paper)^2``.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import math
 import sys
 import time
@@ -29,6 +32,7 @@ import yaml
 
 from eha_sim.analysis import mean_std, run_metrics
 from eha_sim.batch import Scenario, load_scenarios, simulate
+from eha_sim.identification import BodeSummary, IdentificationSettings, identify_magnitude
 from eha_sim.plant import (
     CALIBRATED_CONFIG,
     DEFAULT_CONFIG,
@@ -55,17 +59,26 @@ class FreeParameter:
 
 
 FREE_PARAMETERS = (
-    FreeParameter('static_friction', 2.0, 60.0),
-    FreeParameter('coulomb_friction', 1.0, 40.0),
+    FreeParameter('static_friction', 1.0, 60.0),
+    FreeParameter('coulomb_friction', 0.3, 40.0),
     FreeParameter('stribeck_velocity', 1e-5, 1e-2),
+    FreeParameter('friction_memory_time', 0.02, 20.0),
     FreeParameter('cross_port_leakage', 5e-14, 5e-13),
     FreeParameter('motor_deadband', 1e-5, 5e-3),
     FreeParameter('motor_low_speed_voltage', 1e-5, 5e-3),
-    FreeParameter('motor_static_friction', 1e-5, 5e-3),
-    FreeParameter('motor_coulomb_friction', 1e-5, 5e-3),
+    FreeParameter('motor_static_friction', 1e-5, 0.3),
+    FreeParameter('motor_coulomb_friction', 1e-5, 0.3),
     FreeParameter('static_friction_spread_run', 0.01, 0.5),
     FreeParameter('tooth_dip_compliance', 2e-16, 2e-14),
 )
+"""Parameters the fit moves; the motor friction's range reaches appendix E's 0.1 V slowdown."""
+
+IDENTIFICATION_TARGETS = ((0.1, -40.0, 8.0), (0.35, -37.0, 55.0), (1.0, -37.0, 55.0))
+"""Appendix E sections 6 and 9: (RMS input V, Bode gain dB, bandwidth Hz) of the fit."""
+IDENTIFICATION_LAST_FREQUENCY = 200.0
+"""Last swept frequency (Hz) of the fit's sweeps: past every bandwidth, 40 % of the time."""
+GAIN_TOLERANCE_DB = 3.0
+"""Gain error (dB) that costs 1 in the identification term."""
 
 
 def thesis_cells(path: Path = THESIS_RESULTS) -> dict[tuple[str, str, str], float]:
@@ -153,6 +166,19 @@ def total_cost(ours: dict, thesis: dict) -> float:
     return cells + ordering_flips(ours, thesis)
 
 
+def identification_cost(params: PlantParameters) -> tuple[float, dict[float, BodeSummary]]:
+    """Appendix E term of the cost and the Bode figures per :data:`IDENTIFICATION_TARGETS`."""
+    settings = replace(IdentificationSettings(), last_frequency=IDENTIFICATION_LAST_FREQUENCY)
+    cost, summaries = 0.0, {}
+    for rms, gain_db, bandwidth in IDENTIFICATION_TARGETS:
+        summary = identify_magnitude(params, rms, settings).summary
+        summaries[rms] = summary
+        cost += ((summary.low_frequency_gain_db - gain_db) / GAIN_TOLERANCE_DB) ** 2
+        cost += math.log(summary.bandwidth / bandwidth) ** 2 if math.isfinite(
+            summary.bandwidth) else 4.0
+    return cost, summaries
+
+
 def _with(params: PlantParameters, x: np.ndarray) -> PlantParameters:
     values = {}
     for p, v in zip(FREE_PARAMETERS, x, strict=True):
@@ -174,9 +200,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--start', type=Path, default=None,
                         help='starting parameters YAML (default: the calibrated set if '
                              'present, else config/plant.yaml)')
-    parser.add_argument('--out', type=Path, default=SOURCE_CONFIG_DIR / CALIBRATED_CONFIG.name,
-                        help='output YAML (default: config/plant_calibrated.yaml)')
-    parser.add_argument('--jobs', type=int, default=2, help='parallel simulations')
+    parser.add_argument('--out', type=Path, default=(
+        SOURCE_CONFIG_DIR if SOURCE_CONFIG_DIR.is_dir() else CALIBRATED_CONFIG.parent)
+        / CALIBRATED_CONFIG.name,
+        help="output YAML (default: the source tree's config/plant_calibrated.yaml, "
+             "else the installed one)")
+    parser.add_argument('--jobs', type=int, default=1,
+                        help='parallel simulation processes (default 1: in this process)')
     args = parser.parse_args(argv)
     start_path = args.start or (CALIBRATED_CONFIG if CALIBRATED_CONFIG.exists()
                                 else DEFAULT_CONFIG)
@@ -191,7 +221,8 @@ def main(argv: list[str] | None = None) -> int:
     best: dict = {'cost': math.inf}
     count = 0
     started = time.perf_counter()
-    with ProcessPoolExecutor(max_workers=args.jobs) as pool:
+    with ProcessPoolExecutor(max_workers=args.jobs) if args.jobs > 1 \
+            else contextlib.nullcontext() as pool:
         scenarios = load_scenarios()
 
         def objective(x: np.ndarray) -> float:
@@ -199,10 +230,14 @@ def main(argv: list[str] | None = None) -> int:
             count += 1
             params = _with(base, x)
             ours = simulate_cells(params, seeds, pool, scenarios)
-            cost = total_cost(ours, thesis)
+            tables = total_cost(ours, thesis)
+            identified, summaries = identification_cost(params)
+            cost = tables + identified
             if cost < best['cost']:
-                best.update(cost=cost, params=params, ours=ours)
-            print(f'[{count:3d}/{args.evaluations}] cost {cost:7.3f} (best {best["cost"]:.3f}) '
+                best.update(cost=cost, tables=tables, identified=identified, params=params,
+                            ours=ours, summaries=summaries)
+            print(f'[{count:3d}/{args.evaluations}] cost {cost:7.3f} = {tables:.3f} tables + '
+                  f'{identified:.3f} appendix E (best {best["cost"]:.3f}) '
                   f'{time.perf_counter() - started:5.0f} s  ' + ' '.join(
                       f'{p.name}={getattr(params, p.name):.3g}' for p in FREE_PARAMETERS),
                   flush=True)
@@ -214,10 +249,17 @@ def main(argv: list[str] | None = None) -> int:
     params = best['params']
     header = (f'# Plant parameters fitted by `calibrate` ({args.seeds} seeds, '
               f'{count} evaluations) on the\n# proportional and switched-gain rows of '
-              f'thesis Tables 6.1-6.14; cost {best["cost"]:.3f}.\n# The fuzzy results were '
-              'not used. Regenerate: ros2 run eha_sim calibrate\n')
+              f'thesis Tables 6.1-6.14 and appendix E\'s swept sines; cost '
+              f'{best["cost"]:.3f}\n# ({best["tables"]:.3f} tables + {best["identified"]:.3f} '
+              'appendix E). See config/README.md for the\n# fitted parameters. The fuzzy '
+              'results were not used. Regenerate: ros2 run eha_sim calibrate\n')
     args.out.write_text(header + params.to_yaml())
-    print(f'cost {best["cost"]:.3f}; fitted parameters:')
+    print(f'cost {best["cost"]:.3f} ({best["tables"]:.3f} tables + {best["identified"]:.3f} '
+          'appendix E); appendix E:')
+    for rms, summary in best['summaries'].items():
+        print(f'  {rms:.2f} V RMS: {summary.low_frequency_gain_db:.1f} dB, bandwidth '
+              f'{summary.bandwidth:.1f} Hz, peak {summary.peak_db:+.1f} dB')
+    print('fitted parameters:')
     for p in FREE_PARAMETERS:
         print(f'  {p.name:28s} {getattr(params, p.name):.4g}  (bounds {p.low:g} .. {p.high:g})')
     print(f'written: {args.out}')

@@ -33,9 +33,20 @@ Model, positive ``x`` = rod extension = pump speed ``omega > 0`` delivering into
   at or above the accumulator pressure; a crossover relief valve caps ``|p1 - p2|``.
 - Load: ``M x'' = A (p1 - p2) + F_ext - B x' - F_f`` with ``F_f`` the stick-slip friction
   of module ``friction`` (breakaway, Stribeck decay to Coulomb, optional quadratic term for
-  Fig. 2.10's parabola, optional increase with the hydraulic force for seal friction), the
-  section 6.2 spring, a constant bias-chamber force, user force and hammer pulses, and hard
-  end stops at ``0`` and ``stroke``.
+  Fig. 2.10's parabola, optional increase with the hydraulic force for seal friction,
+  optional frictional memory: see below), the section 6.2 spring, a constant bias-chamber
+  force, user force and hammer pulses, and hard end stops at ``0`` and ``stroke``.
+- Frictional memory (optional, ``friction_memory_time`` ``tau_f > 0``): the Stribeck
+  excess ``F_s - F_c`` is weighted by a contact state ``lambda`` in [0, 1],
+  ``F_k = F_c + (F_s - F_c) lambda``, that relaxes to its steady value ``exp(-(v / v_s)^2)``
+  at the rate ``(1 + |v| / v_s) / tau_f`` instead of following the speed at once: within
+  the time ``tau_f`` at rest, so the breakaway force rises with dwell time (contact ageing,
+  Rabinowicz; Kato), and within the slip distance ``D_c = v_s tau_f`` when sliding (the
+  memory length of rate-and-state friction, Dieterich and Ruina; the frictional lag of Hess
+  and Soom 1990). A long fast move wipes the contact state, so the load decelerating at its
+  end keeps sliding down to a smaller residual force than a short move from rest.
+  ``tau_f = 0`` is the memoryless model: ``lambda`` follows the old speed and a load coming
+  to rest holds with the full ``F_s`` at once.
 - Sensors: the ISC3N's 32-bit count ``(preset + floor(x / 50 nm)) mod 2^32`` with optional
   read-head noise, differential pressure and pump speed with analog noise.
 
@@ -166,6 +177,9 @@ class PlantParameters:
     """Mean breakaway force ``F_s`` (N), engineering guess."""
     stribeck_velocity: float = 1e-3
     """Stribeck velocity ``v_s`` of the decay from ``F_s`` to ``F_c`` (m/s), guess."""
+    friction_memory_time: float = 0.0
+    """Ageing time ``tau_f`` (s) of the frictional memory: rising breakaway with dwell time,
+    slip memory over ``stribeck_velocity * tau_f``; 0 = memoryless Stribeck friction."""
     quadratic_friction: float = 0.0
     """Coefficient of a ``v |v|`` friction term (N s^2/m^2), Fig. 2.10's parabola."""
     pressure_friction: float = 0.0
@@ -308,6 +322,7 @@ _NONNEGATIVE = ('viscous_friction', 'cross_port_leakage', 'leakage', 'motor_dead
                 'motor_low_speed_voltage',
                 'motor_static_friction', 'motor_coulomb_friction', 'pump_flow_ripple',
                 'tooth_dip_compliance', 'coulomb_friction', 'static_friction',
+                'friction_memory_time',
                 'quadratic_friction', 'pressure_friction', 'static_friction_spread_run',
                 'static_friction_spread_event', 'spring_rate', 'analog_noise_rms',
                 'encoder_noise', 'pressure_noise', 'speed_noise')
@@ -346,7 +361,9 @@ _S_FORCE, _S_QDIS, _S_NPULSES, _S_TOOTH = range(14, 18)
 _RNG_INPUT, _RNG_FRICTION, _RNG_SENSOR = 18, 26, 34
 _RNG_SPARE = 6
 """Offset in each 8-slot random stream of the Box-Muller spare normal (7: its flag)."""
-_NS = 42
+_S_CONTACT = 42
+"""Contact state ``lambda`` of the frictional memory (1 = aged contact at rest)."""
+_NS = 43
 
 _P = _NS
 (_P_H, _P_AREA, _P_MASS, _P_B, _P_BETA, _P_V0, _P_XMID, _P_STROKE, _P_DP, _P_XI, _P_L,
@@ -354,8 +371,8 @@ _P = _NS
  _P_TEETH, _P_RIPPLE, _P_CDIP, _P_FC, _P_FS, _P_VS, _P_CQ, _P_CPF, _P_SPREAD_RUN,
  _P_SPREAD_EVENT, _P_SPRING, _P_KSPRING, _P_FSPRING, _P_XSPRING, _P_FBIAS, _P_ANALOG,
  _P_NOISE_RMS, _P_NOISE_RATE, _P_NOISE_DECAY, _P_RES, _P_PRESET, _P_ENC_NOISE,
- _P_P_NOISE, _P_W_NOISE, _P_TEETH_PER_RAD, _P_ULOW) = range(_P, _P + 47)
-_NP = 47
+ _P_P_NOISE, _P_W_NOISE, _P_TEETH_PER_RAD, _P_ULOW, _P_TAUF) = range(_P, _P + 48)
+_NP = 48
 _PULSES = _P + _NP
 _BUF_SIZE = _PULSES + 3 * MAX_FORCE_PULSES
 
@@ -364,7 +381,7 @@ _STATE_NAMES = {
     'pump_speed': _S_W, 'speed_integral': _S_INT, 'pump_angle': _S_THETA,
     'input_noise': _S_NOISE, 'load_stuck': _S_STUCK, 'motor_stuck': _S_MSTUCK,
     'breakaway_force': _S_BREAKAWAY, 'external_force_setting': _S_FORCE,
-    'flow_disturbance': _S_QDIS,
+    'flow_disturbance': _S_QDIS, 'contact_state': _S_CONTACT,
 }
 
 _TINY = 1e-30
@@ -526,8 +543,20 @@ def _step(buf: np.ndarray, h: float, noise_decay: float, demand_rpm: float) -> N
     drive = mass * v / h + hydraulic + _external_force(buf, t, x)
     den = mass / h + buf[_P_B] + buf[_P_CQ] * abs(v)
     was_stuck = buf[_S_STUCK] > 0.0
-    kinetic = breakaway if was_stuck else stribeck_friction(abs(v), coulomb, breakaway,
-                                                            buf[_P_VS])
+    tau_f = buf[_P_TAUF]
+    if tau_f > 0.0:
+        # Frictional memory: the contact state relaxes (backward Euler) towards the
+        # Stribeck weight of the old speed within tau_f at rest, within the slip distance
+        # v_s tau_f when sliding; it scales the excess for holding and for sliding.
+        ratio = abs(v) / buf[_P_VS]
+        rate = h * (1.0 + ratio) / tau_f
+        contact = (buf[_S_CONTACT] + rate * math.exp(-ratio * ratio)) / (1.0 + rate)
+        buf[_S_CONTACT] = contact
+        breakaway = coulomb + (breakaway - coulomb) * contact
+        kinetic = breakaway
+    else:
+        kinetic = breakaway if was_stuck else stribeck_friction(abs(v), coulomb, breakaway,
+                                                                buf[_P_VS])
     v_new, stuck = set_valued_friction(drive, den, v, was_stuck, breakaway, kinetic)
     if abs(v_new) < _TINY:
         v_new = 0.0
@@ -643,7 +672,7 @@ def _parameter_vector(params: PlantParameters) -> np.ndarray:
         _P_PRESET: float(params.encoder_preset), _P_ENC_NOISE: params.encoder_noise,
         _P_P_NOISE: params.pressure_noise, _P_W_NOISE: params.speed_noise,
         _P_TEETH_PER_RAD: params.pump_tooth_count / (2.0 * math.pi),
-        _P_ULOW: params.motor_low_speed_voltage,
+        _P_ULOW: params.motor_low_speed_voltage, _P_TAUF: params.friction_memory_time,
     }
     vector = np.zeros(_NP)
     for index, value in values.items():
@@ -707,6 +736,7 @@ class Plant:
         state[_S_P2] = self.params.initial_pressure - hold / 2
         state[_S_STUCK] = 1.0
         state[_S_MSTUCK] = 1.0
+        state[_S_CONTACT] = 1.0  # at rest long enough for the contact to have aged
         _reset_draws(self._buf)
 
     @property

@@ -351,6 +351,61 @@ def test_halving_the_step_converges() -> None:
     assert second < first < 50e-9
 
 
+def test_halving_the_step_converges_with_frictional_memory() -> None:
+    # The 1 cm move and stop of the test above, with the contact state relaxing.
+    demands = np.r_[np.full(736, 400.0), np.zeros(1000)]
+    finals = []
+    for step in (1e-4, 5e-5, 2.5e-5):
+        plant = Plant(make(time_step=step, friction_memory_time=0.5, **NO_SPREAD), seed=1)
+        finals.append(run(plant, demands)[-1])
+    first, second = abs(finals[0] - finals[1]), abs(finals[1] - finals[2])
+    assert second < first < 50e-9
+
+
+def test_frictional_memory_vanishing_is_the_memoryless_plant() -> None:
+    # Stick-slip at a small demand: with tau_f -> 0 the contact state follows the speed at
+    # once, as the memoryless Stribeck model does.
+    demands = np.r_[np.full(1500, 2.0), np.full(1500, -0.5)]
+    memoryless = run(Plant(make(static_friction=20.0, **NO_SPREAD)), demands)
+    vanishing = run(Plant(make(static_friction=20.0, friction_memory_time=1e-9,
+                               **NO_SPREAD)), demands)
+    assert np.ptp(memoryless) > 1e-6  # the load moves
+    np.testing.assert_allclose(vanishing, memoryless, rtol=0, atol=1e-10)
+
+
+def test_breakaway_rises_with_dwell_time_after_a_long_move() -> None:
+    tau = 0.5
+    params = make(friction_memory_time=tau, static_friction=20.0, coulomb_friction=4.0,
+                  **NO_SPREAD)
+    plant = Plant(params)
+    assert plant.get_state()['contact_state'] == 1.0  # aged at reset
+    # A 1 cm move at 400 rpm wipes the contact state (slip distance v_s tau = 0.5 mm).
+    run(plant, np.r_[np.full(736, 400.0), np.zeros(100)])
+    wiped = plant.get_state()['contact_state']
+    assert wiped < 0.3
+    # At rest it ages towards 1 within tau: backward Euler of lambda' = (1 - lambda) / tau.
+    held = run(plant, np.zeros(500))
+    assert np.all(held == held[0])
+    aged = plant.get_state()['contact_state']
+    steps = round(0.5 / params.time_step)
+    assert aged == pytest.approx(1 - (1 - wiped) * (1 + params.time_step / tau) ** -steps,
+                                 rel=1e-9)
+    assert aged == pytest.approx(1 - (1 - wiped) * math.exp(-0.5 / tau), rel=1e-3)
+    # The breakaway force is F_c + (F_s - F_c) lambda: a ramped external force plus the
+    # hydraulic force on the held load frees it there (ageing goes on meanwhile).
+    force, start = 0.0, plant.truth().position
+    while plant.truth().position == start and force < 30.0:
+        net = force + params.area * plant.truth().pressure_difference
+        lam = plant.get_state()['contact_state']
+        force += 0.1
+        plant.set_external_force(force)
+        plant.advance(TICK, 0.0)
+    breakaway = params.coulomb_friction + (params.static_friction
+                                           - params.coulomb_friction) * lam
+    assert aged < lam < 1.0
+    assert net == pytest.approx(breakaway, abs=0.1)
+
+
 def test_advance_many_equals_advance_and_partial_steps() -> None:
     demands = 300.0 * np.sin(np.arange(500) / 40.0)
     one = Plant(seed=5)
