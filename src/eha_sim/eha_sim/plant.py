@@ -548,9 +548,13 @@ def _step(buf: np.ndarray, h: float, noise_decay: float, demand_rpm: float) -> N
         # Frictional memory: the contact state relaxes (backward Euler) towards the
         # Stribeck weight of the old speed within tau_f at rest, within the slip distance
         # v_s tau_f when sliding; it scales the excess for holding and for sliding.
-        ratio = abs(v) / buf[_P_VS]
-        rate = h * (1.0 + ratio) / tau_f
-        contact = (buf[_S_CONTACT] + rate * math.exp(-ratio * ratio)) / (1.0 + rate)
+        if v == 0.0:
+            rate = h / tau_f
+            contact = (buf[_S_CONTACT] + rate) / (1.0 + rate)
+        else:
+            ratio = abs(v) / buf[_P_VS]
+            rate = h * (1.0 + ratio) / tau_f
+            contact = (buf[_S_CONTACT] + rate * math.exp(-ratio * ratio)) / (1.0 + rate)
         buf[_S_CONTACT] = contact
         breakaway = coulomb + (breakaway - coulomb) * contact
         kinetic = breakaway
