@@ -207,6 +207,9 @@ def main(argv: list[str] | None = None) -> int:
              "else the installed one)")
     parser.add_argument('--jobs', type=int, default=1,
                         help='parallel simulation processes (default 1: in this process)')
+    parser.add_argument('--simplex', type=float, default=0.25,
+                        help='start simplex edge as a fraction of each log range (default '
+                             '0.25; smaller to refine a fitted start)')
     args = parser.parse_args(argv)
     start_path = args.start or (CALIBRATED_CONFIG if CALIBRATED_CONFIG.exists()
                                 else DEFAULT_CONFIG)
@@ -236,6 +239,7 @@ def main(argv: list[str] | None = None) -> int:
             if cost < best['cost']:
                 best.update(cost=cost, tables=tables, identified=identified, params=params,
                             ours=ours, summaries=summaries)
+                _write_best(args.out, best, args.seeds, count)
             print(f'[{count:3d}/{args.evaluations}] cost {cost:7.3f} = {tables:.3f} tables + '
                   f'{identified:.3f} appendix E (best {best["cost"]:.3f}) '
                   f'{time.perf_counter() - started:5.0f} s  ' + ' '.join(
@@ -245,15 +249,8 @@ def main(argv: list[str] | None = None) -> int:
 
         minimize(objective, x0, method='Nelder-Mead', bounds=bounds,
                  options={'maxfev': args.evaluations, 'xatol': 0.02, 'fatol': 0.01,
-                          'initial_simplex': _simplex(x0, bounds)})
+                          'initial_simplex': _simplex(x0, bounds, args.simplex)})
     params = best['params']
-    header = (f'# Plant parameters fitted by `calibrate` ({args.seeds} seeds, '
-              f'{count} evaluations) on the\n# proportional and switched-gain rows of '
-              f'thesis Tables 6.1-6.14 and appendix E\'s swept sines; cost '
-              f'{best["cost"]:.3f}\n# ({best["tables"]:.3f} tables + {best["identified"]:.3f} '
-              'appendix E). See config/README.md for the\n# fitted parameters. The fuzzy '
-              'results were not used. Regenerate: ros2 run eha_sim calibrate\n')
-    args.out.write_text(header + params.to_yaml())
     print(f'cost {best["cost"]:.3f} ({best["tables"]:.3f} tables + {best["identified"]:.3f} '
           'appendix E); appendix E:')
     for rms, summary in best['summaries'].items():
@@ -262,16 +259,27 @@ def main(argv: list[str] | None = None) -> int:
     print('fitted parameters:')
     for p in FREE_PARAMETERS:
         print(f'  {p.name:28s} {getattr(params, p.name):.4g}  (bounds {p.low:g} .. {p.high:g})')
-    print(f'written: {args.out}')
+    print(f'written: {args.out} (after every improvement)')
     return 0
 
 
-def _simplex(x0: np.ndarray, bounds: list[tuple[float, float]]) -> np.ndarray:
-    """Nelder-Mead start: x0 and one vertex per parameter a quarter of its range away."""
+def _write_best(out: Path, best: dict, seeds: int, evaluation: int) -> None:
+    """Write the best point so far (full precision) with its cost, so a stopped run keeps it."""
+    header = (f'# Plant parameters fitted by `calibrate` ({seeds} seeds, best at evaluation '
+              f'{evaluation}) on the\n# proportional and switched-gain rows of '
+              f'thesis Tables 6.1-6.14 and appendix E\'s swept sines; cost '
+              f'{best["cost"]:.3f}\n# ({best["tables"]:.3f} tables + {best["identified"]:.3f} '
+              'appendix E). See config/README.md for the\n# fitted parameters. The fuzzy '
+              'results were not used. Regenerate: ros2 run eha_sim calibrate\n')
+    out.write_text(header + best['params'].to_yaml())
+
+
+def _simplex(x0: np.ndarray, bounds: list[tuple[float, float]], fraction: float) -> np.ndarray:
+    """Nelder-Mead start: x0 and one vertex per parameter ``fraction`` of its range away."""
     simplex = [x0]
     for i, (low, high) in enumerate(bounds):
         vertex = x0.copy()
-        step = 0.25 * (high - low)
+        step = fraction * (high - low)
         vertex[i] = x0[i] + step if x0[i] + step <= high else x0[i] - step
         simplex.append(vertex)
     return np.array(simplex)

@@ -21,6 +21,20 @@ import math
 
 from numba import njit
 
+EXP_UNDERFLOW = 746.0
+"""``math.exp(-x)`` is exactly 0.0 in float64 from here on."""
+
+
+@njit(cache=True)
+def stribeck_weight(ratio: float) -> float:
+    """Return ``exp(-ratio^2)``, the Stribeck curve's weight at ``ratio = speed / v_s``.
+
+    Skips the exponential where it is exactly 0.0 (``ratio > 27.3``): same value, cheaper
+    for a load sliding fast.
+    """
+    square = ratio * ratio
+    return math.exp(-square) if square < EXP_UNDERFLOW else 0.0
+
 
 @njit(cache=True)
 def stribeck_friction(speed: float, coulomb: float, static: float,
@@ -30,8 +44,7 @@ def stribeck_friction(speed: float, coulomb: float, static: float,
     ``F_k = F_c + (F_s - F_c) exp(-(speed / v_s)^2)``: the breakaway force ``F_s`` at rest,
     decaying to the Coulomb level ``F_c`` above the Stribeck velocity ``v_s``.
     """
-    ratio = speed / stribeck_velocity
-    return coulomb + (static - coulomb) * math.exp(-ratio * ratio)
+    return coulomb + (static - coulomb) * stribeck_weight(speed / stribeck_velocity)
 
 
 @njit(cache=True)

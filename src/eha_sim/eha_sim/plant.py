@@ -71,7 +71,7 @@ import numpy as np
 import yaml
 from numba import njit
 
-from eha_sim.friction import set_valued_friction, stribeck_friction
+from eha_sim.friction import set_valued_friction, stribeck_friction, stribeck_weight
 
 if TYPE_CHECKING:
     from collections.abc import Mapping
@@ -554,7 +554,7 @@ def _step(buf: np.ndarray, h: float, noise_decay: float, demand_rpm: float) -> N
         else:
             ratio = abs(v) / buf[_P_VS]
             rate = h * (1.0 + ratio) / tau_f
-            contact = (buf[_S_CONTACT] + rate * math.exp(-ratio * ratio)) / (1.0 + rate)
+            contact = (buf[_S_CONTACT] + rate * stribeck_weight(ratio)) / (1.0 + rate)
         buf[_S_CONTACT] = contact
         breakaway = coulomb + (breakaway - coulomb) * contact
         kinetic = breakaway

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 import yaml
 
+from eha_sim.friction import stribeck_weight
 from eha_sim.plant import (
     DEFAULT_CONFIG,
     ENCODER_MODULUS,
@@ -371,6 +372,13 @@ def test_frictional_memory_vanishing_is_the_memoryless_plant() -> None:
                                **NO_SPREAD)), demands)
     assert np.ptp(memoryless) > 1e-6  # the load moves
     np.testing.assert_allclose(vanishing, memoryless, rtol=0, atol=1e-10)
+
+
+@pytest.mark.parametrize('ratio', [0.0, 0.7, 5.0, 27.29, 27.3, 27.31, 30.0, 1e3, 1e200])
+def test_stribeck_weight_is_the_exponential_bit_for_bit(ratio: float) -> None:
+    # The cut-off that skips the call must not change a single value (math.exp underflows
+    # to exactly 0.0 past ratio 27.297).
+    assert stribeck_weight(ratio) == math.exp(-ratio * ratio)
 
 
 def test_breakaway_rises_with_dwell_time_after_a_long_move() -> None:
