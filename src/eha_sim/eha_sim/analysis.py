@@ -2,7 +2,12 @@
 
 - Settling time: from the step until the measured position stays within +-50 nm of its
   steady-state value (section 6.1: "the time it took for the position measurement to reach
-  +-50 nm of its steady state value").
+  +-50 nm of its steady state value"), i.e. its last entry into the band. The thesis's
+  switched-gain times (3-4 s) need this reading: that controller overshoots (about 2 um
+  at 1 cm, Fig. 6.4) and comes back; the first entry comes within about a second. The
+  proportional rows' 2-3 s are the load's creep, not the metric (section 6.1 at Table 6.7:
+  "approximately two second time period between when the actuator reaches 95% of its
+  steady state value and when it finally reaches steady state").
 - Percent overshoot: ``(peak - final reference) / step * 100`` with ``peak`` the furthest
   excursion in the step's direction after the step; negative when the load never reaches the
   reference (an undershoot, as in the thesis's proportional rows).
