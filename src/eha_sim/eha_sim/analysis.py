@@ -1,13 +1,16 @@
 """The thesis's performance metrics (chapter 6), exactly as it defines them.
 
-- Settling time: from the step until the measured position stays within +-50 nm of its
-  steady-state value (section 6.1: "the time it took for the position measurement to reach
-  +-50 nm of its steady state value"), i.e. its last entry into the band. The thesis's
-  switched-gain times (3-4 s) need this reading: that controller overshoots (about 2 um
-  at 1 cm, Fig. 6.4) and comes back; the first entry comes within about a second. The
-  proportional rows' 2-3 s are the load's creep, not the metric (section 6.1 at Table 6.7:
-  "approximately two second time period between when the actuator reaches 95% of its
-  steady state value and when it finally reaches steady state").
+- Settling time: the time on the run's clock (t = 0 at the start of the record, the step
+  ``delay`` later: 1 s in every chapter 6 test) at which the measured position enters
+  +-50 nm of its steady-state value for good (section 6.1: "the time it took for the
+  position measurement to reach +-50 nm of its steady state value"). The thesis does not
+  say where its clock starts; its numbers say the record's start: it notes "approximately
+  two second time period between when the actuator reaches 95% of its steady state value
+  and when it finally reaches steady state" (at Table 6.7), and 95 % comes 0.3-0.5 s
+  after a 1-5 cm step (0.3 s rise time at Kp 585, appendix D Fig. 8; Fig. 6.2), so Tables
+  6.1 and 6.2's 3.1-4.1 s are 1 s + 0.4 s + about 2 s; counted from the step, 95 % to
+  settled would be about 3 s. The last entry, not the first: the switched-gain controller
+  overshoots (about 2 um at 1 cm, Fig. 6.4) and comes back.
 - Percent overshoot: ``(peak - final reference) / step * 100`` with ``peak`` the furthest
   excursion in the step's direction after the step; negative when the load never reaches the
   reference (an undershoot, as in the thesis's proportional rows).
@@ -82,6 +85,8 @@ def step_metrics(
         window: Steady-state window at the end of the run [s].
         band: Settling band around the steady-state value [m].
 
+    ``settle_s`` is a time stamp of ``t`` (the run's clock, see the module docstring): the
+    first sample after the last one outside the band; ``step_time`` when none is outside.
     """
     _check(t, x)
     if amplitude == 0:
@@ -96,9 +101,9 @@ def step_metrics(
     ta, xa = t[after], x[after]
     outside = np.nonzero(np.abs(xa - steady) > band)[0]
     if outside.size == 0:
-        settle = 0.0
+        settle = float(step_time)
     elif outside[-1] + 1 < ta.size:
-        settle = float(ta[outside[-1] + 1] - step_time)
+        settle = float(ta[outside[-1] + 1])
     else:
         settle = math.nan  # never settled within the run
     direction = math.copysign(1.0, amplitude)

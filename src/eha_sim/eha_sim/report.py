@@ -6,7 +6,8 @@ the scenario's ``metrics.kind`` and writes ``report/report.md``, ``report/result
 ``report/figures/*.png``:
 
 - ``step``: settling time (to within +-50 nm, or one encoder count if coarser, of the
-  steady-state value), percent overshoot, steady-state error over the scenario's
+  steady-state value; counted from the run's start as the thesis does, the step 1 s in, see
+  ``eha_sim.analysis``), percent overshoot, steady-state error over the scenario's
   ``metrics.window`` and the discrete error (Tables 6.1-6.6, 6.9-6.12);
 - ``sine``: mean peak error (reference peak minus response peak per half-cycle), first
   cycle skipped

@@ -25,8 +25,9 @@ def test_step_metrics_of_an_exponential_match_the_closed_form():
     tau = 0.126  # 1 / (Kp * 0.0136 m/s/V) at Kp 585
     t, x = first_order_step(tau)
     m = step_metrics(t, x, step_time=1.0, start_position=0.0, amplitude=0.01)
-    # Settles within 50 nm of its final value when 0.01 * exp(-T / tau) = 50 nm.
-    assert m.settle_s == pytest.approx(tau * math.log(0.01 / 50e-9), abs=2e-3)
+    # Settles within 50 nm of its final value when 0.01 * exp(-T / tau) = 50 nm, T after
+    # the step at 1 s on the run's clock.
+    assert m.settle_s == pytest.approx(1.0 + tau * math.log(0.01 / 50e-9), abs=2e-3)
     assert m.overshoot_pct == pytest.approx(0.0, abs=1e-6)
     assert m.error == pytest.approx(0.0, abs=1e-9)
 
@@ -34,12 +35,13 @@ def test_step_metrics_of_an_exponential_match_the_closed_form():
 def test_settling_counts_until_the_last_entry_into_the_band_hand_computed():
     # Half-second samples, step of 1 um at 1 s: inside the 50 nm band around the 1 um
     # steady state at 2.0 s (-20 nm), out again at 2.5 s (+80 nm), back in at 3.0 s for
-    # good. Settled 3.0 - 1.0 = 2 s after the step (the first entry would say 1 s); the peak
-    # 1.08 um is an 8 % overshoot; the last 1 s (6.5, 7.0, 7.5 s) averages to 1 um.
+    # good. Settled at 3.0 s on the run's clock, as the thesis counts (the first entry
+    # would say 2.0 s, from the step 2.0 s); the peak 1.08 um is an 8 % overshoot; the last
+    # 1 s (6.5, 7.0, 7.5 s) averages to 1 um.
     t = np.arange(16) * 0.5
     x = np.r_[0.0, 0.0, 0.0, 0.5, 0.98, 1.08, 1.03, np.full(9, 1.0)] * 1e-6
     m = step_metrics(t, x, step_time=1.0, start_position=0.0, amplitude=1e-6)
-    assert m.settle_s == 2.0
+    assert m.settle_s == 3.0
     assert m.overshoot_pct == pytest.approx(8.0, abs=1e-9)
     assert m.error == pytest.approx(0.0, abs=1e-15)
 
