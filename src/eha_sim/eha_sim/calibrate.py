@@ -239,7 +239,7 @@ def main(argv: list[str] | None = None) -> int:
             if cost < best['cost']:
                 best.update(cost=cost, tables=tables, identified=identified, params=params,
                             ours=ours, summaries=summaries)
-                _write_best(args.out, best, args.seeds, count)
+                write_best(args.out, best, args.seeds, count)
             print(f'[{count:3d}/{args.evaluations}] cost {cost:7.3f} = {tables:.3f} tables + '
                   f'{identified:.3f} appendix E (best {best["cost"]:.3f}) '
                   f'{time.perf_counter() - started:5.0f} s  ' + ' '.join(
@@ -263,7 +263,7 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
-def _write_best(out: Path, best: dict, seeds: int, evaluation: int) -> None:
+def write_best(out: Path, best: dict, seeds: int, evaluation: int) -> None:
     """Write the best point so far (full precision) with its cost, so a stopped run keeps it."""
     header = (f'# Plant parameters fitted by `calibrate` ({seeds} seeds, best at evaluation '
               f'{evaluation}) on the\n# proportional and switched-gain rows of '

@@ -1,4 +1,5 @@
 import math
+from dataclasses import replace
 
 import pytest
 
@@ -8,6 +9,7 @@ from eha_sim.calibrate import (
     ordering_flips,
     thesis_cells,
     total_cost,
+    write_best,
 )
 from eha_sim.plant import PlantParameters, default_parameters
 
@@ -51,3 +53,13 @@ def test_the_shipped_default_is_the_calibrated_plant_within_the_search_bounds():
     assert calibrated != PlantParameters()
     for p in FREE_PARAMETERS:
         assert p.low <= getattr(calibrated, p.name) <= p.high or getattr(calibrated, p.name) == 0
+
+
+def test_best_point_is_written_at_full_precision(tmp_path):
+    # An interrupted fit keeps its best point exactly, not as printed digits.
+    params = replace(default_parameters(), static_friction=13.123456789012345,
+                     cross_port_leakage=1.8599999999999996e-13)
+    out = tmp_path / 'best.yaml'
+    write_best(out, {'cost': 1.5, 'tables': 1.0, 'identified': 0.5, 'params': params}, 3, 7)
+    assert PlantParameters.from_yaml(out) == params
+    assert 'evaluation 7' in out.read_text()
