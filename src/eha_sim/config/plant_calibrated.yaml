@@ -1,16 +1,17 @@
-# Plant parameters fitted by `calibrate` (3 seeds, 1 evaluations) on the
-# proportional and switched-gain rows of thesis Tables 6.1-6.14 and appendix E's swept sines; cost 19.388
-# (17.456 tables + 1.932 appendix E). See config/README.md for the
+# Plant parameters fitted by `calibrate` (3 seeds, best at evaluation 344 of 365) on the
+# proportional and switched-gain rows of thesis Tables 6.1-6.14 and appendix E's swept sines; cost 11.632
+# (9.811 tables + 1.821 appendix E). See config/README.md for the
 # fitted parameters. The fuzzy results were not used. Regenerate: ros2 run eha_sim calibrate
-# Search: calibrate --seeds 3 --evaluations 70 --start (memory and motor friction on);
-# its best point (printed to 3 digits) re-scored with --evaluations 1 --start <that point>.
+# Search: calibrate --seeds 3 --simplex 0.1 from the previous fit (cost 19.388 with settling
+# counted from the step, 17.475 on the run's clock): 26 evaluations with the old metric, then
+# 365 with settling times on the run's clock.
 area: 0.000505
 mass: 20.0
 viscous_friction: 760.0
 bulk_modulus: 210000000.0
 volume: 6.1e-05
 pump_displacement: 1.6925e-07
-cross_port_leakage: 1.8599999999999996e-13
+cross_port_leakage: 1.8663647856809733e-13
 leakage: 2.0e-15
 stroke: 0.12
 accumulator_pressure: 480000.0
@@ -21,20 +22,20 @@ gv_numerator_s: 0.2779
 gv_denominator_s2: 5.78e-05
 gv_denominator_s: 0.01061
 max_motor_speed_rpm: 4000.0
-motor_deadband: 2.520000000000001e-05
-motor_low_speed_voltage: 1.2600000000000003e-05
-motor_static_friction: 0.0644
-motor_coulomb_friction: 0.0644
+motor_deadband: 2.569297024892261e-05
+motor_low_speed_voltage: 1.2915172113861877e-05
+motor_static_friction: 0.10241803260779439
+motor_coulomb_friction: 0.06860814854455069
 pump_tooth_count: 12
 pump_flow_ripple: 0.0
-tooth_dip_compliance: 5.2099999999999896e-15
-coulomb_friction: 1.8
-static_friction: 13.099999999999998
-stribeck_velocity: 0.00011499999999999996
-friction_memory_time: 1.91
+tooth_dip_compliance: 5.295251123817415e-15
+coulomb_friction: 3.036094870318876
+static_friction: 13.696354099399926
+stribeck_velocity: 0.00011864523842195636
+friction_memory_time: 1.996051675202464
 quadratic_friction: 0.0
 pressure_friction: 0.0
-static_friction_spread_run: 0.274
+static_friction_spread_run: 0.27752757459388006
 static_friction_spread_event: 0.1
 spring_attached: false
 spring_rate: 9880.0
