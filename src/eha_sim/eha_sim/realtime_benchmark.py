@@ -34,7 +34,12 @@ What is measured, and how (stamps of the node clocks of one host):
   in the publisher's sequence numbers plus failed writes) and, for plant truth and encoder
   count, which carry the same stamps, the messages one has in the bag and the other not;
 - CPU per process: ``utime + stime`` of ``/proc/<pid>/stat`` over the window, in % of one
-  CPU, with each process's scheduling (its highest-priority thread).
+  CPU, with each process's scheduling (its highest-priority thread);
+- transport floor (``--transport-floor``, before the graph starts): a bare rclpy publisher
+  and subscriber at 1 kHz in SCHED_FIFO 80, the subscriber waiting on a wait set as the
+  controller's tick does: the latency from the publisher's stamp to the subscriber's
+  thread and to the middleware's reception stamp, the part of the sample-to-command
+  latency that is the transport's.
 
 The last line is machine-readable::
 
@@ -68,7 +73,9 @@ from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
-from eha_msgs.msg import AmplifierStatus
+from eha_encoder.intake import PolledSubscription, intake_node
+from eha_encoder.realtime import set_process_fifo, sleep_until
+from eha_msgs.msg import AmplifierStatus, EncoderReading
 
 from .bag import topic_arrays
 
@@ -278,6 +285,91 @@ def _baseline_result(process: subprocess.Popen) -> PeriodStatistics:
     return PeriodStatistics(**json.loads(output.strip().splitlines()[-1]))
 
 
+TRANSPORT_TOPIC = '/realtime_benchmark/transport'
+TRANSPORT_PRIORITY = 80
+"""SCHED_FIFO priority of the transport pair (that of the controller's and encoder's loops)."""
+
+
+@dataclass(frozen=True)
+class TransportFloor:
+    """Latency of a bare rclpy publisher -> subscriber pair at 1 kHz [us]."""
+
+    to_thread_p50: float
+    to_thread_p99: float
+    to_thread_max: float
+    """From the publisher's stamp to the subscriber's thread having the message."""
+    reception_p50: float
+    reception_p99: float
+    """From the publisher's stamp to the middleware's reception stamp in the subscriber."""
+    count: int
+
+
+def run_transport_pair(role: str, duration: float) -> None:
+    """One side of the transport floor: ``publisher`` or ``subscriber`` for ``duration`` s.
+
+    Both run in SCHED_FIFO :data:`TRANSPORT_PRIORITY` where permitted, as the encoder and the
+    controller do; the publisher sends an EncoderReading stamped at 1 kHz deadlines, the
+    subscriber waits for each on a wait set (eha_encoder.intake, as the controller's tick
+    does) and prints a :class:`TransportFloor` as JSON. The benchmark runs both in
+    subprocesses (``python -c`` importing this module).
+    """
+    set_process_fifo(TRANSPORT_PRIORITY)
+    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
+    node = Node(f'realtime_benchmark_transport_{role}')
+    clock = node.get_clock()
+    qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                     reliability=ReliabilityPolicy.BEST_EFFORT)
+    end = time.monotonic() + duration
+    if role == 'publisher':
+        publisher = node.create_publisher(EncoderReading, TRANSPORT_TOPIC, qos)
+        msg = EncoderReading()
+        deadline = time.monotonic_ns()
+        while time.monotonic() < end:
+            deadline += PERIOD_NS
+            sleep_until(deadline)
+            msg.header.stamp = clock.now().to_msg()
+            publisher.publish(msg)
+    else:
+        intake = intake_node(node)
+        readings = PolledSubscription(intake, EncoderReading, TRANSPORT_TOPIC, qos)
+        to_thread, reception = [], []
+        while time.monotonic() < end:
+            if readings.wait(0.01):
+                for reading, info in readings.take_all():
+                    stamp = _ns(reading.header.stamp)
+                    to_thread.append(clock.now().nanoseconds - stamp)
+                    reception.append(info.received_ns - stamp)
+        intake.destroy_node()
+        a, b = np.asarray(to_thread) * 1e-3, np.asarray(reception) * 1e-3
+        floor = TransportFloor(*np.percentile(a, [50, 99, 100]), *np.percentile(b, [50, 99]),
+                               int(a.size)) if a.size else TransportFloor(*5 * [math.nan], 0)
+        print(json.dumps({k: float(v) for k, v in floor.__dict__.items()}), flush=True)
+    node.destroy_node()
+    rclpy.try_shutdown()
+
+
+def measure_transport_floor(duration: float) -> TransportFloor | None:
+    """Run the publisher and subscriber of the transport floor; None if the pair failed."""
+    def start(role: str, seconds: float) -> subprocess.Popen:
+        code = ('import sys; from eha_sim.realtime_benchmark import run_transport_pair; '
+                'run_transport_pair(sys.argv[1], float(sys.argv[2]))')
+        return subprocess.Popen([sys.executable, '-c', code, role, str(seconds)],
+                                stdout=subprocess.PIPE, text=True)
+
+    # The subscriber listens a little longer than the publisher sends, discovery included.
+    subscriber = start('subscriber', duration + 3.0)
+    publisher = start('publisher', duration + 2.0)
+    publisher.communicate()
+    output, _ = subscriber.communicate()
+    if subscriber.returncode != 0 or publisher.returncode != 0 or not output.strip():
+        say(f'transport floor failed (exit status {subscriber.returncode}, '
+            f'{publisher.returncode})')
+        return None
+    values = json.loads(output.strip().splitlines()[-1])
+    values['count'] = int(values['count'])
+    return TransportFloor(**values)
+
+
 # --- capture ---------------------------------------------------------------------------
 
 
@@ -435,6 +527,8 @@ class Results:
     """Nodes of other processes seen in the domain during the window."""
     ticks: PeriodStatistics
     baseline: PeriodStatistics
+    floor: TransportFloor | None
+    """The bare publisher -> subscriber pair measured before the graph, if it was."""
     readings: PeriodStatistics
     latency_us: np.ndarray
     missed: int
@@ -497,6 +591,10 @@ def _parse(argv: Sequence[str]) -> tuple[argparse.Namespace, list[str]]:
     parser.add_argument('--output', type=Path, metavar='DIR',
                         help='keep the bag, graph.log and the measurement window (window.json) '
                         'in DIR (default: a temporary directory, removed)')
+    parser.add_argument('--transport-floor', type=float, default=5.0, metavar='S',
+                        help='before the graph, measure a bare rclpy publisher -> subscriber '
+                        'pair at 1 kHz for S seconds (and 2 s of discovery), the floor of '
+                        'the sample -> command latency (default: 5 s; 0: skip)')
     parser.add_argument('--settle', type=float, default=2.0, metavar='S',
                         help='start measuring this long after the graph runs (default: 2 s)')
     parser.add_argument('--startup-timeout', type=float, default=120.0, metavar='S',
@@ -508,6 +606,8 @@ def _parse(argv: Sequence[str]) -> tuple[argparse.Namespace, list[str]]:
     options = parser.parse_args(own)
     if not options.duration > 0:
         parser.error(f'--duration: must be positive, got {options.duration}')
+    if not options.transport_floor >= 0:
+        parser.error(f'--transport-floor: must not be negative, got {options.transport_floor}')
     if not options.settle >= 0:
         parser.error(f'--settle: must not be negative, got {options.settle}')
     if options.domain_id is not None and not 0 <= options.domain_id <= MAX_DOMAIN_ID:
@@ -546,6 +646,10 @@ def _run(options: argparse.Namespace, ros_args: list[str], workdir: Path) -> int
             return 1
     os.environ['ROS_DOMAIN_ID'] = str(domain)
     say(f'ROS_DOMAIN_ID {domain}')
+    floor = None
+    if options.transport_floor > 0:
+        say(f'transport floor: bare rclpy publisher -> subscriber, {options.transport_floor:g} s')
+        floor = measure_transport_floor(options.transport_floor)
     baseline = None
     if options.baseline == 'before':
         say(f'baseline: bare rclpy 1 kHz timer alone for {duration:g} s')
@@ -638,7 +742,8 @@ def _run(options: argparse.Namespace, ros_args: list[str], workdir: Path) -> int
     say(f'reading the bag {bag}')
     figures = analyse(node.capture, (start_ns, end_ns), bag)
     results = Results(elapsed, options.controller, (load_start, load_end), others_cpu,
-                      sorted(intruders), baseline=baseline, cpu=cpu, **figures)
+                      sorted(intruders), baseline=baseline, floor=floor, cpu=cpu,
+                      **figures)
     print(report(results))
     return 0
 
@@ -671,6 +776,12 @@ def report(r: Results) -> str:
         '',
         f'sample -> command latency [us]: p50 {lat_p50:.1f}, p99 {lat_p99:.1f}, '
         f'max {lat_max:.1f} ({lat.size} samples)',
+        'transport floor (bare rclpy publisher -> subscriber, 1 kHz, before the graph) '
+        '[us]: ' + (f'to the thread p50 {r.floor.to_thread_p50:.1f}, p99 '
+                    f'{r.floor.to_thread_p99:.1f}, max {r.floor.to_thread_max:.1f}; '
+                    f'middleware reception p50 {r.floor.reception_p50:.1f}, p99 '
+                    f'{r.floor.reception_p99:.1f} ({r.floor.count} messages)'
+                    if r.floor is not None else 'not measured'),
         f'samples missed by the controller: {r.missed} of {r.published} readings',
         f'amplifier command -> wire [ms]: mean {r.wire_latency_ms[0]:.2f}, worst report '
         f'{r.wire_latency_ms[1]:.2f} ({r.command_rate:.1f} frames/s)',
@@ -701,6 +812,7 @@ if __name__ == '__main__':
 
 
 __all__ = ['Capture', 'CaptureNode', 'PeriodStatistics', 'ProcessCpu', 'Results', 'Streams',
-           'all_cpu_seconds', 'analyse', 'child_processes', 'cpu_seconds',
-           'first_use_latencies', 'main', 'others_cpu_seconds',
-           'bag_streams', 'missed_samples', 'report', 'run_baseline', 'scheduling_of']
+           'TransportFloor', 'all_cpu_seconds', 'analyse', 'bag_streams', 'child_processes',
+           'cpu_seconds', 'first_use_latencies', 'main', 'measure_transport_floor',
+           'missed_samples', 'others_cpu_seconds', 'report', 'run_baseline',
+           'run_transport_pair', 'scheduling_of']

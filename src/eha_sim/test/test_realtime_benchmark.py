@@ -17,6 +17,7 @@ from eha_sim.realtime_benchmark import (
     child_processes,
     cpu_seconds,
     first_use_latencies,
+    measure_transport_floor,
     missed_samples,
     others_cpu_seconds,
     scheduling_of,
@@ -86,3 +87,15 @@ def test_child_processes_are_found_by_node_name():
     finally:
         child.kill()
         child.wait()
+
+
+def test_transport_floor_measures_every_message_of_the_pair(monkeypatch):
+    monkeypatch.setenv('ROS_DOMAIN_ID', str(200 + os.getpid() % 30))
+    floor = measure_transport_floor(1.0)
+    assert floor is not None
+    assert 1000 <= floor.count <= 3100  # 1 kHz for 1 s plus up to 2 s of discovery
+    # The middleware receives a message before the subscriber's thread has it, and both
+    # after it was stamped.
+    assert 0 < floor.reception_p50 <= floor.to_thread_p50 <= floor.to_thread_p99
+    assert floor.reception_p50 <= floor.reception_p99
+    assert floor.to_thread_p99 <= floor.to_thread_max
