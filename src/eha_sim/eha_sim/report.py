@@ -1175,10 +1175,11 @@ METHOD_NOTES = [
     '## Method', '',
     '- Values are the mean ± sample standard deviation over the runs, as the thesis '
     'reports its 10 runs; n is the number of runs.',
-    '- Settling time: from the step until the measured position stays within ±50 nm of its '
-    'steady-state value (one encoder count when the scale is coarser); runs that never '
-    'settle are counted apart. Overshoot: (peak − final reference) / step × 100, negative '
-    'for an undershoot.',
+    '- Settling time: the time on the run\'s clock (t = 0 at the record\'s start, the step '
+    '1 s later, as the thesis\'s numbers read) from which the measured position stays '
+    'within ±50 nm of its steady-state value (one encoder count when the scale is coarser); '
+    'runs that never settle are counted apart. Overshoot: (peak − final reference) / step '
+    '× 100, negative for an undershoot.',
     '- Steady-state error: |final reference − mean measured position| over the last W s '
     'of the run; W is the scenario\'s metrics.window, stated with each table.',
     '- Sine error: at each peak of the sine after the first cycle, the reference\'s peak '
