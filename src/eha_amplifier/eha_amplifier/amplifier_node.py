@@ -67,7 +67,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rclpy.task import Future
 from std_msgs.msg import String
 
-from eha_encoder.node_runtime import descriptor, future_failure, run_node
+from eha_encoder.node_runtime import descriptor, diagnostics_array, future_failure, run_node
 from eha_msgs.msg import AmplifierStatus, MotorCommand
 
 from .link import (
@@ -518,10 +518,8 @@ class AmplifierNode(LifecycleNode):
 
     def publish_diagnostics(self) -> None:
         """Publish :meth:`diagnostic_status` on ``/diagnostics``."""
-        array = DiagnosticArray()
-        array.header.stamp = self.get_clock().now().to_msg()
-        array.status = [self.diagnostic_status()]
-        self._diagnostics_pub.publish(array)
+        status = self.diagnostic_status()
+        self._diagnostics_pub.publish(diagnostics_array(self.get_clock(), status))
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -98,7 +98,14 @@ from std_srvs.srv import Trigger
 
 from eha_amplifier.protocol import NegativeEncoding
 from eha_encoder.intake import PolledSubscription, intake_node
-from eha_encoder.node_runtime import EXECUTORS, descriptor, loop_failure, run_node, tune_for_loop
+from eha_encoder.node_runtime import (
+    EXECUTORS,
+    descriptor,
+    diagnostics_array,
+    loop_failure,
+    run_node,
+    tune_for_loop,
+)
 from eha_encoder.realtime import DeadlineLoop, LoopSettings
 from eha_msgs.msg import ControllerState, EncoderReading, MotorCommand, Reference
 
@@ -764,10 +771,7 @@ class ControllerNode(Node):
 
     def publish_diagnostics(self) -> None:
         """Publish :meth:`diagnostic_status` on ``/diagnostics``."""
-        array = DiagnosticArray()
-        array.header.stamp = self._clock.now().to_msg()
-        array.status = [self.diagnostic_status()]
-        self._diagnostics_pub.publish(array)
+        self._diagnostics_pub.publish(diagnostics_array(self._clock, self.diagnostic_status()))
 
     def _on_tick_error(self, exc: BaseException) -> None:
         self.get_logger().fatal(f'tick thread failed: {type(exc).__name__}: {exc}')

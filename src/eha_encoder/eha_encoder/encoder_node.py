@@ -77,6 +77,7 @@ from .node_runtime import (
     EXECUTORS,
     INVALID_PARAMETER,
     descriptor,
+    diagnostics_array,
     loop_failure,
     run_node,
     tune_for_loop,
@@ -450,10 +451,8 @@ class EncoderNode(Node):
 
     def publish_diagnostics(self) -> None:
         """Publish the period's status and start a new period."""
-        array = DiagnosticArray()
-        array.header.stamp = self.get_clock().now().to_msg()
-        array.status = [self.diagnostic_status()]
-        self._diagnostics_pub.publish(array)
+        status = self.diagnostic_status()
+        self._diagnostics_pub.publish(diagnostics_array(self.get_clock(), status))
         self.period_counters = SampleCounters()
         self._period_start_ns = time.monotonic_ns()
 

@@ -24,6 +24,7 @@ import traceback
 from typing import TYPE_CHECKING, TypeVar
 
 import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.exceptions import ParameterException
 from rclpy.executors import Executor, SingleThreadedExecutor
@@ -37,6 +38,7 @@ if TYPE_CHECKING:
     from collections.abc import Callable, Sequence
     from types import FrameType
 
+    from rclpy.clock import Clock
     from rclpy.impl.rcutils_logger import RcutilsLogger
     from rclpy.task import Future
 
@@ -75,6 +77,14 @@ def descriptor(
     if integer is not None:
         result.integer_range = [IntegerRange(from_value=integer[0], to_value=integer[1], step=1)]
     return result
+
+
+def diagnostics_array(clock: Clock, status: DiagnosticStatus) -> DiagnosticArray:
+    """Return the ``/diagnostics`` message of a node: ``status`` alone, stamped now."""
+    array = DiagnosticArray()
+    array.header.stamp = clock.now().to_msg()
+    array.status = [status]
+    return array
 
 
 def make_executor(kind: str) -> Executor:
@@ -215,5 +225,6 @@ def run_node(
 
 __all__ = [
     'EXECUTORS', 'INVALID_PARAMETER', 'SIGNALS', 'SPIN_TIMEOUT', 'SWITCH_INTERVAL', 'StartError',
-    'descriptor', 'future_failure', 'loop_failure', 'make_executor', 'run_node', 'tune_for_loop',
+    'descriptor', 'diagnostics_array', 'future_failure', 'loop_failure', 'make_executor',
+    'run_node', 'tune_for_loop',
 ]

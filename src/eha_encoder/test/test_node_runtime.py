@@ -12,6 +12,7 @@ from eha_encoder.node_runtime import (
     EXECUTORS,
     INVALID_PARAMETER,
     descriptor,
+    diagnostics_array,
     loop_failure,
     run_node,
 )
@@ -190,3 +191,17 @@ def test_loop_failure_reports_the_threads_error():
     assert loop_failure(loop, 'tick thread') is None
     loop.error = OSError(5, 'I/O error')
     assert loop_failure(loop, 'tick thread') == "tick thread failed: OSError(5, 'I/O error')"
+
+
+def test_diagnostics_array_holds_the_status_stamped_now():
+    from diagnostic_msgs.msg import DiagnosticStatus
+    from rclpy.clock import Clock, ClockType
+    from rclpy.time import Time
+
+    clock = Clock(clock_type=ClockType.SYSTEM_TIME)
+    status = DiagnosticStatus(name='probe', message='ok')
+    before = clock.now().nanoseconds
+    array = diagnostics_array(clock, status)
+    stamp = Time.from_msg(array.header.stamp, clock_type=ClockType.SYSTEM_TIME).nanoseconds
+    assert before <= stamp <= clock.now().nanoseconds
+    assert list(array.status) == [status]

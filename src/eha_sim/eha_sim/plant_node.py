@@ -60,7 +60,13 @@ from rclpy.time import Time
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
-from eha_encoder.node_runtime import SWITCH_INTERVAL, descriptor, future_failure, run_node
+from eha_encoder.node_runtime import (
+    SWITCH_INTERVAL,
+    descriptor,
+    diagnostics_array,
+    future_failure,
+    run_node,
+)
 from eha_msgs.msg import EncoderCount, MotorCommand, PlantTruth
 from eha_sim.plant import (
     CALIBRATED_CONFIG,
@@ -436,10 +442,8 @@ class PlantNode(Node):
 
     def publish_diagnostics(self) -> None:
         """Publish the period's status and start a new period."""
-        array = DiagnosticArray()
-        array.header.stamp = self.get_clock().now().to_msg()
-        array.status = [self.diagnostic_status()]
-        self._diagnostics_pub.publish(array)
+        status = self.diagnostic_status()
+        self._diagnostics_pub.publish(diagnostics_array(self.get_clock(), status))
         self.period_statistics = TickStatistics()
         self._periods_ns = []
 

@@ -38,7 +38,7 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from eha_encoder.intake import PolledSubscription, intake_node
-from eha_encoder.node_runtime import descriptor, run_node
+from eha_encoder.node_runtime import descriptor, diagnostics_array, run_node
 
 from .bag import GRAPH_TOPICS, BagRecorder
 
@@ -231,10 +231,8 @@ class RecorderNode(Node):
 
     def publish_diagnostics(self) -> None:
         """Publish the recorder's status on /diagnostics."""
-        array = DiagnosticArray()
-        array.header.stamp = self.get_clock().now().to_msg()
-        array.status = [self.diagnostic_status()]
-        self._diagnostics_pub.publish(array)
+        status = self.diagnostic_status()
+        self._diagnostics_pub.publish(diagnostics_array(self.get_clock(), status))
 
     def destroy_node(self) -> None:
         """Write what is still queued, close the bag (summary, footer, metadata.yaml), destroy."""
