@@ -84,11 +84,6 @@ class PolledSubscription(Generic[MessageT]):
         self.taken = 0
         self.lost = 0
 
-    @property
-    def topic(self) -> str:
-        """The subscription's topic name (remapped and expanded)."""
-        return self._subscription.topic_name
-
     def publisher_count(self) -> int:
         """Return how many publishers the subscription has matched."""
         return self._subscription.get_publisher_count()
@@ -102,14 +97,6 @@ class PolledSubscription(Generic[MessageT]):
         self._last_sequence = sequence
         self.taken += 1
         return MessageInfo(info['source_timestamp'], info['received_timestamp'], sequence)
-
-    def take(self) -> tuple[MessageT, MessageInfo] | None:
-        """Take the oldest queued message with its info; None when the queue is empty."""
-        with self._handle:
-            taken = self._handle.take_message(self._msg_type, self._raw)
-        if taken is None:
-            return None
-        return taken[0], self._account(taken[1])
 
     def take_all(self) -> list[tuple[MessageT, MessageInfo]]:
         """Take every queued message, oldest first."""

@@ -66,9 +66,9 @@ def test_take_all_returns_the_queue_in_order_with_middleware_info(nodes):
     assert sequences == list(range(sequences[0], sequences[0] + 5))
     for _, info in taken:
         assert before <= info.source_ns <= info.received_ns <= time.time_ns()
-    assert counts.take_all() == [] and counts.take() is None
+    assert counts.take_all() == []
     assert (counts.taken, counts.lost) == (5, 0)
-    assert counts.topic == '/counts' and counts.publisher_count() == 1
+    assert counts.publisher_count() == 1
 
 
 def test_take_newest_empties_the_queue(nodes):
@@ -121,7 +121,7 @@ def test_wait_returns_when_a_message_arrives(nodes):
     start = time.monotonic()
     assert counts.wait(5.0)
     assert time.monotonic() - start < 2.0
-    assert counts.take()[0].count == 7
+    assert [m.count for m, _ in counts.take_all()] == [7]
 
 
 def test_the_owners_executor_does_not_take_polled_messages(nodes):

@@ -84,12 +84,12 @@ _LATCHED = QoSProfile(
     durability=DurabilityPolicy.TRANSIENT_LOCAL,
 )
 _POLL = 0.05
+"""Seconds between two checks of the children while waiting."""
 START_PRIORITIES = {'plant': 70, 'amplifier': 70, 'recorder': 60}
 """SCHED_FIFO priority each node starts with where permitted (docs/performance.md). The
 encoder and the controller set their own (their loop threads 80, the rest 79); the plant
 stands in for the hardware, the amplifier's link threads carry the commands, the recorder
 must keep up with five 1 kHz topics, all above the host's other work."""
-"""Seconds between two checks of the children while waiting."""
 
 
 @dataclass(frozen=True)

@@ -92,7 +92,6 @@ JITTER_GOAL_US = 50.0
 LATENCY_GOAL_US = 300.0
 
 STATE_TOPIC = '/eha/controller/state'
-COMMAND_TOPIC = '/eha/motor_command'
 READING_TOPIC = '/eha/encoder/reading'
 STATUS_TOPIC = '/eha/amplifier/status'
 DIAGNOSTICS_TOPIC = '/diagnostics'

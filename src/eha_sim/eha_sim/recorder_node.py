@@ -74,7 +74,7 @@ class TopicCounters:
     """Messages of one topic since the start.
 
     Attributes:
-        received: Delivered to the recorder's callback.
+        received: Taken from the recorder's polled subscription.
         written: Written to the bag.
         lost: Lost before delivery (gaps in the publisher's sequence numbers).
         write_errors: Received but not written (storage error).
