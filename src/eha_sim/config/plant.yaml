@@ -60,6 +60,12 @@ friction_memory_time: 0.0     # tau_f (s) of the frictional memory, off here (ca
                               # tau_f at rest) and a long move wipes it (within the slip
                               # distance v_s tau_f), so a load stopping after a long move
                               # slides closer than one starting from rest (Tables 6.1-6.4)
+presliding_stiffness: 0.0     # k_p (N/m) of the contacts below breakaway, off here
+                              # (calibrated): a held load creeps by F / k_p as the pump
+                              # pressurises it and springs back as leakage relaxes that
+                              # force (Table 6.5: PC's 1 um step moves 250 nm at 2 speed
+                              # words, every run alike; Tables 6.1-6.4: PC's final error
+                              # exceeds its peak shortfall by 70-170 nm)
 quadratic_friction: 0.0       # N s^2/m^2 for a v|v| term (Fig. 2.10 parabola), off: B is
                               # Chinniah's linear fit of that curve
 pressure_friction: 0.0        # seal friction per N of hydraulic force (fraction), off

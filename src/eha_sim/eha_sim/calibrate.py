@@ -4,11 +4,13 @@
 proportional and switched-gain controllers over a few seeds for each candidate parameter
 set, scores every cell against ``config/thesis_results.yaml``, adds appendix E's open-loop
 identification (swept sines at 0.1, 0.35 and 1.0 V RMS: -40 dB and ~8 Hz at 0.1 V, -37 dB
-and ~55 Hz from 0.35 V up), and minimises the score with scipy's bounded Nelder-Mead over
-the uncertain parameters (friction and its memory, leakage, low-speed motor behaviour, pump
-dips). The fuzzy controller's results are never used: they are the held-out check of
-whether the fit generalises. The fitted set is written to ``config/plant_calibrated.yaml``,
-which the simulator loads by default, with the cost and every parameter printed.
+and ~55 Hz from 0.35 V up), and minimises the score with scipy's bounded Nelder-Mead (or,
+``--method differential-evolution``, a seeded evolutionary search whose first population
+scatters around the start) over the uncertain parameters (friction, its memory and
+pre-sliding, leakage, low-speed motor behaviour, pump dips). The fuzzy controller's results
+are never used: they are the held-out check of whether the fit generalises. The fitted set
+is written to ``config/plant_calibrated.yaml``, which the simulator loads by default, with
+the cost and every parameter printed.
 
 Cost per cell: ``log(ours / thesis)^2`` (a factor of 2 costs 0.48), and for thesis values
 under 100 nm ``(|ours - thesis| / 50 nm)^2`` when that is smaller (the issue's goal); plus 1
@@ -63,7 +65,8 @@ FREE_PARAMETERS = (
     FreeParameter('coulomb_friction', 0.3, 40.0),
     FreeParameter('stribeck_velocity', 1e-5, 1e-2),
     FreeParameter('friction_memory_time', 0.02, 20.0),
-    FreeParameter('cross_port_leakage', 5e-14, 5e-13),
+    FreeParameter('presliding_stiffness', 1e7, 1e10),
+    FreeParameter('cross_port_leakage', 5e-14, 1e-12),
     FreeParameter('motor_deadband', 1e-5, 5e-3),
     FreeParameter('motor_low_speed_voltage', 1e-5, 5e-3),
     FreeParameter('motor_static_friction', 1e-5, 0.3),
@@ -79,6 +82,10 @@ IDENTIFICATION_LAST_FREQUENCY = 200.0
 """Last swept frequency (Hz) of the fit's sweeps: past every bandwidth, 40 % of the time."""
 GAIN_TOLERANCE_DB = 3.0
 """Gain error (dB) that costs 1 in the identification term."""
+METHODS = ('nelder-mead', 'differential-evolution')
+"""Searches of ``--method``."""
+DE_MEMBERS_PER_PARAMETER = 4
+"""Differential evolution's population per free parameter (scipy's ``popsize``)."""
 
 
 def thesis_cells(path: Path = THESIS_RESULTS) -> dict[tuple[str, str, str], float]:
@@ -191,7 +198,7 @@ def _with(params: PlantParameters, x: np.ndarray) -> PlantParameters:
 
 def main(argv: list[str] | None = None) -> int:
     """Fit the plant and write config/plant_calibrated.yaml; see the module docstring."""
-    from scipy.optimize import minimize
+    from scipy.optimize import differential_evolution, minimize
 
     parser = argparse.ArgumentParser(prog='calibrate', description=__doc__.splitlines()[0])
     parser.add_argument('--seeds', type=int, default=3, help='runs per cell (default 3)')
@@ -208,8 +215,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--jobs', type=int, default=1,
                         help='parallel simulation processes (default 1: in this process)')
     parser.add_argument('--simplex', type=float, default=0.25,
-                        help='start simplex edge as a fraction of each log range (default '
-                             '0.25; smaller to refine a fitted start)')
+                        help='start simplex edge (nelder-mead) or spread of the first '
+                             'population (differential-evolution) as a fraction of each log '
+                             'range (default 0.25; smaller to refine a fitted start)')
+    parser.add_argument('--method', choices=METHODS, default=METHODS[0],
+                        help='search: nelder-mead (local, from the start; default) or '
+                             'differential-evolution (population search, seeded)')
     args = parser.parse_args(argv)
     start_path = args.start or (CALIBRATED_CONFIG if CALIBRATED_CONFIG.exists()
                                 else DEFAULT_CONFIG)
@@ -247,9 +258,16 @@ def main(argv: list[str] | None = None) -> int:
                   flush=True)
             return cost
 
-        minimize(objective, x0, method='Nelder-Mead', bounds=bounds,
-                 options={'maxfev': args.evaluations, 'xatol': 0.02, 'fatol': 0.01,
-                          'initial_simplex': _simplex(x0, bounds, args.simplex)})
+        if args.method == 'differential-evolution':
+            members = DE_MEMBERS_PER_PARAMETER * len(bounds)
+            differential_evolution(objective, bounds, popsize=DE_MEMBERS_PER_PARAMETER,
+                                   maxiter=max(1, args.evaluations // members - 1),
+                                   init=_population(x0, bounds, args.simplex, members),
+                                   polish=False, tol=0.0, seed=0)
+        else:
+            minimize(objective, x0, method='Nelder-Mead', bounds=bounds,
+                     options={'maxfev': args.evaluations, 'xatol': 0.02, 'fatol': 0.01,
+                              'initial_simplex': _simplex(x0, bounds, args.simplex)})
     params = best['params']
     print(f'cost {best["cost"]:.3f} ({best["tables"]:.3f} tables + {best["identified"]:.3f} '
           'appendix E); appendix E:')
@@ -272,6 +290,15 @@ def write_best(out: Path, best: dict, seeds: int, evaluation: int) -> None:
               'appendix E). See config/README.md for the\n# fitted parameters. The fuzzy '
               'results were not used. Regenerate: ros2 run eha_sim calibrate\n')
     out.write_text(header + best['params'].to_yaml())
+
+
+def _population(x0: np.ndarray, bounds: list[tuple[float, float]], fraction: float,
+                members: int) -> np.ndarray:
+    """Differential evolution's start: x0 and normal scatter of ``fraction`` of each range."""
+    low, high = np.array(bounds).T
+    rng = np.random.default_rng(0)
+    scatter = x0 + fraction * (high - low) * rng.standard_normal((members - 1, len(x0)))
+    return np.clip(np.vstack([x0, scatter]), low, high)
 
 
 def _simplex(x0: np.ndarray, bounds: list[tuple[float, float]], fraction: float) -> np.ndarray:

@@ -47,6 +47,14 @@ Model, positive ``x`` = rod extension = pump speed ``omega > 0`` delivering into
   end keeps sliding down to a smaller residual force than a short move from rest.
   ``tau_f = 0`` is the memoryless model: ``lambda`` follows the old speed and a load coming
   to rest holds with the full ``F_s`` at once.
+- Pre-sliding (optional, ``presliding_stiffness`` ``k_p > 0``): a load that does not slide
+  is not held rigidly but by the elastic deflection of its contacts (seals, rails), the
+  pre-sliding displacement of Dahl (1968) and the elasto-plastic models (Dupont et al.
+  2002): friction ``-k_p (x - a) - c_p x'`` about an anchor ``a``, critically damped
+  (``c_p = 2 sqrt(k_p M)``, as LuGre's bristle damping is usually chosen), until the
+  deflection force ``k_p |x - a|`` exceeds the breakaway force and gross sliding begins.
+  A held load then creeps by ``F / k_p`` with the force ``F`` the pump builds against it
+  and springs back as that force relaxes through leakage. ``k_p = 0`` holds rigidly.
 - Sensors: the ISC3N's 32-bit count ``(preset + floor(x / 50 nm)) mod 2^32`` with optional
   read-head noise, differential pressure and pump speed with analog noise.
 
@@ -180,6 +188,9 @@ class PlantParameters:
     friction_memory_time: float = 0.0
     """Ageing time ``tau_f`` (s) of the frictional memory: rising breakaway with dwell time,
     slip memory over ``stribeck_velocity * tau_f``; 0 = memoryless Stribeck friction."""
+    presliding_stiffness: float = 0.0
+    """Contact stiffness ``k_p`` (N/m) of the pre-sliding regime: a load below breakaway
+    deflects by ``F / k_p`` (critically damped); 0 = held rigidly."""
     quadratic_friction: float = 0.0
     """Coefficient of a ``v |v|`` friction term (N s^2/m^2), Fig. 2.10's parabola."""
     pressure_friction: float = 0.0
@@ -322,7 +333,7 @@ _NONNEGATIVE = ('viscous_friction', 'cross_port_leakage', 'leakage', 'motor_dead
                 'motor_low_speed_voltage',
                 'motor_static_friction', 'motor_coulomb_friction', 'pump_flow_ripple',
                 'tooth_dip_compliance', 'coulomb_friction', 'static_friction',
-                'friction_memory_time',
+                'friction_memory_time', 'presliding_stiffness',
                 'quadratic_friction', 'pressure_friction', 'static_friction_spread_run',
                 'static_friction_spread_event', 'spring_rate', 'analog_noise_rms',
                 'encoder_noise', 'pressure_noise', 'speed_noise')
@@ -363,7 +374,9 @@ _RNG_SPARE = 6
 """Offset in each 8-slot random stream of the Box-Muller spare normal (7: its flag)."""
 _S_CONTACT = 42
 """Contact state ``lambda`` of the frictional memory (1 = aged contact at rest)."""
-_NS = 43
+_S_ANCHOR = 43
+"""Anchor ``a`` (m) of the pre-sliding deflection while the load does not slide."""
+_NS = 44
 
 _P = _NS
 (_P_H, _P_AREA, _P_MASS, _P_B, _P_BETA, _P_V0, _P_XMID, _P_STROKE, _P_DP, _P_XI, _P_L,
@@ -371,8 +384,9 @@ _P = _NS
  _P_TEETH, _P_RIPPLE, _P_CDIP, _P_FC, _P_FS, _P_VS, _P_CQ, _P_CPF, _P_SPREAD_RUN,
  _P_SPREAD_EVENT, _P_SPRING, _P_KSPRING, _P_FSPRING, _P_XSPRING, _P_FBIAS, _P_ANALOG,
  _P_NOISE_RMS, _P_NOISE_RATE, _P_NOISE_DECAY, _P_RES, _P_PRESET, _P_ENC_NOISE,
- _P_P_NOISE, _P_W_NOISE, _P_TEETH_PER_RAD, _P_ULOW, _P_TAUF) = range(_P, _P + 48)
-_NP = 48
+ _P_P_NOISE, _P_W_NOISE, _P_TEETH_PER_RAD, _P_ULOW, _P_TAUF, _P_KP,
+ _P_CP) = range(_P, _P + 50)
+_NP = 50
 _PULSES = _P + _NP
 _BUF_SIZE = _PULSES + 3 * MAX_FORCE_PULSES
 
@@ -382,6 +396,7 @@ _STATE_NAMES = {
     'input_noise': _S_NOISE, 'load_stuck': _S_STUCK, 'motor_stuck': _S_MSTUCK,
     'breakaway_force': _S_BREAKAWAY, 'external_force_setting': _S_FORCE,
     'flow_disturbance': _S_QDIS, 'contact_state': _S_CONTACT,
+    'presliding_anchor': _S_ANCHOR,
 }
 
 _TINY = 1e-30
@@ -561,7 +576,23 @@ def _step(buf: np.ndarray, h: float, noise_decay: float, demand_rpm: float) -> N
     else:
         kinetic = breakaway if was_stuck else stribeck_friction(abs(v), coulomb, breakaway,
                                                                 buf[_P_VS])
-    v_new, stuck = set_valued_friction(drive, den, v, was_stuck, breakaway, kinetic)
+    k_p = buf[_P_KP]
+    if k_p > 0.0 and not was_stuck:
+        v_new, stuck = set_valued_friction(drive, den, v, False, breakaway, kinetic)
+        if stuck:
+            # Sliding ends: the contacts take over deflected by the kinetic force (no jump
+            # in friction) and carry the load's momentum from this step on.
+            buf[_S_ANCHOR] = x - math.copysign(kinetic, v) / k_p
+    if k_p > 0.0 and (was_stuck or stuck):
+        # Pre-sliding: the contacts' spring about the anchor, implicit in the new velocity.
+        deflection = x - buf[_S_ANCHOR]
+        v_new = (drive - k_p * deflection) / (den + h * k_p + buf[_P_CP])
+        spring = k_p * (deflection + h * v_new)
+        stuck = abs(spring) <= breakaway
+        if not stuck:  # gross sliding begins along the deflection
+            v_new = (drive - math.copysign(kinetic, spring)) / den
+    elif k_p == 0.0:
+        v_new, stuck = set_valued_friction(drive, den, v, was_stuck, breakaway, kinetic)
     if abs(v_new) < _TINY:
         v_new = 0.0
     buf[_S_FRICTION] = mass * v_new / h - drive
@@ -570,6 +601,7 @@ def _step(buf: np.ndarray, h: float, noise_decay: float, demand_rpm: float) -> N
         x_new = min(max(x_new, 0.0), buf[_P_STROKE])
         v_new = 0.0
         stuck = True
+        buf[_S_ANCHOR] = x_new
     if stuck and not was_stuck:
         buf[_S_BREAKAWAY] = _draw_breakaway(buf, buf[_S_BREAKAWAY_RUN], buf[_P_SPREAD_EVENT])
     buf[_S_STUCK] = 1.0 if stuck else 0.0
@@ -677,6 +709,8 @@ def _parameter_vector(params: PlantParameters) -> np.ndarray:
         _P_P_NOISE: params.pressure_noise, _P_W_NOISE: params.speed_noise,
         _P_TEETH_PER_RAD: params.pump_tooth_count / (2.0 * math.pi),
         _P_ULOW: params.motor_low_speed_voltage, _P_TAUF: params.friction_memory_time,
+        _P_KP: params.presliding_stiffness,
+        _P_CP: 2.0 * math.sqrt(params.presliding_stiffness * params.mass),
     }
     vector = np.zeros(_NP)
     for index, value in values.items():
@@ -741,6 +775,7 @@ class Plant:
         state[_S_STUCK] = 1.0
         state[_S_MSTUCK] = 1.0
         state[_S_CONTACT] = 1.0  # at rest long enough for the contact to have aged
+        state[_S_ANCHOR] = position  # the contacts relaxed
         _reset_draws(self._buf)
 
     @property

@@ -1,10 +1,13 @@
 import math
 from dataclasses import replace
 
+import numpy as np
 import pytest
 
 from eha_sim.calibrate import (
+    DE_MEMBERS_PER_PARAMETER,
     FREE_PARAMETERS,
+    _population,
     cell_cost,
     ordering_flips,
     thesis_cells,
@@ -63,3 +66,18 @@ def test_best_point_is_written_at_full_precision(tmp_path):
     write_best(out, {'cost': 1.5, 'tables': 1.0, 'identified': 0.5, 'params': params}, 3, 7)
     assert PlantParameters.from_yaml(out) == params
     assert 'evaluation 7' in out.read_text()
+
+
+def test_differential_evolution_starts_from_a_seeded_scatter_around_the_start():
+    bounds = [(math.log(p.low), math.log(p.high)) for p in FREE_PARAMETERS]
+    x0 = np.array([(low + high) / 2 for low, high in bounds])
+    x0[0] = bounds[0][1]  # on a bound: the scatter is clipped into the box
+    members = DE_MEMBERS_PER_PARAMETER * len(bounds)
+    population = _population(x0, bounds, 0.1, members)
+    assert population.shape == (members, len(bounds))
+    np.testing.assert_array_equal(population[0], x0)
+    low, high = np.array(bounds).T
+    assert np.all((population >= low) & (population <= high))
+    spread = np.std(population[1:, 1:], axis=0) / (high - low)[1:]
+    assert np.all((spread > 0.05) & (spread < 0.2))
+    np.testing.assert_array_equal(_population(x0, bounds, 0.1, members), population)

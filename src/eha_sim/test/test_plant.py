@@ -376,6 +376,75 @@ def test_frictional_memory_vanishing_is_the_memoryless_plant() -> None:
     np.testing.assert_allclose(vanishing, memoryless, rtol=0, atol=1e-10)
 
 
+PRESLIDING = {'presliding_stiffness': 5e7, 'static_friction': 20.0, 'coulomb_friction': 4.0,
+              **NO_SPREAD}
+
+
+def test_presliding_deflection_is_the_friction_over_the_stiffness() -> None:
+    # Below breakaway a force moves the held load by the contacts' deflection only; the
+    # deflection carries the dry friction, -F_f = k_p (x - a), and leakage relaxes the oil
+    # so that the contacts end up holding the whole force.
+    params = make(**PRESLIDING)
+    plant = Plant(params)
+    start = plant.truth().position
+    plant.set_external_force(12.0)
+    run(plant, np.zeros(3000))
+    truth = plant.truth()
+    deflection = truth.position - start
+    assert plant.get_state()['load_stuck'] == 1.0
+    assert 0.0 < deflection < params.static_friction / params.presliding_stiffness
+    assert deflection == pytest.approx(-truth.friction_force / params.presliding_stiffness,
+                                       rel=1e-3)
+    assert deflection == pytest.approx(12.0 / params.presliding_stiffness, rel=0.05)
+    # The force removed, the contacts spring the load back as the oil relaxes.
+    plant.set_external_force(0.0)
+    run(plant, np.zeros(8000))
+    assert abs(plant.truth().position - start) < 0.02 * deflection
+
+
+def test_presliding_gives_way_to_sliding_at_the_breakaway_force() -> None:
+    params = make(**PRESLIDING)
+    plant = Plant(params)
+    start = plant.truth().position
+    force, deflections = 0.0, []
+    while plant.get_state()['load_stuck'] == 1.0 and force < 40.0:
+        deflections.append(plant.truth().position - start)
+        force += 0.05
+        plant.set_external_force(force)
+        plant.advance(TICK, 0.0)
+    net = force + params.area * plant.truth().pressure_difference
+    assert net == pytest.approx(params.static_friction, abs=0.1)
+    assert max(deflections) == pytest.approx(params.static_friction / params.presliding_stiffness,
+                                             rel=0.05)
+    # Gross sliding: on past the deflection until the oil column takes the force.
+    run(plant, np.zeros(200))
+    assert plant.truth().position - start > max(deflections) + 100e-9
+
+
+def test_stiff_contacts_are_the_rigidly_held_plant() -> None:
+    # Stick-slip at small demands: as k_p grows the pre-sliding plant tends to the rigid one.
+    demands = np.r_[np.full(1500, 2.0), np.full(1500, -0.5), np.zeros(1000)]
+    rigid = run(Plant(make(static_friction=20.0, **NO_SPREAD)), demands)
+    assert np.ptp(rigid) > 1e-6  # the load moves
+    gaps = [np.max(np.abs(run(Plant(make(static_friction=20.0, presliding_stiffness=k,
+                                         **NO_SPREAD)), demands) - rigid))
+            for k in (1e8, 1e9, 1e10)]
+    assert gaps[2] < gaps[1] < gaps[0] < 1e-6
+    assert gaps[2] < 20e-9
+
+
+def test_halving_the_step_converges_with_presliding() -> None:
+    # A controller-like approach (the demand decays to rest), a creep demand, rest.
+    decay = 400.0 * np.exp(-np.arange(1500) * TICK / 0.15)
+    demands = np.r_[decay, np.full(1500, 0.5), np.zeros(1000)]
+    finals = []
+    for step in (1e-4, 5e-5, 2.5e-5):
+        plant = Plant(make(time_step=step, **PRESLIDING), seed=1)
+        finals.append(run(plant, demands)[-1])
+    first, second = abs(finals[0] - finals[1]), abs(finals[1] - finals[2])
+    assert second < first < 50e-9
+
+
 @pytest.mark.parametrize('ratio', [0.0, 0.7, 5.0, 27.29, 27.3, 27.31, 30.0, 1e3, 1e200])
 def test_stribeck_weight_is_the_exponential_bit_for_bit(ratio: float) -> None:
     # The cut-off that skips the call must not change a single value (math.exp underflows
