@@ -22,7 +22,10 @@ initial_pressure: 2.0e+6      # both chambers at reset (Pa), guess. Appendix E T
                               # one chamber held at make-up pressure (209 rad/s), so the mean
                               # pressure sits above the make-up level; 2 MPa keeps both
                               # chambers above it up to the 1000 N of appendix D Eq. 15.
-                              # It decays towards the drain with L (time constant ~145 s).
+                              # It decays towards the drain with L (time constant ~145 s),
+                              # faster in the smaller chamber: at 1-2 cm p1 - p2 drifts by
+                              # 8-10 kPa/s from 2 MPa, half of what one speed word (0.122
+                              # rpm) of pump flow builds, so the fit moves this value too.
 relief_pressure: 1.0e+7       # crossover relief valve on |p1 - p2| (Pa), section 2.2 names
                               # the valve, guess: setting 10 MPa (5 kN)
 
@@ -71,6 +74,10 @@ quadratic_friction: 0.0       # N s^2/m^2 for a v|v| term (Fig. 2.10 parabola), 
 pressure_friction: 0.0        # seal friction per N of hydraulic force (fraction), off
 static_friction_spread_run: 0.1    # relative std of F_s drawn per run, guess
 static_friction_spread_event: 0.1  # relative std of F_s drawn per sticking event, guess
+                                   # (calibrated). A lower draw while the pump holds the
+                                   # load near the old breakaway frees it at once and the
+                                   # stored oil throws it on by microns: PC overshoots the
+                                   # thesis's PC rows never show
 
 # External load, section 6.2 coil spring (Force = 9.88 X_mm - 11.4 N while compressed).
 spring_attached: false        # inertial load (section 6.1) by default

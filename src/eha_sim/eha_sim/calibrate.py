@@ -13,7 +13,8 @@ is written to ``config/plant_calibrated.yaml``, which the simulator loads by def
 the cost and every parameter printed.
 
 Cost per cell: ``log(ours / thesis)^2`` (a factor of 2 costs 0.48), and for thesis values
-under 100 nm ``(|ours - thesis| / 50 nm)^2`` when that is smaller (the issue's goal); plus 1
+under 100 nm ``(|ours - thesis| / 50 nm)^2`` when that is smaller (the issue's goal), at
+most 4 (what a cell without a value, a run that never settles, costs); plus 1
 for every table whose proportional/switched-gain ordering of a metric flips; plus per
 identified magnitude ``((gain - paper) / 3 dB)^2 + log(bandwidth / paper)^2``.
 """
@@ -49,6 +50,9 @@ CONTROLLER_KEYS = {'proportional': 'proportional', 'switched_gain': 'switched'}
 SMALL_VALUE = 100e-9
 """Below this thesis value [m] a cell also meets the goal within :data:`SMALL_TOLERANCE`."""
 SMALL_TOLERANCE = 50e-9
+MISSING_COST = 4.0
+"""Cost of a cell with no value (never settled), and the most any cell costs: a factor of
+e^2 = 7.4 off, so that one cell near zero cannot outweigh the rest of the tables."""
 
 
 @dataclass(frozen=True)
@@ -72,9 +76,16 @@ FREE_PARAMETERS = (
     FreeParameter('motor_static_friction', 1e-5, 0.3),
     FreeParameter('motor_coulomb_friction', 1e-5, 0.3),
     FreeParameter('static_friction_spread_run', 0.01, 0.5),
+    FreeParameter('static_friction_spread_event', 1e-3, 0.3),
+    FreeParameter('initial_pressure', 0.5e6, 3e6),
     FreeParameter('tooth_dip_compliance', 2e-16, 2e-14),
 )
-"""Parameters the fit moves; the motor friction's range reaches appendix E's 0.1 V slowdown."""
+"""Parameters the fit moves; the motor friction's range reaches appendix E's 0.1 V slowdown.
+
+``initial_pressure`` is the mean chamber pressure a test starts from (a guess in
+``plant.yaml``): above the make-up level the unequal chambers' drain leakage decays at
+unequal rates, which drifts ``p1 - p2`` by 8-10 kPa/s from 2 MPa at 1-2 cm, half of what one
+speed word of pump flow builds, so it bears on where a slow approach stops."""
 
 IDENTIFICATION_TARGETS = ((0.1, -40.0, 8.0), (0.35, -37.0, 55.0), (1.0, -37.0, 55.0))
 """Appendix E sections 6 and 9: (RMS input V, Bode gain dB, bandwidth Hz) of the fit."""
@@ -133,9 +144,13 @@ def simulate_cells(
 
 
 def cell_cost(ours: float, thesis: float, metric: str) -> float:
-    """Score one cell (0 when equal; see the module docstring)."""
+    """Score one cell (0 when equal, at most :data:`MISSING_COST`; see the module docstring)."""
     if not math.isfinite(ours):
-        return 4.0  # never settled within the run, or no value
+        return MISSING_COST  # never settled within the run, or no value
+    return min(_cell_cost(ours, thesis, metric), MISSING_COST)
+
+
+def _cell_cost(ours: float, thesis: float, metric: str) -> float:
     if metric == 'overshoot_pct':
         if math.copysign(1, ours) != math.copysign(1, thesis):
             return 2.0 + math.log(1 + abs(ours - thesis) / abs(thesis)) ** 2

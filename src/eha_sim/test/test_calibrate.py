@@ -35,6 +35,9 @@ def test_cell_cost_factor_of_two_small_values_and_sign():
     # An overshoot of the wrong sign costs more than any same-sign factor of 2.
     assert cell_cost(0.5, -11.0, 'overshoot_pct') > cell_cost(-22.0, -11.0, 'overshoot_pct')
     assert cell_cost(math.nan, 3.4, 'settle_s') == 4.0
+    # No cell costs more than one without a value: a zero error is a miss, not a disaster.
+    assert cell_cost(1e-18, 133e-9, 'error') == 4.0
+    assert cell_cost(133e-9 * math.exp(1.9), 133e-9, 'error') == pytest.approx(1.9 ** 2)
 
 
 def test_ordering_flip_is_counted_and_ties_are_not():
