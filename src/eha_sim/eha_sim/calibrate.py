@@ -96,7 +96,7 @@ GAIN_TOLERANCE_DB = 3.0
 METHODS = ('nelder-mead', 'differential-evolution')
 """Searches of ``--method``."""
 DE_MEMBERS_PER_PARAMETER = 4
-"""Differential evolution's population per free parameter (scipy's ``popsize``)."""
+"""Differential evolution's population per free parameter (the rows of its ``init``)."""
 
 
 def thesis_cells(path: Path = THESIS_RESULTS) -> dict[tuple[str, str, str], float]:
@@ -275,7 +275,7 @@ def main(argv: list[str] | None = None) -> int:
 
         if args.method == 'differential-evolution':
             members = DE_MEMBERS_PER_PARAMETER * len(bounds)
-            differential_evolution(objective, bounds, popsize=DE_MEMBERS_PER_PARAMETER,
+            differential_evolution(objective, bounds,
                                    maxiter=max(1, args.evaluations // members - 1),
                                    init=_population(x0, bounds, args.simplex, members),
                                    polish=False, tol=0.0, seed=0)

@@ -72,3 +72,22 @@ def set_valued_friction(drive: float, den: float, velocity: float, stuck: bool,
     if abs(drive) <= breakaway:
         return 0.0, True
     return (drive - math.copysign(kinetic, drive)) / den, False
+
+
+@njit(cache=True)
+def presliding_friction(drive: float, den: float, deflection: float, h: float,
+                        stiffness: float, damping: float, breakaway: float,
+                        kinetic: float) -> tuple[float, bool]:
+    """Return the new velocity and whether the body still holds, held by its contacts.
+
+    Pre-sliding (elasto-plastic) counterpart of :func:`set_valued_friction`: the body
+    is held by the contacts' spring ``-stiffness (x - a) - damping v`` about its anchor
+    ``a`` (``deflection = x - a``, m), implicit in the new velocity, until the spring
+    force at the new position exceeds ``breakaway``; then it slides against ``kinetic``
+    along the deflection. ``drive`` and ``den`` as for :func:`set_valued_friction`.
+    """
+    new_velocity = (drive - stiffness * deflection) / (den + h * stiffness + damping)
+    spring = stiffness * (deflection + h * new_velocity)
+    if abs(spring) <= breakaway:
+        return new_velocity, True
+    return (drive - math.copysign(kinetic, spring)) / den, False

@@ -79,7 +79,12 @@ import numpy as np
 import yaml
 from numba import njit
 
-from eha_sim.friction import set_valued_friction, stribeck_friction, stribeck_weight
+from eha_sim.friction import (
+    presliding_friction,
+    set_valued_friction,
+    stribeck_friction,
+    stribeck_weight,
+)
 
 if TYPE_CHECKING:
     from collections.abc import Mapping
@@ -577,22 +582,17 @@ def _step(buf: np.ndarray, h: float, noise_decay: float, demand_rpm: float) -> N
         kinetic = breakaway if was_stuck else stribeck_friction(abs(v), coulomb, breakaway,
                                                                 buf[_P_VS])
     k_p = buf[_P_KP]
-    if k_p > 0.0 and not was_stuck:
-        v_new, stuck = set_valued_friction(drive, den, v, False, breakaway, kinetic)
-        if stuck:
+    if k_p > 0.0 and was_stuck:
+        v_new, stuck = presliding_friction(drive, den, x - buf[_S_ANCHOR], h, k_p,
+                                           buf[_P_CP], breakaway, kinetic)
+    else:
+        v_new, stuck = set_valued_friction(drive, den, v, was_stuck, breakaway, kinetic)
+        if stuck and k_p > 0.0:
             # Sliding ends: the contacts take over deflected by the kinetic force (no jump
             # in friction) and carry the load's momentum from this step on.
             buf[_S_ANCHOR] = x - math.copysign(kinetic, v) / k_p
-    if k_p > 0.0 and (was_stuck or stuck):
-        # Pre-sliding: the contacts' spring about the anchor, implicit in the new velocity.
-        deflection = x - buf[_S_ANCHOR]
-        v_new = (drive - k_p * deflection) / (den + h * k_p + buf[_P_CP])
-        spring = k_p * (deflection + h * v_new)
-        stuck = abs(spring) <= breakaway
-        if not stuck:  # gross sliding begins along the deflection
-            v_new = (drive - math.copysign(kinetic, spring)) / den
-    elif k_p == 0.0:
-        v_new, stuck = set_valued_friction(drive, den, v, was_stuck, breakaway, kinetic)
+            v_new, stuck = presliding_friction(drive, den, x - buf[_S_ANCHOR], h, k_p,
+                                               buf[_P_CP], breakaway, kinetic)
     if abs(v_new) < _TINY:
         v_new = 0.0
     buf[_S_FRICTION] = mass * v_new / h - drive
