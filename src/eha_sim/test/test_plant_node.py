@@ -13,6 +13,7 @@ import math
 import os
 import random
 import stat
+import sys
 import threading
 import time
 
@@ -30,6 +31,7 @@ from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 from eha_amplifier.protocol import sequence_frames
+from eha_encoder.node_runtime import SWITCH_INTERVAL
 from eha_msgs.msg import EncoderCount, MotorCommand, PlantTruth
 from eha_sim import plant_node
 from eha_sim.plant import PlantParameters
@@ -51,6 +53,10 @@ class Harness:
     """A plant node and a probe node spun by one executor in a background thread."""
 
     def __init__(self, context: rclpy.Context, **parameters: object) -> None:
+        # As plant_node.main runs it: the tick thread gets the interpreter soon after it
+        # wakes, not up to 5 ms later behind the executor's 2 kHz of deliveries.
+        self._switch_interval = sys.getswitchinterval()
+        sys.setswitchinterval(SWITCH_INTERVAL)
         self.node = PlantNode(context=context, parameter_overrides=[
             Parameter(name, value=value) for name, value in parameters.items()])
         self.probe = Node('probe', context=context)
@@ -65,9 +71,14 @@ class Harness:
         self.executor = SingleThreadedExecutor(context=context)
         self.executor.add_node(self.node)
         self.executor.add_node(self.probe)
-        self._thread = threading.Thread(target=self.executor.spin, daemon=True)
+        self._stopping = threading.Event()
+        self._thread = threading.Thread(target=self._spin, daemon=True)
         self._thread.start()
         self._closed = False
+
+    def _spin(self) -> None:
+        while not self._stopping.is_set():
+            self.executor.spin_once(timeout_sec=0.05)
 
     def truth_after(self, t0: float, duration: float) -> list[PlantTruth]:
         """Wait until the truth covers ``[t0, t0 + duration]``; return that part."""
@@ -84,10 +95,13 @@ class Harness:
         if self._closed:
             return
         self._closed = True
-        self.executor.shutdown()
+        # The spinning thread ends before the executor shuts down, not inside its wait.
+        self._stopping.set()
         self._thread.join()
+        self.executor.shutdown()
         self.node.destroy_node()
         self.probe.destroy_node()
+        sys.setswitchinterval(self._switch_interval)
 
 
 @pytest.fixture
@@ -133,8 +147,11 @@ def velocity(truths: list[PlantTruth]) -> float:
 
 
 def test_counts_at_1khz_track_the_truth(harness: object) -> None:
-    h = harness(external_force=100.0)  # compresses the oil column: the load moves
+    h = harness()
+    # Applied at run time after ``start``: the oil column's compression (within ~5 ms, then
+    # a leakage creep) happens inside the window whenever the node began ticking.
     start = h.now()
+    assert h.node.set_parameters([Parameter('external_force', value=100.0)])[0].successful
     truths = h.truth_after(start, 0.5)
     stamps = np.array([stamp_s(x) for x in truths])
     assert np.all(np.diff(stamps) > 0)
