@@ -62,11 +62,12 @@ def test_latency_is_taken_at_the_first_tick_that_used_a_sample():
 
 def test_cpu_seconds_follow_the_process_work():
     before, snapshot = cpu_seconds(os.getpid()), all_cpu_seconds()
-    deadline = time.process_time() + 0.05
+    deadline = time.process_time() + 0.2
     while time.process_time() < deadline:
         pass
     worked = cpu_seconds(os.getpid()) - before
-    assert worked >= 0.04  # clock ticks of 10 ms at worst
+    # utime and stime are each whole clock ticks (10 ms), each read twice: up to 4 ticks off.
+    assert worked >= 0.15
     later = all_cpu_seconds()
     # Our own work counts only when we are not among "ours".
     assert others_cpu_seconds(snapshot, later, ()) >= worked - 0.02
