@@ -14,6 +14,8 @@
 - Percent overshoot: ``(peak - final reference) / step * 100`` with ``peak`` the furthest
   excursion in the step's direction after the step; negative when the load never reaches the
   reference (an undershoot, as in the thesis's proportional rows).
+  Across runs (the fidelity goal and the fit), a run that never settles within its record
+  counts as settling at the record's end (:func:`settle_mean`), a lower bound.
 - Steady-state error: ``|reference - mean(position)|`` over the last ``window`` seconds of
   the run (default 1 s; the window is stated in every report).
 - Discrete error: a value rounded to the encoder's 50 nm increment, "any mean error that is
@@ -185,6 +187,24 @@ def mean_std(values: list[float] | np.ndarray) -> tuple[float, float]:
         return math.nan, math.nan
     std = float(np.std(arr, ddof=1)) if arr.size > 1 else 0.0
     return float(np.mean(arr)), std
+
+
+def settle_mean(values: list[float] | np.ndarray, record_end: float) -> float:
+    """Mean settling time [s] with each run that never settled counted at ``record_end``.
+
+    A run that has not entered the band for good when its record ends settles at
+    ``record_end`` at the earliest, so the result is a lower bound whenever a run never
+    settled; it is the plain mean when all did. The thesis's runs all settled: leaving the
+    others out would score a controller that settles in half its runs on those alone.
+    NaN when there are no runs.
+    """
+    if not record_end > 0:
+        msg = f'record_end: {record_end} s must be positive'
+        raise ValueError(msg)
+    arr = np.asarray(values, dtype=float)
+    if arr.size == 0:
+        return math.nan
+    return float(np.mean(np.where(np.isfinite(arr), arr, record_end)))
 
 
 def run_metrics(

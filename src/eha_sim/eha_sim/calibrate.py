@@ -14,7 +14,8 @@ the cost and every parameter printed.
 
 Cost per cell: ``log(ours / thesis)^2`` (a factor of 2 costs 0.48), and for thesis values
 under 100 nm ``(|ours - thesis| / 50 nm)^2`` when that is smaller (the issue's goal), at
-most 4 (what a cell without a value, a run that never settles, costs); plus 1
+most 4 (what a cell without a value costs; a run that never settles counts as settling at
+its record's end); plus 1
 for every table whose proportional/switched-gain ordering of a metric flips; plus per
 identified magnitude ``((gain - paper) / 3 dB)^2 + log(bandwidth / paper)^2``.
 """
@@ -33,7 +34,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from eha_sim.analysis import mean_std, run_metrics
+from eha_sim.analysis import mean_std, run_metrics, settle_mean
 from eha_sim.batch import Scenario, load_scenarios, simulate
 from eha_sim.identification import BodeSummary, IdentificationSettings, identify_magnitude
 from eha_sim.plant import (
@@ -51,7 +52,7 @@ SMALL_VALUE = 100e-9
 """Below this thesis value [m] a cell also meets the goal within :data:`SMALL_TOLERANCE`."""
 SMALL_TOLERANCE = 50e-9
 MISSING_COST = 4.0
-"""Cost of a cell with no value (never settled), and the most any cell costs: a factor of
+"""Cost of a cell with no value (no run measured it), and the most any cell costs: a factor of
 e^2 = 7.4 off, so that one cell near zero cannot outweigh the rest of the tables."""
 
 
@@ -117,12 +118,12 @@ def thesis_cells(path: Path = THESIS_RESULTS) -> dict[tuple[str, str, str], floa
     return cells
 
 
-def _one_run(args: tuple[Scenario, str, int, PlantParameters]) -> tuple[str, str, dict]:
+def _one_run(args: tuple[Scenario, str, int, PlantParameters]) -> tuple[str, str, float, dict]:
     scenario, controller, seed, params = args
     record = simulate(scenario, controller, seed, plant_parameters=params)
     metrics = run_metrics(scenario.metrics, scenario.make_reference(), record.time,
                           record.control['position'], record.control['reference'])
-    return scenario.table, controller, metrics
+    return scenario.table, controller, scenario.duration, metrics
 
 
 def simulate_cells(
@@ -131,22 +132,29 @@ def simulate_cells(
     pool: ProcessPoolExecutor | None = None,
     scenarios: dict[str, Scenario] | None = None,
 ) -> dict[tuple[str, str, str], float]:
-    """Our means by (table, controller, metric) for the PC and SGC rows over ``seeds``."""
+    """Our means by (table, controller, metric) for the PC and SGC rows over ``seeds``.
+
+    Settling times by :func:`~eha_sim.analysis.settle_mean`: a run that never settles counts
+    at its record's end, as in the report's fidelity section.
+    """
     scenarios = scenarios or load_scenarios()
     jobs = [(s, c, seed, params) for s in scenarios.values() if s.table
             for c in CONTROLLER_KEYS for seed in seeds]
     results = pool.map(_one_run, jobs) if pool else map(_one_run, jobs)
     values: dict[tuple[str, str, str], list[float]] = {}
-    for table, controller, metrics in results:
+    record_ends: dict[tuple[str, str, str], float] = {}
+    for table, controller, duration, metrics in results:
         for metric, value in metrics.items():
             values.setdefault((table, controller, metric), []).append(value)
-    return {key: mean_std(v)[0] for key, v in values.items()}
+            record_ends[(table, controller, metric)] = duration
+    return {key: settle_mean(v, record_ends[key]) if key[2] == 'settle_s' else mean_std(v)[0]
+            for key, v in values.items()}
 
 
 def cell_cost(ours: float, thesis: float, metric: str) -> float:
     """Score one cell (0 when equal, at most :data:`MISSING_COST`; see the module docstring)."""
     if not math.isfinite(ours):
-        return MISSING_COST  # never settled within the run, or no value
+        return MISSING_COST  # no run measured it
     return min(_cell_cost(ours, thesis, metric), MISSING_COST)
 
 

@@ -47,6 +47,7 @@ from eha_sim.analysis import (
     discrete,
     mean_std,
     run_metrics,
+    settle_mean,
     steady_state_value,
 )
 from eha_sim.bag import IncompleteBagError, bag_summary, topic_arrays
@@ -64,6 +65,9 @@ CONTROLLER_ORDER = ('fuzzy', 'switched_gain', 'proportional', 'nonlinear_pi', 'o
 GOAL_METRICS = ('settle_s', 'overshoot_pct', 'error_nm', 'error_um')
 """Thesis columns the fidelity goal applies to (the discrete columns are not part of it)."""
 GOAL_CONTROLLERS = ('switched', 'proportional')
+SETTLE_COUNTING_UNSETTLED = 'settle_s_counting_unsettled'
+"""results.json key of a group's mean settling time with its never-settled runs counted at
+the record's end (:func:`~eha_sim.analysis.settle_mean`): what the fidelity goal judges."""
 GOAL_FACTOR = 2.0
 """A cell meets the goal when ours is within this factor of the thesis's value..."""
 GOAL_ABSOLUTE_NM = 50.0
@@ -604,6 +608,10 @@ def _group_document(group: Group, units: str) -> dict[str, Any]:
             doc[name] = _pair(stats)
         if group.non_finite.get(name):
             doc.setdefault('non_finite', {})[name] = group.non_finite[name]
+    if group.non_finite.get('settle_s'):
+        doc[SETTLE_COUNTING_UNSETTLED] = settle_mean(
+            [r.values.get('settle_s', math.nan) for r in group.runs],
+            float(group.definition['duration']))
     if 'error_nm' in group.stats:
         mean, std = group.stats['error_nm']
         doc['discrete_' + units] = _pair(
@@ -710,11 +718,21 @@ def _mean(entry: Any, metric: str) -> float | None:
     return math.nan if mean is None else float(mean)
 
 
+def _goal_value(entry: Any, metric: str) -> tuple[float | None, str]:
+    """Return our value of a goal cell and a note: settling counts the unsettled runs."""
+    if metric == 'settle_s' and isinstance(entry, Mapping) and \
+            SETTLE_COUNTING_UNSETTLED in entry:
+        unsettled = entry.get('non_finite', {}).get('settle_s', 0)
+        return float(entry[SETTLE_COUNTING_UNSETTLED]), (
+            f'; {unsettled} of {entry.get("runs", "?")} runs never settled, counted at the '
+            "record's end")
+    return _mean(entry, metric), ''
+
+
 def _judge(metric: str, thesis: float, ours: float) -> tuple[float, bool, str]:
     """Return (ratio, meets goal, reason) of one cell."""
     if not math.isfinite(ours):
-        reason = 'never settled in any run' if metric == 'settle_s' else 'not measured'
-        return math.nan, False, reason
+        return math.nan, False, 'not measured'
     ratio = ours / thesis if thesis != 0 else math.copysign(math.inf, ours) if ours else 1.0
     if metric == 'overshoot_pct' and ours * thesis < 0:
         return ratio, False, f'sign differs (thesis {thesis:+.3g} %, ours {ours:+.3g} %)'
@@ -751,12 +769,12 @@ def fidelity_cells(results: Mapping[str, Any], thesis: Mapping[str, Any]) -> lis
                 continue
             for metric in GOAL_METRICS:
                 thesis_value = _mean(spec[controller], metric)
-                ours = _mean(ours_table[controller], metric)
+                ours, note = _goal_value(ours_table[controller], metric)
                 if thesis_value is None or ours is None:
                     continue
                 ratio, meets, reason = _judge(metric, thesis_value, ours)
                 cells.append(FidelityCell(table, controller, metric, thesis_value, ours,
-                                          ratio, meets, reason))
+                                          ratio, meets, reason + note))
     cells.sort(key=lambda c: (c.meets_goal, _table_sort_key(c.table),
                               GOAL_CONTROLLERS.index(c.controller),
                               GOAL_METRICS.index(c.metric)))
@@ -785,8 +803,8 @@ def ordering_checks(results: Mapping[str, Any],
                                          for c in GOAL_CONTROLLERS):
             continue
         for metric in GOAL_METRICS:
-            values = [_mean(src[c], metric) for src in (spec, ours_table)
-                      for c in ('proportional', 'switched')]
+            values = [_mean(spec[c], metric) for c in ('proportional', 'switched')] + [
+                _goal_value(ours_table[c], metric)[0] for c in ('proportional', 'switched')]
             if any(v is None for v in values):
                 continue
             tp, ts, op, os_ = values

@@ -9,6 +9,7 @@ from eha_sim.analysis import (
     mean_std,
     relative_step_error,
     run_metrics,
+    settle_mean,
     sine_peak_error,
     step_metrics,
 )
@@ -105,3 +106,12 @@ def test_mean_std_is_the_sample_std_and_skips_nan():
     mean, std = mean_std([1.0, 2.0, 3.0, math.nan])
     assert (mean, std) == (2.0, 1.0)
     assert math.isnan(mean_std([math.nan])[0])
+
+
+def test_settle_mean_counts_a_run_that_never_settled_at_the_record_end():
+    assert settle_mean([2.0, 4.0], 10.0) == 3.0  # all settled: the plain mean
+    assert settle_mean([2.0, math.nan, 3.0], 10.0) == pytest.approx(5.0)  # (2 + 10 + 3) / 3
+    assert settle_mean([math.nan], 16.0) == 16.0
+    assert math.isnan(settle_mean([], 10.0))
+    with pytest.raises(ValueError, match='record_end'):
+        settle_mean([1.0], 0.0)

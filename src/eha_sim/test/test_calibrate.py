@@ -4,12 +4,14 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from eha_sim.batch import load_scenarios
 from eha_sim.calibrate import (
     DE_MEMBERS_PER_PARAMETER,
     FREE_PARAMETERS,
     _population,
     cell_cost,
     ordering_flips,
+    simulate_cells,
     thesis_cells,
     total_cost,
     write_best,
@@ -84,3 +86,13 @@ def test_differential_evolution_starts_from_a_seeded_scatter_around_the_start():
     spread = np.std(population[1:, 1:], axis=0) / (high - low)[1:]
     assert np.all((spread > 0.05) & (spread < 0.2))
     np.testing.assert_array_equal(_population(x0, bounds, 0.1, members), population)
+
+
+def test_a_run_that_never_settles_counts_at_its_record_end():
+    # 0.5 s after a 1 cm step no controller is within 50 nm yet (the rise alone takes 0.3 s
+    # to 95 %): the cell is the record's 1.5 s, not a missing value that the fit would skip.
+    short = replace(load_scenarios()['step_1cm'], duration=1.5)
+    ours = simulate_cells(default_parameters(), [1], scenarios={'step_1cm': short})
+    assert ours['6.1', 'proportional', 'settle_s'] == 1.5
+    assert ours['6.1', 'switched_gain', 'settle_s'] == 1.5
+    assert ours['6.1', 'proportional', 'error'] > 1e-6  # still on its way in

@@ -209,7 +209,9 @@ def test_fidelity_cells_hand_computed() -> None:
         '6.8': {'units': 'um', 'proportional': {'error_um': [2.3, 0.18]}},
     }}
     ours = _results({
-        '6.1': {'proportional': {'error_nm': [750, 1], 'settle_s': [None, None],
+        '6.1': {'proportional': {'runs': 10, 'error_nm': [750, 1], 'settle_s': [None, None],
+                                 'non_finite': {'settle_s': 10},
+                                 'settle_s_counting_unsettled': 10.0,
                                  'overshoot_pct': [0.003, 0]},
                 'switched': {'error_nm': [140, 1], 'settle_s': [1.5, 0],
                              'overshoot_pct': [4.0, 0]},
@@ -236,7 +238,8 @@ def test_fidelity_cells_hand_computed() -> None:
     assert not cells['6.1', 'switched', 'overshoot_pct'].meets_goal  # 4.0 / 1.75 = 2.29
     assert not cells['6.1', 'switched', 'settle_s'].meets_goal  # 1.5 / 3.26 = 0.46
     unsettled = cells['6.1', 'proportional', 'settle_s']
-    assert not unsettled.meets_goal and 'never settled' in unsettled.reason
+    assert unsettled.ours == 10.0 and not unsettled.meets_goal  # 10 / 3.4 = 2.9
+    assert '10 of 10 runs never settled' in unsettled.reason
     listed = fidelity_cells(ours, thesis)
     first_met = [c.meets_goal for c in listed].index(True)
     assert not any(c.meets_goal for c in listed[:first_met])
@@ -245,6 +248,33 @@ def test_fidelity_cells_hand_computed() -> None:
     assert fidelity_summary(ours, thesis) == (
         f'fidelity: 5/10 cells meet the goal, {sum(c.kept for c in checks)}/{len(checks)} '
         'orderings kept')
+
+
+def test_results_count_runs_that_never_settled_at_the_record_end() -> None:
+    # 0.5 s after a 1 cm step the load is still microns out: neither run settles.
+    short = replace(load_scenarios()['step_1cm'], duration=1.5)
+    runs = [analyse_record(simulate(short, 'proportional', seed)) for seed in (1, 2)]
+    entry = results_document(runs, load_thesis_results())['tables']['6.1']['proportional']
+    assert entry['settle_s'] == [None, None]
+    assert entry['non_finite'] == {'settle_s': 2}
+    assert entry['settle_s_counting_unsettled'] == 1.5
+
+
+def test_fidelity_counts_runs_that_never_settled_at_the_record_end() -> None:
+    thesis = {'tables': {'6.3': {'proportional': {'settle_s': [2.06, 0.169]},
+                                 'switched': {'settle_s': [2.68, 0.301]}}}}
+    # Half the SGC runs settled at 2.5 s, half never within the 10 s record: 6.25 s at least.
+    ours = _results({'6.3': {
+        'proportional': {'runs': 10, 'settle_s': [2.1, 0.1]},
+        'switched': {'runs': 10, 'settle_s': [2.5, 0.1], 'non_finite': {'settle_s': 5},
+                     'settle_s_counting_unsettled': 6.25}}})
+    cells = {(c.table, c.controller, c.metric): c for c in fidelity_cells(ours, thesis)}
+    sgc = cells['6.3', 'switched', 'settle_s']
+    assert (sgc.ours, sgc.meets_goal) == (6.25, False)  # the settled runs alone: 0.93
+    assert '5 of 10 runs never settled' in sgc.reason
+    assert cells['6.3', 'proportional', 'settle_s'].meets_goal
+    (check,) = ordering_checks(ours, thesis)
+    assert (check.ours_switched, check.kept) == (6.25, True)  # PC < SGC as in the thesis
 
 
 def test_ordering_checks_ties_and_signs() -> None:
