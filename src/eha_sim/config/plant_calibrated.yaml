@@ -1,12 +1,12 @@
-# Plant parameters fitted by `calibrate` (6 seeds, best at evaluation 43) on the
-# proportional and switched-gain rows of thesis Tables 6.1-6.14 and appendix E's swept sines; cost 8.565
-# (6.836 tables + 1.729 appendix E). See config/README.md for the
+# Plant parameters fitted by `calibrate` (10 seeds, best at evaluation 1) on the
+# proportional and switched-gain rows of thesis Tables 6.1-6.14 and appendix E's swept sines; cost 9.684
+# (7.912 tables + 1.773 appendix E). See config/README.md for the
 # fitted parameters. The fuzzy results were not used. Regenerate: ros2 run eha_sim calibrate
-# Search: from the previous fit (cost 11.632 on 3 seeds) with the per-event breakaway draw
-# off, v_s = 3e-4 m/s, tau_f = 6 s, F_s = 18 N, xi = 1.5e-13 and initial_pressure = 0.7 MPa
-# set by hand from the physics (config/README.md), calibrate --seeds 3 --simplex 0.1: 511
-# evaluations, cost 8.390; then calibrate --seeds 6 --simplex 0.04: 160 evaluations from
-# 10.682 to the cost above (6 seeds).
+# Search: the previous fit (calibrate --seeds 3 --simplex 0.1 from a start set by hand, 511
+# evaluations, then --seeds 6 --simplex 0.04, 160 evaluations; config/README.md) with its
+# frictional ageing slowed at the same memory length D_c = v_s tau_f = 1.9 mm (v_s 3e-4 ->
+# 1.5e-4 m/s, tau_f 6.42 -> 12.8 s), chosen on seeds 11-30, which no fit used; cost above:
+# calibrate --start <that set> --seeds 10 --evaluations 1.
 area: 0.000505
 mass: 20.0
 viscous_friction: 760.0
@@ -33,8 +33,8 @@ pump_flow_ripple: 0.0
 tooth_dip_compliance: 5.288186038053224e-15
 coulomb_friction: 3.058930360992194
 static_friction: 18.1545232282664
-stribeck_velocity: 0.000300244651304623
-friction_memory_time: 6.420792403116233
+stribeck_velocity: 0.00015000000000000004
+friction_memory_time: 12.799999999999999
 presliding_stiffness: 9964083356.368044
 quadratic_friction: 0.0
 pressure_friction: 0.0
