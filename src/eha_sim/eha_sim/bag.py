@@ -715,20 +715,33 @@ def topic_arrays(
     path: Path | str, topic: str, fields: Sequence[str]
 ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     """Return log times [ns] and one array per dotted field path of a topic's messages."""
-    getters = {name: attrgetter(name) for name in fields}
-    times: list[int] = []
-    values: dict[str, list] = {name: [] for name in fields}
+    return topics_arrays(path, {topic: fields})[topic]
+
+
+def topics_arrays(
+    path: Path | str, fields_by_topic: Mapping[str, Sequence[str]]
+) -> dict[str, tuple[np.ndarray, dict[str, np.ndarray]]]:
+    """Return :func:`topic_arrays` of several topics, read in one pass over the bag."""
+    getters = {topic: {name: attrgetter(name) for name in fields}
+               for topic, fields in fields_by_topic.items()}
+    times: dict[str, list[int]] = {topic: [] for topic in fields_by_topic}
+    values: dict[str, dict[str, list]] = {
+        topic: {name: [] for name in fields} for topic, fields in fields_by_topic.items()}
     with open_bag(path) as reader:
-        for connection, timestamp, data in reader.messages(_connections(reader, topic)):
+        connections = [c for topic in fields_by_topic for c in _connections(reader, topic)]
+        for connection, timestamp, data in reader.messages(connections):
             message = reader.deserialize(data, connection.msgtype)
-            times.append(timestamp)
-            for name, getter in getters.items():
+            topic = connection.topic
+            times[topic].append(timestamp)
+            for name, getter in getters[topic].items():
                 try:
-                    values[name].append(getter(message))
+                    values[topic][name].append(getter(message))
                 except AttributeError:
                     msg = f'fields: {connection.msgtype} has no field {name}'
                     raise ValueError(msg) from None
-    return np.asarray(times, dtype=np.int64), {k: np.asarray(v) for k, v in values.items()}
+    return {topic: (np.asarray(times[topic], dtype=np.int64),
+                    {k: np.asarray(v) for k, v in values[topic].items()})
+            for topic in fields_by_topic}
 
 
 def recorded_references(reader: AnyReader) -> Iterator[tuple[int, float]]:
@@ -861,4 +874,5 @@ __all__ = [
     'recover_bag',
     'software_version',
     'topic_arrays',
+    'topics_arrays',
 ]

@@ -158,6 +158,11 @@ def _run_live(task: RunTask, scenario: Scenario, plant_yaml: str | None) -> dict
     return {'wall_time': time.perf_counter() - start, 'duration': scenario.duration}
 
 
+def default_jobs() -> int:
+    """Return the processes of a campaign without ``--jobs``: 2, or 1 on a single core."""
+    return min(2, os.cpu_count() or 1)
+
+
 def run_campaign(
     tasks: list[RunTask],
     scenarios_path: str | None,
@@ -181,7 +186,7 @@ def run_campaign(
 
     batch = [t for t in tasks if not t.live]
     live = [t for t in tasks if t.live]
-    workers = jobs or min(2, os.cpu_count() or 1)
+    workers = jobs or default_jobs()
     if batch:
         # The plant's numba kernel compiles once into its cache; do it here, not in every
         # worker at the same time.
@@ -213,15 +218,21 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--no-live', action='store_true', help='batch runs only')
     parser.add_argument('--plant-config', help='plant parameters YAML (default: shipped)')
     parser.add_argument('--out', type=Path, help='output directory (default runs/<time>)')
-    parser.add_argument('--jobs', type=int, help='parallel batch runs (default 2)')
+    parser.add_argument('--jobs', type=int,
+                        help='parallel processes for the batch runs and the report (default: '
+                             '2, or 1 on a single core)')
     parser.add_argument('--report-only', type=Path, metavar='DIR',
                         help='only (re)write the report of an earlier campaign')
     args = parser.parse_args(argv)
+    if args.jobs is not None and args.jobs < 1:
+        print(f'experiment: --jobs must be at least 1, got {args.jobs}', file=sys.stderr)
+        return 2
+    jobs = args.jobs or default_jobs()
 
     from eha_sim.report import write_report
 
     if args.report_only:
-        path = write_report(args.report_only)
+        path = write_report(args.report_only, jobs=jobs)
         print(f'report: {path}')
         return 0
     try:
@@ -262,11 +273,11 @@ def main(argv: list[str] | None = None) -> int:
     print(f'campaign: {len(tasks)} runs ({len(live_tasks)} live) of {len(names)} scenarios '
           f'-> {out}', flush=True)
     started = time.perf_counter()
-    run_campaign(tasks, args.scenarios, args.plant_config, args.jobs)
+    run_campaign(tasks, args.scenarios, args.plant_config, jobs)
     campaign = json.loads((out / 'campaign.json').read_text())
     campaign['wall_time_s'] = round(time.perf_counter() - started, 1)
     (out / 'campaign.json').write_text(json.dumps(campaign, indent=2))
-    path = write_report(out)
+    path = write_report(out, jobs=jobs)
     print(f'report: {path}')
     return 0
 

@@ -29,11 +29,14 @@ stamps) are measured alike.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import time
 from collections.abc import Callable, Mapping, Sequence
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -50,7 +53,7 @@ from eha_sim.analysis import (
     settle_mean,
     steady_state_value,
 )
-from eha_sim.bag import IncompleteBagError, bag_summary, topic_arrays
+from eha_sim.bag import IncompleteBagError, bag_summary, topics_arrays
 from eha_sim.batch import RunRecord, Scenario, default_scenarios_path
 from eha_sim.experiment import variant_name
 
@@ -301,14 +304,19 @@ def read_trace(bag: Path | str, metadata: Mapping[str, Any] | None = None) -> Ru
         raise IncompleteBagError(msg)
     metadata = metadata if metadata is not None else summary.metadata
     scenario = _scenario(metadata)
-    enc_ns, enc = topic_arrays(bag, '/eha/encoder/reading', ['position', 'resolution'])
+    topics = {t.name for t in summary.topics if t.message_count}
+    wanted = {'/eha/encoder/reading': ['position', 'resolution'],
+              '/eha/controller/state': ['reference', 'gain'],
+              '/eha/sim/truth': ['position', 'external_force']}
+    arrays = topics_arrays(bag, {t: f for t, f in wanted.items()
+                                 if t in topics or t == '/eha/encoder/reading'})
+    enc_ns, enc = arrays['/eha/encoder/reading']
     if enc_ns.size < 2:
         msg = '/eha/encoder/reading holds fewer than 2 messages'
         raise ValueError(msg)
-    topics = {t.name for t in summary.topics if t.message_count}
     closed_loop = metadata['controller'] != 'open_loop'
-    if '/eha/controller/state' in topics:
-        state_ns, state = topic_arrays(bag, '/eha/controller/state', ['reference', 'gain'])
+    if '/eha/controller/state' in arrays:
+        state_ns, state = arrays['/eha/controller/state']
     elif closed_loop:
         msg = '/eha/controller/state missing: no reference or Kp to measure against'
         raise ValueError(msg)
@@ -318,8 +326,8 @@ def read_trace(bag: Path | str, metadata: Mapping[str, Any] | None = None) -> Ru
     offset = _time_offset_ns(scenario.make_reference(), state_ns, state['reference'],
                              summary.start_ns or 0)
     true_position = external_force = None
-    if '/eha/sim/truth' in topics:
-        truth_ns, truth = topic_arrays(bag, '/eha/sim/truth', ['position', 'external_force'])
+    if '/eha/sim/truth' in arrays:
+        truth_ns, truth = arrays['/eha/sim/truth']
         true_position = _hold(truth_ns, truth['position'], enc_ns)
         external_force = _hold(truth_ns, truth['external_force'], enc_ns)
     return RunTrace(
@@ -514,26 +522,41 @@ def analyse_record(record: RunRecord, keep_trace: bool = False) -> RunMetrics:
     return run
 
 
-def analyse_campaign(campaign_dir: Path | str, log: Log | None = print) -> list[RunMetrics]:
-    """Measure every bag of a campaign (the first run of each group keeps its trace)."""
+def analyse_campaign(campaign_dir: Path | str, log: Log | None = print,
+                     jobs: int = 1) -> list[RunMetrics]:
+    """Measure every bag of a campaign (the first run of each group keeps its trace).
+
+    ``jobs`` > 1 reads the bags in that many processes; the runs come back in bag order.
+    """
+    if jobs < 1:
+        msg = f'jobs: {jobs} must be at least 1'
+        raise ValueError(msg)
     bags = find_bags(campaign_dir)
     if log is not None:
         log(f'report: {len(bags)} bags under {campaign_dir}')
     runs: list[RunMetrics] = []
     seen: set[tuple[str, str, str]] = set()
     start = time.perf_counter()
-    for i, bag in enumerate(bags, 1):
-        run = analyse_bag(bag, keep_trace=True)
-        if run.trace is not None:
-            if run.group in seen:
-                run.trace = None
-            seen.add(run.group)
-        runs.append(run)
-        if log is not None and (i % PROGRESS_EVERY == 0 or i == len(bags)):
-            skipped = sum(1 for r in runs if r.skipped)
-            log(f'report: analysed {i}/{len(bags)} bags ({skipped} skipped) '
-                f'in {time.perf_counter() - start:.1f} s')
+    measure = partial(analyse_bag, keep_trace=True)
+    with ProcessPoolExecutor(max_workers=jobs) if jobs > 1 and len(bags) > 1 \
+            else contextlib.nullcontext() as pool:
+        measured = pool.map(measure, bags, chunksize=4) if pool else map(measure, bags)
+        for i, run in enumerate(measured, 1):
+            runs.append(_keep_first_trace(run, seen))
+            if log is not None and (i % PROGRESS_EVERY == 0 or i == len(bags)):
+                skipped = sum(1 for r in runs if r.skipped)
+                log(f'report: analysed {i}/{len(bags)} bags ({skipped} skipped) '
+                    f'in {time.perf_counter() - start:.1f} s')
     return runs
+
+
+def _keep_first_trace(run: RunMetrics, seen: set[tuple[str, str, str]]) -> RunMetrics:
+    """Drop the trace of a run whose group already has one (the figures need one a group)."""
+    if run.trace is not None:
+        if run.group in seen:
+            run.trace = None
+        seen.add(run.group)
+    return run
 
 
 # ---------------------------------------------------------------------------------------
@@ -1258,14 +1281,14 @@ def _skipped_markdown(runs: Sequence[RunMetrics], campaign_dir: Path) -> list[st
 
 
 def write_report(campaign_dir: Path | str, thesis: Mapping[str, Any] | None = None,
-                 log: Log | None = print) -> Path:
+                 log: Log | None = print, jobs: int = 1) -> Path:
     """Analyse a campaign and write report/report.md, results.json and figures; return the .md.
 
-    ``thesis`` defaults to :func:`load_thesis_results`.
+    ``thesis`` defaults to :func:`load_thesis_results`; ``jobs`` processes read the bags.
     """
     campaign_dir = Path(campaign_dir)
     thesis = thesis if thesis is not None else load_thesis_results()
-    runs = analyse_campaign(campaign_dir, log=log)
+    runs = analyse_campaign(campaign_dir, log=log, jobs=jobs)
     report_dir = campaign_dir / 'report'
     report_dir.mkdir(parents=True, exist_ok=True)
     results = results_document(runs, thesis, campaign_dir)

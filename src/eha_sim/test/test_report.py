@@ -17,6 +17,7 @@ from eha_sim.batch import load_scenarios, simulate, write_bag
 from eha_sim.report import (
     RunMetrics,
     analyse_bag,
+    analyse_campaign,
     analyse_record,
     fidelity_cells,
     fidelity_summary,
@@ -88,6 +89,21 @@ def test_results_json_is_keyed_like_thesis_results(campaign: dict) -> None:
     assert runs['bags/step_1cm/proportional/run02', 'batch']['seed'] == 2
     assert runs['live/bags/step_1cm/proportional/run01', 'live']['values']
     assert results['fidelity']['summary'] == fidelity_summary(results, thesis)
+
+
+def test_two_processes_analyse_a_campaign_as_one_does(campaign: dict) -> None:
+    one = analyse_campaign(campaign['out'], log=None)
+    two = analyse_campaign(campaign['out'], log=None, jobs=2)
+    assert [r.bag for r in two] == [r.bag for r in one]
+    def measured(runs: list[RunMetrics]) -> str:  # NaN (never settled) equals itself here
+        return json.dumps([(r.values, r.skipped) for r in runs], sort_keys=True)
+
+    assert measured(two) == measured(one)
+    assert [r.trace is None for r in two] == [r.trace is None for r in one]
+    kept = [(a.trace, b.trace) for a, b in zip(one, two, strict=True) if a.trace is not None]
+    assert kept and all(np.array_equal(a.position, b.position) for a, b in kept)
+    with pytest.raises(ValueError, match='jobs'):
+        analyse_campaign(campaign['out'], log=None, jobs=0)
 
 
 def test_step_metrics_match_the_simulated_record(campaign: dict) -> None:

@@ -1,0 +1,20 @@
+"""Tests of the experiment command's argument checks (the campaign itself: test_report)."""
+
+import pytest
+
+from eha_sim.experiment import default_jobs, main
+
+
+@pytest.mark.parametrize(('argv', 'message'), [
+    (['--jobs', '0'], '--jobs must be at least 1, got 0'),
+    (['--jobs', '-2', '--report-only', 'runs/none'], '--jobs must be at least 1, got -2'),
+    (['--runs', '0'], '--runs must be at least 1'),
+])
+def test_bad_counts_are_refused_with_a_message(argv, message, capsys, tmp_path):
+    assert main([*argv, '--out', str(tmp_path / 'campaign')]) == 2
+    assert message in capsys.readouterr().err
+    assert not (tmp_path / 'campaign').exists()
+
+
+def test_default_jobs_is_two_processes_at_most():
+    assert 1 <= default_jobs() <= 2
