@@ -118,12 +118,12 @@ def thesis_cells(path: Path = THESIS_RESULTS) -> dict[tuple[str, str, str], floa
     return cells
 
 
-def _one_run(args: tuple[Scenario, str, int, PlantParameters]) -> tuple[str, str, float, dict]:
+def _one_run(args: tuple[Scenario, str, int, PlantParameters]) -> tuple[str, str, dict]:
     scenario, controller, seed, params = args
     record = simulate(scenario, controller, seed, plant_parameters=params)
     metrics = run_metrics(scenario.metrics, scenario.make_reference(), record.time,
                           record.control['position'], record.control['reference'])
-    return scenario.table, controller, scenario.duration, metrics
+    return scenario.table, controller, metrics
 
 
 def simulate_cells(
@@ -141,14 +141,13 @@ def simulate_cells(
     jobs = [(s, c, seed, params) for s in scenarios.values() if s.table
             for c in CONTROLLER_KEYS for seed in seeds]
     results = pool.map(_one_run, jobs) if pool else map(_one_run, jobs)
+    record_end = {s.table: s.duration for s in scenarios.values() if s.table}
     values: dict[tuple[str, str, str], list[float]] = {}
-    record_ends: dict[tuple[str, str, str], float] = {}
-    for table, controller, duration, metrics in results:
+    for table, controller, metrics in results:
         for metric, value in metrics.items():
             values.setdefault((table, controller, metric), []).append(value)
-            record_ends[(table, controller, metric)] = duration
-    return {key: settle_mean(v, record_ends[key]) if key[2] == 'settle_s' else mean_std(v)[0]
-            for key, v in values.items()}
+    return {key: settle_mean(v, record_end[key[0]]) if key[2] == 'settle_s'
+            else mean_std(v)[0] for key, v in values.items()}
 
 
 def cell_cost(ours: float, thesis: float, metric: str) -> float:
