@@ -63,6 +63,11 @@ friction_memory_time: 0.0     # tau_f (s) of the frictional memory, off here (ca
                               # tau_f at rest) and a long move wipes it (within the slip
                               # distance v_s tau_f), so a load stopping after a long move
                               # slides closer than one starting from rest (Tables 6.1-6.4)
+reversal_contact_state: 0.0   # lambda_r, off here (calibrated): a load breaking away
+                              # against its last sliding direction meets fresh junctions,
+                              # its contact state raised to at least lambda_r, so the
+                              # return after an overshoot grips like a short move from rest
+                              # (Table 6.1: the SGC settles once after its 1.8 um overshoot)
 presliding_stiffness: 0.0     # k_p (N/m) of the contacts below breakaway, off here
                               # (calibrated): a held load creeps by F / k_p as the pump
                               # pressurises it and springs back as leakage relaxes that

@@ -1,12 +1,14 @@
 # Plant parameters fitted by `calibrate` (10 seeds, best at evaluation 1) on the
-# proportional and switched-gain rows of thesis Tables 6.1-6.14 and appendix E's swept sines; cost 9.684
-# (7.912 tables + 1.773 appendix E). See config/README.md for the
+# proportional and switched-gain rows of thesis Tables 6.1-6.14 and appendix E's swept sines; cost 7.643
+# (6.856 tables + 0.787 appendix E). See config/README.md for the
 # fitted parameters. The fuzzy results were not used. Regenerate: ros2 run eha_sim calibrate
-# Search: the previous fit (calibrate --seeds 3 --simplex 0.1 from a start set by hand, 511
-# evaluations, then --seeds 6 --simplex 0.04, 160 evaluations; config/README.md) with its
-# frictional ageing slowed at the same memory length D_c = v_s tau_f = 1.9 mm (v_s 3e-4 ->
-# 1.5e-4 m/s, tau_f 6.42 -> 12.8 s), chosen on seeds 11-30, which no fit used; cost above:
-# calibrate --start <that set> --seeds 10 --evaluations 1.
+# Search: the previous fit (Nelder-Mead fits, then v_s 1.5e-4 m/s and tau_f 12.8 s chosen on
+# seeds 11-30; config/README.md) with directional frictional memory turned on
+# (reversal_contact_state 0 -> 1), chosen over 0, 0.5 and 0.75 on seeds 1-50. A 60-evaluation
+# Nelder-Mead refinement from it (10 seeds, cost 8.64 -> 7.68 counting
+# tied orderings as flips, as the fit then did) was mixed on seeds 11-50
+# (table cost 8.28 -> 7.39 on 11-30, 6.52 -> 6.97 on 31-50) and is not shipped.
+# Cost above: calibrate --start <that set> --seeds 10 --evaluations 1.
 area: 0.000505
 mass: 20.0
 viscous_friction: 760.0
@@ -35,6 +37,7 @@ coulomb_friction: 3.058930360992194
 static_friction: 18.1545232282664
 stribeck_velocity: 0.00015000000000000004
 friction_memory_time: 12.799999999999999
+reversal_contact_state: 1.0
 presliding_stiffness: 9964083356.368044
 quadratic_friction: 0.0
 pressure_friction: 0.0

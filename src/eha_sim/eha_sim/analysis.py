@@ -25,6 +25,8 @@
   half-cycle (see :func:`sine_peak_error`), averaged over the peaks in the run.
 - Table 6.12's "mean relative error": the error of the step itself (see
   :func:`relative_step_error`); scenarios ask for it with ``metrics.relative: true``.
+- Ordering of two controllers' means (the fidelity goal's "PC/SGC ordering kept"):
+  :func:`order` and :func:`ordering_kept`, one rule for the report and the fit.
 
 Every function takes time, measured position and reference as numpy arrays in SI units.
 """
@@ -40,6 +42,8 @@ import numpy as np
 
 ENCODER_INCREMENT = 50e-9
 """Encoder resolution [m] and the thesis's settling band and discretisation step."""
+ORDERING_TIE = 0.05
+"""Two values within this fraction of the larger are a tie (consistent with either order)."""
 
 
 @dataclass(frozen=True)
@@ -237,3 +241,18 @@ def run_metrics(
         return {'error': sine_peak_error(t, position, reference_values, reference.frequency,
                                          reference.delay)}
     return {}
+
+
+def order(proportional: float, switched: float) -> str:
+    """Return ``'<'``, ``'>'`` or ``'~'`` (a tie within :data:`ORDERING_TIE`) of PC to SGC.
+
+    Values compare signed: an undershoot ranks below an overshoot.
+    """
+    if abs(proportional - switched) <= ORDERING_TIE * max(abs(proportional), abs(switched)):
+        return '~'
+    return '<' if proportional < switched else '>'
+
+
+def ordering_kept(thesis_order: str, ours_order: str) -> bool:
+    """Whether our order of two values agrees with the thesis's (a tie on either side does)."""
+    return '~' in (thesis_order, ours_order) or thesis_order == ours_order

@@ -16,7 +16,8 @@ Cost per cell: ``log(ours / thesis)^2`` (a factor of 2 costs 0.48), and for thes
 under 100 nm ``(|ours - thesis| / 50 nm)^2`` when that is smaller (the issue's goal), at
 most 4 (what a cell without a value costs; a run that never settles counts as settling at
 its record's end); plus 1
-for every table whose proportional/switched-gain ordering of a metric flips; plus per
+for every table whose proportional/switched-gain ordering of a metric is not kept (as the
+report judges it: a tie within 5 % on either side is kept); plus per
 identified magnitude ``((gain - paper) / 3 dB)^2 + log(bandwidth / paper)^2``.
 """
 
@@ -34,7 +35,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from eha_sim.analysis import mean_std, run_metrics, settle_mean
+from eha_sim.analysis import mean_std, order, ordering_kept, run_metrics, settle_mean
 from eha_sim.batch import Scenario, load_scenarios, simulate
 from eha_sim.identification import BodeSummary, IdentificationSettings, identify_magnitude
 from eha_sim.plant import (
@@ -70,6 +71,7 @@ FREE_PARAMETERS = (
     FreeParameter('coulomb_friction', 0.3, 40.0),
     FreeParameter('stribeck_velocity', 1e-5, 1e-2),
     FreeParameter('friction_memory_time', 0.02, 20.0),
+    FreeParameter('reversal_contact_state', 0.01, 1.0),
     FreeParameter('presliding_stiffness', 1e7, 1e10),
     FreeParameter('cross_port_leakage', 5e-14, 1e-12),
     FreeParameter('motor_deadband', 1e-5, 5e-3),
@@ -169,22 +171,19 @@ def _cell_cost(ours: float, thesis: float, metric: str) -> float:
 
 
 def ordering_flips(ours: dict, thesis: dict) -> int:
-    """Count (table, metric) pairs whose proportional/switched-gain order differs."""
+    """Count (table, metric) pairs whose proportional/switched-gain order is not kept.
+
+    The report's rule (:func:`~eha_sim.analysis.ordering_kept`): signed values, a tie within
+    5 % on either side counts as kept.
+    """
     flips = 0
     for (table, controller, metric), value in thesis.items():
-        if controller != 'proportional':
-            continue
         other = (table, 'switched_gain', metric)
-        if other not in thesis or (table, controller, metric) not in ours or other not in ours:
+        mine = (table, controller, metric)
+        if controller != 'proportional' or other not in thesis or mine not in ours \
+                or other not in ours:
             continue
-        t_pc, t_sg = value, thesis[other]
-        o_pc, o_sg = ours[(table, controller, metric)], ours[other]
-        if metric == 'overshoot_pct':
-            t_pc, t_sg, o_pc, o_sg = abs(t_pc), abs(t_sg), abs(o_pc), abs(o_sg)
-        if abs(t_pc - t_sg) <= 0.05 * max(abs(t_pc), abs(t_sg)):
-            continue  # the thesis has them tied
-        if (t_pc > t_sg) != (o_pc > o_sg):
-            flips += 1
+        flips += not ordering_kept(order(value, thesis[other]), order(ours[mine], ours[other]))
     return flips
 
 

@@ -47,6 +47,13 @@ Model, positive ``x`` = rod extension = pump speed ``omega > 0`` delivering into
   end keeps sliding down to a smaller residual force than a short move from rest.
   ``tau_f = 0`` is the memoryless model: ``lambda`` follows the old speed and a load coming
   to rest holds with the full ``F_s`` at once.
+- Directional memory (optional, ``reversal_contact_state`` ``lambda_r`` in [0, 1]): sliding
+  wears the junctions on one side of the asperities; a load that breaks away against its
+  last sliding direction shears fresh ones, so its contact state is raised to at least
+  ``lambda_r`` (the friction peak after a slip reversal that Maxwell-slip models show, and
+  LuGre's bristles re-deflecting from zero). After an overshoot, the return meets the
+  friction of a short move from rest, not the worn contact of the approach; a long
+  one-way approach is unaffected. Pre-sliding deflections do not count as sliding.
 - Pre-sliding (optional, ``presliding_stiffness`` ``k_p > 0``): a load that does not slide
   is not held rigidly but by the elastic deflection of its contacts (seals, rails), the
   pre-sliding displacement of Dahl (1968) and the elasto-plastic models (Dupont et al.
@@ -193,6 +200,10 @@ class PlantParameters:
     friction_memory_time: float = 0.0
     """Ageing time ``tau_f`` (s) of the frictional memory: rising breakaway with dwell time,
     slip memory over ``stribeck_velocity * tau_f``; 0 = memoryless Stribeck friction."""
+    reversal_contact_state: float = 0.0
+    """Contact state ``lambda_r`` in [0, 1] a load takes at least when it breaks away against
+    its last sliding direction (needs ``friction_memory_time``; 0 = the memory is not
+    directional)."""
     presliding_stiffness: float = 0.0
     """Contact stiffness ``k_p`` (N/m) of the pre-sliding regime: a load below breakaway
     deflects by ``F / k_p`` (critically damped); 0 = held rigidly."""
@@ -272,6 +283,9 @@ class PlantParameters:
             if getattr(self, name) >= 1:
                 raise ValueError(f'{name} must be below 1 (relative spread), '
                                  f'got {getattr(self, name)!r}')
+        if self.reversal_contact_state > 1:
+            raise ValueError(f'reversal_contact_state must not exceed 1 (the aged contact), '
+                             f'got {self.reversal_contact_state!r}')
         if self.pump_flow_ripple >= 1:
             raise ValueError(f'pump_flow_ripple must be below 1 (the pump never reverses '
                              f'its flow), got {self.pump_flow_ripple!r}')
@@ -338,7 +352,7 @@ _NONNEGATIVE = ('viscous_friction', 'cross_port_leakage', 'leakage', 'motor_dead
                 'motor_low_speed_voltage',
                 'motor_static_friction', 'motor_coulomb_friction', 'pump_flow_ripple',
                 'tooth_dip_compliance', 'coulomb_friction', 'static_friction',
-                'friction_memory_time', 'presliding_stiffness',
+                'friction_memory_time', 'reversal_contact_state', 'presliding_stiffness',
                 'quadratic_friction', 'pressure_friction', 'static_friction_spread_run',
                 'static_friction_spread_event', 'spring_rate', 'analog_noise_rms',
                 'encoder_noise', 'pressure_noise', 'speed_noise')
@@ -381,7 +395,9 @@ _S_CONTACT = 42
 """Contact state ``lambda`` of the frictional memory (1 = aged contact at rest)."""
 _S_ANCHOR = 43
 """Anchor ``a`` (m) of the pre-sliding deflection while the load does not slide."""
-_NS = 44
+_S_DIRECTION = 44
+"""Sign of the load's last gross sliding (0 = none since reset)."""
+_NS = 45
 
 _P = _NS
 (_P_H, _P_AREA, _P_MASS, _P_B, _P_BETA, _P_V0, _P_XMID, _P_STROKE, _P_DP, _P_XI, _P_L,
@@ -390,8 +406,8 @@ _P = _NS
  _P_SPREAD_EVENT, _P_SPRING, _P_KSPRING, _P_FSPRING, _P_XSPRING, _P_FBIAS, _P_ANALOG,
  _P_NOISE_RMS, _P_NOISE_RATE, _P_NOISE_DECAY, _P_RES, _P_PRESET, _P_ENC_NOISE,
  _P_P_NOISE, _P_W_NOISE, _P_TEETH_PER_RAD, _P_ULOW, _P_TAUF, _P_KP,
- _P_CP) = range(_P, _P + 50)
-_NP = 50
+ _P_CP, _P_LAMBDA_R) = range(_P, _P + 51)
+_NP = 51
 _PULSES = _P + _NP
 _BUF_SIZE = _PULSES + 3 * MAX_FORCE_PULSES
 
@@ -401,7 +417,7 @@ _STATE_NAMES = {
     'input_noise': _S_NOISE, 'load_stuck': _S_STUCK, 'motor_stuck': _S_MSTUCK,
     'breakaway_force': _S_BREAKAWAY, 'external_force_setting': _S_FORCE,
     'flow_disturbance': _S_QDIS, 'contact_state': _S_CONTACT,
-    'presliding_anchor': _S_ANCHOR,
+    'presliding_anchor': _S_ANCHOR, 'sliding_direction': _S_DIRECTION,
 }
 
 _TINY = 1e-30
@@ -595,6 +611,13 @@ def _step(buf: np.ndarray, h: float, noise_decay: float, demand_rpm: float) -> N
                                                buf[_P_CP], breakaway, kinetic)
     if abs(v_new) < _TINY:
         v_new = 0.0
+    if tau_f > 0.0 and not stuck and v_new != 0.0:
+        # Directional memory: breaking away against the last sliding direction meets the
+        # fresh junctions on the other side, at least as aged as lambda_r.
+        direction = 1.0 if v_new > 0.0 else -1.0
+        if was_stuck and direction == -buf[_S_DIRECTION]:
+            buf[_S_CONTACT] = max(buf[_S_CONTACT], buf[_P_LAMBDA_R])
+        buf[_S_DIRECTION] = direction
     buf[_S_FRICTION] = mass * v_new / h - drive
     x_new = x + h * v_new
     if x_new <= 0.0 or x_new >= buf[_P_STROKE]:
@@ -711,6 +734,7 @@ def _parameter_vector(params: PlantParameters) -> np.ndarray:
         _P_ULOW: params.motor_low_speed_voltage, _P_TAUF: params.friction_memory_time,
         _P_KP: params.presliding_stiffness,
         _P_CP: 2.0 * math.sqrt(params.presliding_stiffness * params.mass),
+        _P_LAMBDA_R: params.reversal_contact_state,
     }
     vector = np.zeros(_NP)
     for index, value in values.items():

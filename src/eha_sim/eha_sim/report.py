@@ -47,8 +47,11 @@ from rosbags.highlevel import AnyReaderError
 from eha_controller.reference import Sine, Step
 from eha_sim.analysis import (
     ENCODER_INCREMENT,
+    ORDERING_TIE,
     discrete,
     mean_std,
+    order,
+    ordering_kept,
     run_metrics,
     settle_mean,
     steady_state_value,
@@ -76,8 +79,6 @@ GOAL_FACTOR = 2.0
 GOAL_ABSOLUTE_NM = 50.0
 """... or, for a length below GOAL_ABSOLUTE_BELOW_NM, within this many nanometres."""
 GOAL_ABSOLUTE_BELOW_NM = 100.0
-ORDERING_TIE = 0.05
-"""Two values within this fraction of the larger are a tie (consistent with either order)."""
 DEFAULT_WINDOW = 1.0
 """Steady-state window [s] of a step scenario without ``metrics.window``."""
 DEFAULT_BAND = 1e-6
@@ -804,13 +805,6 @@ def fidelity_cells(results: Mapping[str, Any], thesis: Mapping[str, Any]) -> lis
     return cells
 
 
-def _order(proportional: float, switched: float) -> str:
-    """Return '<', '>' or '~' (a tie within ORDERING_TIE) of PC against SGC."""
-    if abs(proportional - switched) <= ORDERING_TIE * max(abs(proportional), abs(switched)):
-        return '~'
-    return '<' if proportional < switched else '>'
-
-
 def ordering_checks(results: Mapping[str, Any],
                     thesis: Mapping[str, Any]) -> list[OrderingCheck]:
     """Check, per table and goal metric, that ours ranks PC against SGC as the thesis does.
@@ -831,15 +825,14 @@ def ordering_checks(results: Mapping[str, Any],
             if any(v is None for v in values):
                 continue
             tp, ts, op, os_ = values
-            thesis_order = _order(tp, ts)
+            thesis_order = order(tp, ts)
             if not (math.isfinite(op) and math.isfinite(os_)):
                 checks.append(OrderingCheck(table, metric, tp, ts, op, os_, thesis_order,
                                             'n/a', False))
                 continue
-            ours_order = _order(op, os_)
-            kept = '~' in (thesis_order, ours_order) or thesis_order == ours_order
+            ours_order = order(op, os_)
             checks.append(OrderingCheck(table, metric, tp, ts, op, os_, thesis_order,
-                                        ours_order, kept))
+                                        ours_order, ordering_kept(thesis_order, ours_order)))
     return checks
 
 

@@ -54,6 +54,15 @@ def test_ordering_flip_is_counted_and_ties_are_not():
     assert ordering_flips(kept, thesis) == 0
     assert ordering_flips(flipped, thesis) == 1
     assert total_cost(flipped, thesis) > total_cost(kept, thesis) + 1
+    # A tie on our side is kept too, as the report's ordering check has it (Table 6.12:
+    # both controllers act alike 18 um off the reference; thesis 5.58 and 3.98 um).
+    thesis[('6.12', 'proportional', 'error')] = 5.58e-6
+    thesis[('6.12', 'switched_gain', 'error')] = 3.98e-6
+    tied = kept | {('6.12', 'proportional', 'error'): 2.389e-6,
+                   ('6.12', 'switched_gain', 'error'): 2.393e-6}
+    assert ordering_flips(tied, thesis) == 0
+    tied[('6.12', 'switched_gain', 'error')] = 2.6e-6
+    assert ordering_flips(tied, thesis) == 1
 
 
 def test_the_shipped_default_is_the_calibrated_plant_within_the_search_bounds():

@@ -485,6 +485,45 @@ def test_breakaway_rises_with_dwell_time_after_a_long_move() -> None:
     assert net == pytest.approx(breakaway, abs=0.1)
 
 
+DIRECTIONAL = {'friction_memory_time': 5.0, 'static_friction': 20.0, 'coulomb_friction': 4.0,
+               **NO_SPREAD}
+
+
+def _contact_sliding_back(last_direction: float, reversal_contact_state: float) -> float:
+    """Contact state at the first tick a worn, held load slides in -x."""
+    plant = Plant(make(reversal_contact_state=reversal_contact_state, **DIRECTIONAL))
+    plant.set_state(contact_state=0.1, sliding_direction=last_direction)
+    for _ in range(2000):
+        plant.advance(TICK, -400.0)
+        state = plant.get_state()
+        if state['load_stuck'] == 0.0 and state['sliding_direction'] == -1.0:
+            return state['contact_state']
+    raise AssertionError('the load never slid back')
+
+
+def test_breaking_away_backwards_meets_a_fresh_contact() -> None:
+    onwards = _contact_sliding_back(-1.0, 1.0)
+    assert 0.1 < onwards < 0.2  # aged a little while the pump built up the force
+    assert _contact_sliding_back(1.0, 1.0) > 0.99  # raised to 1, then sliding wears it
+    # Not directional (0): the return slides on the worn contact like a move onwards.
+    assert _contact_sliding_back(1.0, 0.0) == onwards
+    # Partly fresh junctions: raised to lambda_r.
+    assert 0.59 < _contact_sliding_back(1.0, 0.6) <= 0.6
+
+
+def test_presliding_back_and_forth_is_not_a_reversal() -> None:
+    plant = Plant(make(reversal_contact_state=1.0, presliding_stiffness=1e7, **DIRECTIONAL))
+    plant.set_state(contact_state=0.1, sliding_direction=1.0)
+    # A pull below the sliding friction deflects the held load backwards without sliding.
+    plant.set_external_force(-3.0)
+    positions = run(plant, np.zeros(500))
+    assert positions[-1] < positions[0] - 0.2e-6
+    state = plant.get_state()
+    assert state['load_stuck'] == 1.0
+    assert state['sliding_direction'] == 1.0
+    assert 0.1 < state['contact_state'] < 0.2  # ageing only
+
+
 def test_advance_many_equals_advance_and_partial_steps() -> None:
     demands = 300.0 * np.sin(np.arange(500) / 40.0)
     one = Plant(seed=5)
