@@ -41,6 +41,8 @@ motor_low_speed_voltage: 0.0  # speed-loop gain roll-off below this input (V), o
 motor_static_friction: 0.0    # motor+pump breakaway (V of demand step), off (to calibrate
                               # against appendix E Table 1 below 0.35 V)
 motor_coulomb_friction: 0.0   # motor+pump sliding friction (V), off (to calibrate)
+motor_pressure_breakaway: 0.0 # motor+pump breakaway rise per Pa of |p1 - p2| (V/Pa): a stopped
+                              # pump's pressure-loaded gear faces, off (to calibrate)
 
 # Gear pump discrete delivery, section 6.2 "dips".
 pump_tooth_count: 12          # tooth openings per revolution, guess (small gear pump)

@@ -1,13 +1,12 @@
 # Plant parameters fitted by `calibrate` (10 seeds, best at evaluation 1) on the
-# proportional and switched-gain rows of thesis Tables 6.1-6.14 and appendix E's swept sines; cost 7.643
-# (6.856 tables + 0.787 appendix E). See config/README.md for the
+# proportional and switched-gain rows of thesis Tables 6.1-6.14 and appendix E's swept sines; cost 6.912
+# (6.121 tables + 0.791 appendix E). See config/README.md for the
 # fitted parameters. The fuzzy results were not used. Regenerate: ros2 run eha_sim calibrate
 # Search: the previous fit (Nelder-Mead fits, then v_s 1.5e-4 m/s and tau_f 12.8 s chosen on
-# seeds 11-30; config/README.md) with directional frictional memory turned on
-# (reversal_contact_state 0 -> 1), chosen over 0, 0.5 and 0.75 on seeds 1-50. A 60-evaluation
-# Nelder-Mead refinement from it (10 seeds, cost 8.64 -> 7.68 counting
-# tied orderings as flips, as the fit then did) was mixed on seeds 11-50
-# (table cost 8.28 -> 7.39 on 11-30, 6.52 -> 6.97 on 31-50) and is not shipped.
+# seeds 11-30, directional memory lambda_r 1 chosen on seeds 1-50; config/README.md) with the
+# pump's breakaway rising with pressure: motor_pressure_breakaway 0 -> 7e-7 V/Pa and
+# motor_static_friction 0.111 -> 0.105 V, chosen over 5e-7 and 1e-6 V/Pa and 0.1-0.111 V on
+# seeds 1-50; seeds 51-90 checked it afterwards.
 # Cost above: calibrate --start <that set> --seeds 10 --evaluations 1.
 area: 0.000505
 mass: 20.0
@@ -28,8 +27,9 @@ gv_denominator_s: 0.01061
 max_motor_speed_rpm: 4000.0
 motor_deadband: 3.0394599767864436e-05
 motor_low_speed_voltage: 1.5619988851303836e-05
-motor_static_friction: 0.11115140749999403
+motor_static_friction: 0.105
 motor_coulomb_friction: 0.06997481955268134
+motor_pressure_breakaway: 6.999999999999997e-07
 pump_tooth_count: 12
 pump_flow_ripple: 0.0
 tooth_dip_compliance: 5.288186038053224e-15

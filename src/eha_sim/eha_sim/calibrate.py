@@ -78,6 +78,7 @@ FREE_PARAMETERS = (
     FreeParameter('motor_low_speed_voltage', 1e-5, 5e-3),
     FreeParameter('motor_static_friction', 1e-5, 0.3),
     FreeParameter('motor_coulomb_friction', 1e-5, 0.3),
+    FreeParameter('motor_pressure_breakaway', 1e-9, 5e-6),
     FreeParameter('static_friction_spread_run', 0.01, 0.5),
     FreeParameter('static_friction_spread_event', 1e-3, 0.3),
     FreeParameter('initial_pressure', 0.5e6, 3e6),

@@ -17,6 +17,15 @@ Model, positive ``x`` = rod extension = pump speed ``omega > 0`` delivering into
   ``G_V`` exactly when the motor+pump friction ``f`` (stick-slip, optional) is zero. A
   static friction ``u_s`` (V) means that a demand step of ``u_s`` from rest just breaks the
   motor free (``f = b1 u_s``). An input deadband (V) is the other low-speed option.
+- Pump breakaway under pressure (optional, ``motor_pressure_breakaway`` ``c_p`` V/Pa): a
+  stopped pump breaks away at ``u_s + c_p |p1 - p2|`` while it slides at the same Coulomb
+  level; the pressure presses its gear faces and bearings together, which is why a
+  hydraulic machine's starting torque efficiency is below its running one. The pump's
+  shaft torque ``Dp (p1 - p2)`` itself is left out: the speed loop's integrator holds it
+  (section 2.2: the pump "acts as a brake") and carries it across a stop (as a load on the
+  motor, up to 3e-7 V/Pa, it changed no thesis table). Under the spring's
+  load the motor stops each time the leakage alone moves the load the way the reference
+  goes (Table 6.14's 100 um sine); restarting then takes the larger windup.
 - Pump: flow ``Dp omega (1 + r cos(z theta))`` (kinematic ripple ``r``, ``z`` tooth
   openings per revolution, shaft angle ``theta``), cross-port leakage ``xi (p1 - p2)``, and
   the section 6.2 "dips": when a tooth space opens to the outlet its trapped oil is
@@ -185,6 +194,9 @@ class PlantParameters:
     """Motor+pump breakaway, as the demand step (V) that frees the motor from rest."""
     motor_coulomb_friction: float = 0.0
     """Motor+pump sliding friction, in the same units as ``motor_static_friction`` (V)."""
+    motor_pressure_breakaway: float = 0.0
+    """Rise of the motor+pump breakaway per pascal of ``|p1 - p2|`` (V/Pa): a stopped gear
+    pump's pressure-loaded gear faces and bearings (starting torque below running)."""
     pump_tooth_count: int = 12
     """Tooth openings to the outlet per pump revolution ``z``, engineering guess."""
     pump_flow_ripple: float = 0.0
@@ -350,7 +362,8 @@ _POSITIVE = ('area', 'mass', 'bulk_modulus', 'volume', 'pump_displacement', 'str
              'stribeck_velocity', 'analog_noise_bandwidth', 'encoder_resolution', 'time_step')
 _NONNEGATIVE = ('viscous_friction', 'cross_port_leakage', 'leakage', 'motor_deadband',
                 'motor_low_speed_voltage',
-                'motor_static_friction', 'motor_coulomb_friction', 'pump_flow_ripple',
+                'motor_static_friction', 'motor_coulomb_friction', 'motor_pressure_breakaway',
+                'pump_flow_ripple',
                 'tooth_dip_compliance', 'coulomb_friction', 'static_friction',
                 'friction_memory_time', 'reversal_contact_state', 'presliding_stiffness',
                 'quadratic_friction', 'pressure_friction', 'static_friction_spread_run',
@@ -406,8 +419,8 @@ _P = _NS
  _P_SPREAD_EVENT, _P_SPRING, _P_KSPRING, _P_FSPRING, _P_XSPRING, _P_FBIAS, _P_ANALOG,
  _P_NOISE_RMS, _P_NOISE_RATE, _P_NOISE_DECAY, _P_RES, _P_PRESET, _P_ENC_NOISE,
  _P_P_NOISE, _P_W_NOISE, _P_TEETH_PER_RAD, _P_ULOW, _P_TAUF, _P_KP,
- _P_CP, _P_LAMBDA_R) = range(_P, _P + 51)
-_NP = 51
+ _P_CP, _P_LAMBDA_R, _P_MPB) = range(_P, _P + 52)
+_NP = 52
 _PULSES = _P + _NP
 _BUF_SIZE = _PULSES + 3 * MAX_FORCE_PULSES
 
@@ -508,15 +521,17 @@ def _step(buf: np.ndarray, h: float, noise_decay: float, demand_rpm: float) -> N
     if u_low > 0.0:
         u *= u * u / (u * u + u_low * u_low)
 
-    # Motor/pump: PI speed loop of G_V with set-valued motor friction, backward Euler.
+    # Motor/pump: PI speed loop of G_V with set-valued motor friction, backward Euler; the
+    # breakaway rises with the pressure across the pump (old pressures).
     a2 = buf[_P_A2]
     tau_p = buf[_P_TAUP]
     w = buf[_S_W]
     w_ref = buf[_P_KV] * u
     drive = a2 * w / h + (tau_p + h) * w_ref + buf[_S_INT]
     den = a2 / h + tau_p + buf[_P_TAUC] + h
+    motor_breakaway = buf[_P_MFS] + buf[_P_MPB] * abs(buf[_S_P1] - buf[_S_P2])
     w_new, motor_stuck = set_valued_friction(drive, den, w, buf[_S_MSTUCK] > 0.0,
-                                             buf[_P_MFS], buf[_P_MFC])
+                                             motor_breakaway, buf[_P_MFC])
     if abs(w_new) < _TINY:
         w_new = 0.0
     buf[_S_MSTUCK] = 1.0 if motor_stuck else 0.0
@@ -735,6 +750,7 @@ def _parameter_vector(params: PlantParameters) -> np.ndarray:
         _P_KP: params.presliding_stiffness,
         _P_CP: 2.0 * math.sqrt(params.presliding_stiffness * params.mass),
         _P_LAMBDA_R: params.reversal_contact_state,
+        _P_MPB: params.gv_numerator_s * params.motor_pressure_breakaway,
     }
     vector = np.zeros(_NP)
     for index, value in values.items():

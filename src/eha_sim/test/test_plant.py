@@ -594,6 +594,37 @@ def test_motor_friction_makes_small_inputs_slower() -> None:
     assert small[1] < large[1] - math.radians(3)
 
 
+def _pump_start(pressure_difference: float, motor_pressure_breakaway: float,
+                demand: float) -> int:
+    """Substeps (0.1 ms) until the pump turns after a demand step of ``demand`` V from rest."""
+    params = make(motor_static_friction=0.05, motor_coulomb_friction=0.03,
+                  motor_pressure_breakaway=motor_pressure_breakaway, **NO_SPREAD)
+    plant = Plant(params)
+    plant.set_state(p1=plant.get_state()['p2'] + pressure_difference)
+    plant.set_external_force(-params.area * pressure_difference)  # the load holds still
+    for substep in range(1, 1000):
+        plant.advance(params.time_step, demand * RPM_PER_VOLT)
+        if plant.get_state()['pump_speed'] != 0.0:
+            return substep
+    raise AssertionError('the pump never started')
+
+
+def test_pressure_across_the_pump_raises_its_breakaway() -> None:
+    p = DEFAULTS
+    # Without pressure the breakaway is the static friction's: a 0.08 V step starts at once.
+    assert _pump_start(0.0, 5e-8, 0.08) == _pump_start(0.0, 0.0, 0.08) == 1
+    # At 1 MPa, 5e-8 V/Pa raise it to 0.1 V: the PI integrator must wind up the rest,
+    # b1 (u_s + c_p dp) = (b1 + h kv) u + (k - 1) h kv u at the k-th substep.
+    needed = p.gv_numerator_s * (0.05 + 5e-8 * 1e6)
+    first = (p.gv_numerator_s + p.time_step * p.motor_gain) * 0.08
+    expected = math.floor((needed - first) / (p.time_step * p.motor_gain * 0.08)) + 2
+    assert expected > 10
+    assert _pump_start(1e6, 5e-8, 0.08) == expected
+    # The pressure's sign does not matter, nor does it slow a pump without the term.
+    assert _pump_start(-1e6, 5e-8, 0.08) == expected
+    assert _pump_start(1e6, 0.0, 0.08) == 1
+
+
 def test_state_access() -> None:
     plant = Plant()
     plant.set_state(position=0.05, velocity=0.001, load_stuck=0.0)
