@@ -314,7 +314,11 @@ def test_sigkill_loses_at_most_the_last_second(tmp_path: Path) -> None:
         time.sleep(2.5)
         os.kill(child.pid, signal.SIGKILL)
         child.wait()
-    written = [tuple(map(int, line.split())) for line in log.read_text().splitlines()[1:]]
+    text = log.read_text()
+    lines = text.splitlines()[1:]
+    if not text.endswith('\n'):
+        lines.pop()  # the kill cut the child's last line short
+    written = [tuple(map(int, line.split())) for line in lines]
     assert len(written) > 1500  # ~2.5 s at 1 kHz
     assert not (path / 'metadata.yaml').exists()
 
