@@ -23,9 +23,9 @@ Model, positive ``x`` = rod extension = pump speed ``omega > 0`` delivering into
   hydraulic machine's starting torque efficiency is below its running one. The pump's
   shaft torque ``Dp (p1 - p2)`` itself is left out: the speed loop's integrator holds it
   (section 2.2: the pump "acts as a brake") and carries it across a stop (as a load on the
-  motor, up to 3e-7 V/Pa, it changed no thesis table). Under the spring's
-  load the motor stops each time the leakage alone moves the load the way the reference
-  goes (Table 6.14's 100 um sine); restarting then takes the larger windup.
+  motor, up to 3e-7 V/Pa, it changed no thesis table). Under the spring's load the motor
+  stops each time the leakage alone moves the load the way the reference goes (Table
+  6.14's 100 um sine); restarting then takes the larger windup.
 - Pump: flow ``Dp omega (1 + r cos(z theta))`` (kinematic ripple ``r``, ``z`` tooth
   openings per revolution, shaft angle ``theta``), cross-port leakage ``xi (p1 - p2)``, and
   the section 6.2 "dips": when a tooth space opens to the outlet its trapped oil is
