@@ -522,14 +522,17 @@ def _step(buf: np.ndarray, h: float, noise_decay: float, demand_rpm: float) -> N
         u *= u * u / (u * u + u_low * u_low)
 
     # Motor/pump: PI speed loop of G_V with set-valued motor friction, backward Euler; the
-    # breakaway rises with the pressure across the pump (old pressures).
+    # breakaway rises with the pressure across the pump (old pressures, the chambers' too).
+    p1 = buf[_S_P1]
+    p2 = buf[_S_P2]
+    dp = p1 - p2
     a2 = buf[_P_A2]
     tau_p = buf[_P_TAUP]
     w = buf[_S_W]
     w_ref = buf[_P_KV] * u
     drive = a2 * w / h + (tau_p + h) * w_ref + buf[_S_INT]
     den = a2 / h + tau_p + buf[_P_TAUC] + h
-    motor_breakaway = buf[_P_MFS] + buf[_P_MPB] * abs(buf[_S_P1] - buf[_S_P2])
+    motor_breakaway = buf[_P_MFS] + buf[_P_MPB] * abs(dp)
     w_new, motor_stuck = set_valued_friction(drive, den, w, buf[_S_MSTUCK] > 0.0,
                                              motor_breakaway, buf[_P_MFC])
     if abs(w_new) < _TINY:
@@ -554,13 +557,10 @@ def _step(buf: np.ndarray, h: float, noise_decay: float, demand_rpm: float) -> N
     # Chambers (explicit, old velocity).
     x = buf[_S_X]
     v = buf[_S_V]
-    p1 = buf[_S_P1]
-    p2 = buf[_S_P2]
     area = buf[_P_AREA]
     offset = area * (x - buf[_P_XMID])
     v1 = buf[_P_V0] + offset
     v2 = buf[_P_V0] - offset
-    dp = p1 - p2
     q = flow + buf[_S_QDIS] - area * v - buf[_P_XI] * dp
     leak = buf[_P_L]
     pacc = buf[_P_PACC]
