@@ -70,6 +70,9 @@ reversal_contact_state: 0.0   # lambda_r, off here (calibrated): a load breaking
                               # its contact state raised to at least lambda_r, so the
                               # return after an overshoot grips like a short move from rest
                               # (Table 6.1: the SGC settles once after its 1.8 um overshoot)
+initial_contact_state: 1.0    # lambda at the start of a run (with tau_f > 0): 1 = long at
+                              # rest, aged; lower = moved into place shortly before (the
+                              # thesis waits 1 s before each step for the start's transients)
 presliding_stiffness: 0.0     # k_p (N/m) of the contacts below breakaway, off here
                               # (calibrated): a held load creeps by F / k_p as the pump
                               # pressurises it and springs back as leakage relaxes that

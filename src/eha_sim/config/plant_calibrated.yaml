@@ -1,12 +1,13 @@
 # Plant parameters fitted by `calibrate` (10 seeds, best at evaluation 1) on the
-# proportional and switched-gain rows of thesis Tables 6.1-6.14 and appendix E's swept sines; cost 6.912
-# (6.121 tables + 0.791 appendix E). See config/README.md for the
+# proportional and switched-gain rows of thesis Tables 6.1-6.14 and appendix E's swept sines; cost 4.702
+# (4.016 tables + 0.687 appendix E). See config/README.md for the
 # fitted parameters. The fuzzy results were not used. Regenerate: ros2 run eha_sim calibrate
 # Search: the previous fit (Nelder-Mead fits, then v_s 1.5e-4 m/s and tau_f 12.8 s chosen on
-# seeds 11-30, directional memory lambda_r 1 chosen on seeds 1-50; config/README.md) with the
-# pump's breakaway rising with pressure: motor_pressure_breakaway 0 -> 7e-7 V/Pa and
-# motor_static_friction 0.111 -> 0.105 V, chosen over 5e-7 and 1e-6 V/Pa and 0.1-0.111 V on
-# seeds 1-50; seeds 51-90 checked it afterwards.
+# seeds 11-30, directional memory lambda_r 1 chosen on seeds 1-50, the pump's breakaway rising
+# with pressure, 7e-7 V/Pa, chosen on seeds 1-50; config/README.md) with the load's contact
+# state at the start of a run: initial_contact_state 1 -> 0.6, static_friction 18.2 -> 22 N
+# and static_friction_spread_run 0.34 -> 0.2, chosen over 0.5-0.8, 20-23 N and 0.15-0.42 on
+# seeds 1-50 (seeds 51-90 also ruled out 23 N); seeds 91-110 checked it afterwards.
 # Cost above: calibrate --start <that set> --seeds 10 --evaluations 1.
 area: 0.000505
 mass: 20.0
@@ -34,14 +35,15 @@ pump_tooth_count: 12
 pump_flow_ripple: 0.0
 tooth_dip_compliance: 5.288186038053224e-15
 coulomb_friction: 3.058930360992194
-static_friction: 18.1545232282664
+static_friction: 22.000000000000004
 stribeck_velocity: 0.00015000000000000004
 friction_memory_time: 12.799999999999999
 reversal_contact_state: 1.0
+initial_contact_state: 0.6
 presliding_stiffness: 9964083356.368044
 quadratic_friction: 0.0
 pressure_friction: 0.0
-static_friction_spread_run: 0.3403074189397368
+static_friction_spread_run: 0.2
 static_friction_spread_event: 0.001008153959349549
 spring_attached: false
 spring_rate: 9880.0

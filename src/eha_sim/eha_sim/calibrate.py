@@ -72,6 +72,7 @@ FREE_PARAMETERS = (
     FreeParameter('stribeck_velocity', 1e-5, 1e-2),
     FreeParameter('friction_memory_time', 0.02, 20.0),
     FreeParameter('reversal_contact_state', 0.01, 1.0),
+    FreeParameter('initial_contact_state', 0.05, 1.0),
     FreeParameter('presliding_stiffness', 1e7, 1e10),
     FreeParameter('cross_port_leakage', 5e-14, 1e-12),
     FreeParameter('motor_deadband', 1e-5, 5e-3),

@@ -55,7 +55,9 @@ Model, positive ``x`` = rod extension = pump speed ``omega > 0`` delivering into
   and Soom 1990). A long fast move wipes the contact state, so the load decelerating at its
   end keeps sliding down to a smaller residual force than a short move from rest.
   ``tau_f = 0`` is the memoryless model: ``lambda`` follows the old speed and a load coming
-  to rest holds with the full ``F_s`` at once.
+  to rest holds with the full ``F_s`` at once. A run starts at ``initial_contact_state``:
+  1 for a load long at rest, lower for one moved into place shortly before (the thesis
+  waits 1 s before each step "to ensure any initial transients had died down").
 - Directional memory (optional, ``reversal_contact_state`` ``lambda_r`` in [0, 1]): sliding
   wears the junctions on one side of the asperities; a load that breaks away against its
   last sliding direction shears fresh ones, so its contact state is raised to at least
@@ -216,6 +218,10 @@ class PlantParameters:
     """Contact state ``lambda_r`` in [0, 1] a load takes at least when it breaks away against
     its last sliding direction (needs ``friction_memory_time``; 0 = the memory is not
     directional)."""
+    initial_contact_state: float = 1.0
+    """Contact state ``lambda`` in [0, 1] of the load's friction when a run starts (needs
+    ``friction_memory_time``): 1 = at rest long enough to have aged, lower = moved into place
+    shortly before, ``1 - exp(-t / tau_f)`` after a rest ``t`` that followed a long move."""
     presliding_stiffness: float = 0.0
     """Contact stiffness ``k_p`` (N/m) of the pre-sliding regime: a load below breakaway
     deflects by ``F / k_p`` (critically damped); 0 = held rigidly."""
@@ -295,9 +301,10 @@ class PlantParameters:
             if getattr(self, name) >= 1:
                 raise ValueError(f'{name} must be below 1 (relative spread), '
                                  f'got {getattr(self, name)!r}')
-        if self.reversal_contact_state > 1:
-            raise ValueError(f'reversal_contact_state must not exceed 1 (the aged contact), '
-                             f'got {self.reversal_contact_state!r}')
+        for name in ('reversal_contact_state', 'initial_contact_state'):
+            if getattr(self, name) > 1:
+                raise ValueError(f'{name} must not exceed 1 (the aged contact), '
+                                 f'got {getattr(self, name)!r}')
         if self.pump_flow_ripple >= 1:
             raise ValueError(f'pump_flow_ripple must be below 1 (the pump never reverses '
                              f'its flow), got {self.pump_flow_ripple!r}')
@@ -365,7 +372,8 @@ _NONNEGATIVE = ('viscous_friction', 'cross_port_leakage', 'leakage', 'motor_dead
                 'motor_static_friction', 'motor_coulomb_friction', 'motor_pressure_breakaway',
                 'pump_flow_ripple',
                 'tooth_dip_compliance', 'coulomb_friction', 'static_friction',
-                'friction_memory_time', 'reversal_contact_state', 'presliding_stiffness',
+                'friction_memory_time', 'reversal_contact_state', 'initial_contact_state',
+                'presliding_stiffness',
                 'quadratic_friction', 'pressure_friction', 'static_friction_spread_run',
                 'static_friction_spread_event', 'spring_rate', 'analog_noise_rms',
                 'encoder_noise', 'pressure_noise', 'speed_noise')
@@ -814,7 +822,7 @@ class Plant:
         state[_S_P2] = self.params.initial_pressure - hold / 2
         state[_S_STUCK] = 1.0
         state[_S_MSTUCK] = 1.0
-        state[_S_CONTACT] = 1.0  # at rest long enough for the contact to have aged
+        state[_S_CONTACT] = self.params.initial_contact_state
         state[_S_ANCHOR] = position  # the contacts relaxed
         _reset_draws(self._buf)
 

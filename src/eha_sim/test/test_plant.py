@@ -452,6 +452,22 @@ def test_stribeck_weight_is_the_exponential_bit_for_bit(ratio: float) -> None:
     assert stribeck_weight(ratio) == math.exp(-ratio * ratio)
 
 
+def _ramp_to_breakaway(plant: Plant) -> tuple[float, float]:
+    """Ramp an external force on the held load until it slides.
+
+    Returns the net force (external plus hydraulic) and the contact state of the last tick
+    it held.
+    """
+    force, start = 0.0, plant.truth().position
+    while plant.truth().position == start and force < 30.0:
+        net = force + plant.params.area * plant.truth().pressure_difference
+        lam = plant.get_state()['contact_state']
+        force += 0.1
+        plant.set_external_force(force)
+        plant.advance(TICK, 0.0)
+    return net, lam
+
+
 def test_breakaway_rises_with_dwell_time_after_a_long_move() -> None:
     tau = 0.5
     params = make(friction_memory_time=tau, static_friction=20.0, coulomb_friction=4.0,
@@ -470,19 +486,36 @@ def test_breakaway_rises_with_dwell_time_after_a_long_move() -> None:
     assert aged == pytest.approx(1 - (1 - wiped) * (1 + params.time_step / tau) ** -steps,
                                  rel=1e-9)
     assert aged == pytest.approx(1 - (1 - wiped) * math.exp(-0.5 / tau), rel=1e-3)
-    # The breakaway force is F_c + (F_s - F_c) lambda: a ramped external force plus the
-    # hydraulic force on the held load frees it there (ageing goes on meanwhile).
-    force, start = 0.0, plant.truth().position
-    while plant.truth().position == start and force < 30.0:
-        net = force + params.area * plant.truth().pressure_difference
-        lam = plant.get_state()['contact_state']
-        force += 0.1
-        plant.set_external_force(force)
-        plant.advance(TICK, 0.0)
+    # The breakaway force is F_c + (F_s - F_c) lambda (ageing goes on meanwhile).
+    net, lam = _ramp_to_breakaway(plant)
     breakaway = params.coulomb_friction + (params.static_friction
                                            - params.coulomb_friction) * lam
     assert aged < lam < 1.0
     assert net == pytest.approx(breakaway, abs=0.1)
+
+
+def _breakaway_from_reset(initial_contact_state: float) -> tuple[float, float]:
+    """Net force that frees a just-reset load, and the contact state it broke away at."""
+    plant = Plant(make(friction_memory_time=20.0, static_friction=20.0, coulomb_friction=4.0,
+                       initial_contact_state=initial_contact_state, **NO_SPREAD))
+    assert plant.get_state()['contact_state'] == initial_contact_state
+    return _ramp_to_breakaway(plant)
+
+
+def test_a_run_starts_at_the_initial_contact_state() -> None:
+    aged, aged_lam = _breakaway_from_reset(1.0)
+    assert aged_lam == 1.0
+    assert aged == pytest.approx(20.0, abs=0.1)  # the full F_s
+    # Moved into place shortly before: F_c + (F_s - F_c) lambda, the contact ageing slowly
+    # (tau_f 20 s) during the ramp.
+    recent, lam = _breakaway_from_reset(0.25)
+    assert 0.25 < lam < 0.3
+    assert recent == pytest.approx(4.0 + 16.0 * lam, abs=0.1)
+    # reset() starts every run there again.
+    plant = Plant(make(friction_memory_time=20.0, initial_contact_state=0.25))
+    plant.set_state(contact_state=0.9)
+    plant.reset()
+    assert plant.get_state()['contact_state'] == 0.25
 
 
 DIRECTIONAL = {'friction_memory_time': 5.0, 'static_friction': 20.0, 'coulomb_friction': 4.0,
