@@ -23,7 +23,8 @@ What is measured, and how (stamps of the node clocks of one host):
   the controller takes at the start of each tick. p50/p99/p99.9/max of the period,
   periods over 1.5 ms and over 2 ms, and the jitter p99,
   the 99th percentile of ``|period - 1 ms|``; the baseline's from its timer callbacks'
-  ``time.monotonic_ns``;
+  ``time.monotonic_ns``; the same figures for the encoder readings and for the plant
+  node's tick (stamps of ``/eha/sim/truth`` and ``/eha/sim/encoder_count``);
 - sample to command: for each encoder reading, the first tick that used it (state
   ``position_stamp``): that tick's stamp minus the reading's stamp (taken at the read);
 - samples missed: readings stamped in the window that no tick used;
@@ -490,6 +491,9 @@ class Streams:
     """Stamp of the reading each of those ticks used (0: none yet)."""
     reading_ns: np.ndarray
     """Encoder reading stamps, sorted, each once."""
+    plant_tick_ns: np.ndarray
+    """The plant node's tick stamps, sorted, each once: those of its truth and encoder count
+    messages, which it stamps alike (a tick the recorder dropped one of still counts)."""
     drops: dict[str, int]
     """Per topic, messages the recorder dropped."""
 
@@ -510,7 +514,8 @@ def bag_streams(capture: Capture, bag: Path) -> Streams:
              COUNT_TOPIC: len(set(truth.tolist()) - set(counts.tolist()))}
     for topic, (_, _, lost, write_errors) in capture.recorder.items():
         drops[topic] = max(drops.get(topic, 0), lost + write_errors)
-    return Streams(tick_ns, bag_used[first], np.unique(bag_readings), drops)
+    return Streams(tick_ns, bag_used[first], np.unique(bag_readings),
+                   np.union1d(truth, counts), drops)
 
 
 @dataclass
@@ -529,6 +534,7 @@ class Results:
     floor: TransportFloor | None
     """The bare publisher -> subscriber pair measured before the graph, if it was."""
     readings: PeriodStatistics
+    plant_ticks: PeriodStatistics
     latency_us: np.ndarray
     missed: int
     published: int
@@ -545,6 +551,8 @@ def analyse(capture: Capture, window: tuple[int, int], bag: Path) -> dict[str, o
     inside = (streams.tick_ns >= start) & (streams.tick_ns <= end)
     tick_ns, used_ns = streams.tick_ns[inside], streams.used_ns[inside]
     readings = streams.reading_ns[(streams.reading_ns >= start) & (streams.reading_ns <= end)]
+    plant_ticks = streams.plant_tick_ns[(streams.plant_tick_ns >= start)
+                                        & (streams.plant_tick_ns <= end)]
     # A reading taken just before the window's end is used by a tick after it.
     published = readings[readings <= end - 2 * PERIOD_NS]
     samples, latencies = first_use_latencies(tick_ns, used_ns)
@@ -561,6 +569,7 @@ def analyse(capture: Capture, window: tuple[int, int], bag: Path) -> dict[str, o
     return {
         'ticks': PeriodStatistics.of(np.diff(tick_ns)),
         'readings': PeriodStatistics.of(np.diff(readings)),
+        'plant_ticks': PeriodStatistics.of(np.diff(plant_ticks)),
         'latency_us': latencies * 1e-3,
         'missed': missed_samples(published.tolist(), streams.used_ns.tolist()),
         'published': int(published.size),
@@ -771,6 +780,7 @@ def report(r: Results) -> str:
         periods('controller tick', t),
         periods('baseline rclpy timer', b),
         periods('encoder readings', e),
+        periods('plant tick', r.plant_ticks),
         f'jitter ratio controller/baseline (|dev| p99): {ratio:.2f}',
         '',
         f'sample -> command latency [us]: p50 {lat_p50:.1f}, p99 {lat_p99:.1f}, '

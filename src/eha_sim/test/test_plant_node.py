@@ -155,8 +155,8 @@ def test_counts_at_1khz_track_the_truth(harness: object) -> None:
     truths = h.truth_after(start, 0.5)
     stamps = np.array([stamp_s(x) for x in truths])
     assert np.all(np.diff(stamps) > 0)
-    # The 1 ms tick, not another period; how closely a loaded machine keeps it is for
-    # realtime_benchmark (a clean-clone CI run saw a median of 1.11 ms).
+    # The 1 ms tick, not another period; how closely a loaded machine keeps it is
+    # realtime_benchmark's "plant tick" row (a clean-clone CI run saw a median of 1.11 ms).
     assert np.median(np.diff(stamps)) == pytest.approx(1e-3, rel=0.5)
 
     counts = [x for x in list(h.counts) if start <= stamp_s(x) <= stamps[-1]]
