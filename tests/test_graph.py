@@ -150,6 +150,23 @@ class Watcher:
         while not self.stopping.is_set():
             self.executor.spin_once(timeout_sec=0.05)
 
+    def drain(self, quiet: float = 0.3, timeout: float = 10.0) -> None:
+        """Wait until no message has come for ``quiet`` s (at most ``timeout`` s).
+
+        The graph's publishers count a message delivered once it is in this process's
+        reader cache (the controller's zero command at exit waits for that), but the
+        spinning thread may take it from there much later on a loaded machine.
+        """
+        deadline = time.monotonic() + timeout
+        count, since = -1, time.monotonic()
+        while time.monotonic() < deadline:
+            now_count = sum(len(v) for v in self.raw.values())
+            if now_count != count:
+                count, since = now_count, time.monotonic()
+            elif time.monotonic() - since >= quiet:
+                return
+            time.sleep(0.05)
+
     def close(self) -> None:
         # The spinning thread ends before the executor shuts down, not inside its wait.
         self.stopping.set()
@@ -197,7 +214,7 @@ def test_graph_runs_the_proportional_loop_and_stops_cleanly() -> None:
             '-p', 'controller:reference:=step', '-p', f'controller:reference_amplitude:={step}',
             '-p', 'controller:reference_delay:=0.5')
         elapsed = time.monotonic() - start
-        time.sleep(0.2)
+        watcher.drain()
     finally:
         watcher.close()
     assert code == 0, output
