@@ -28,6 +28,7 @@ setup(
         'console_scripts': [
             'batch_benchmark = eha_sim.batch_benchmark:main',
             'experiment = eha_sim.experiment:main',
+            'fidelity_check = eha_sim.fidelity_check:main',
             'graph = eha_sim.graph:main',
             'identify = eha_sim.identification:main',
             'plant = eha_sim.plant_node:main',

@@ -1238,7 +1238,9 @@ def _fidelity_markdown(results: Mapping[str, Any], thesis: Mapping[str, Any]) ->
              f'overshoot): our mean within a factor of {GOAL_FACTOR:g} of the thesis\'s, or '
              f'within {GOAL_ABSOLUTE_NM:g} nm where the thesis\'s value is under '
              f'{GOAL_ABSOLUTE_BELOW_NM:g} nm; overshoot by magnitude with the sign required '
-             f'to match; discrete columns are not part of the goal. Misses first.', '']
+             f'to match; discrete columns are not part of the goal. Misses first. A mean of '
+             f'a few runs scatters with the seeds: `ros2 run eha_sim fidelity_check` judges '
+             f'the simulator on 100 runs per cell on seeds the fit never saw.', '']
     if cells:
         lines += ['| Table | Controller | Metric | Thesis | Ours | Ratio | Goal | Reason |',
                   '|---|---|---|---|---|---|---|---|']

@@ -1,0 +1,213 @@
+"""Held-out fidelity check: the thesis-table cells over many runs on seeds the fit never saw.
+
+``ros2 run eha_sim fidelity_check --runs 100 --first-seed 1001`` runs every thesis-table
+scenario (Tables 6.1-6.14) with the proportional and switched-gain controllers ``--runs``
+times, measures each run in memory as the report measures a bag
+(:func:`~eha_sim.report.analyse_record`, no bags written) and judges the means by the
+report's own rule (:func:`~eha_sim.report.fidelity_cells`,
+:func:`~eha_sim.report.ordering_checks`).
+
+Why: a campaign's 10 runs, like the thesis's 10, give means that scatter from one seed set
+to the next, and ``experiment --full`` runs seeds 1-10, which the fit chose on. This check
+prints the mean of all runs with its standard error (what the simulator predicts), and in
+how many consecutive blocks of 10 runs (independent repeats of the thesis's experiment)
+each cell meets the goal. Exit status 0 when every cell and ordering of the all-runs means
+meets the goal, 1 when one misses, 2 for bad arguments. The fuzzy controller is not run:
+its thesis results are withheld.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import math
+import sys
+import time
+from collections.abc import Callable, Mapping, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from eha_sim.batch import Scenario, load_scenarios, simulate
+from eha_sim.calibrate import CONTROLLER_KEYS
+from eha_sim.experiment import default_jobs
+from eha_sim.plant import PlantParameters, default_parameters
+from eha_sim.report import (
+    FidelityCell,
+    RunMetrics,
+    analyse_record,
+    fidelity_cells,
+    fmt,
+    load_thesis_results,
+    ordering_checks,
+    results_document,
+)
+
+THESIS_REPEATS = 10
+"""Runs per cell in the thesis (thesis_results.yaml: "mean and standard deviation over 10
+repeated runs"): the size of one block."""
+
+Log = Callable[[str], None]
+
+
+@dataclass(frozen=True)
+class CellCheck:
+    """One goal cell: the all-runs verdict, its standard error, and the blocks that met it."""
+
+    cell: FidelityCell
+    standard_error: float
+    """Standard error of our mean (sample std over the square root of the runs)."""
+    blocks_met: int
+    """Blocks of :data:`THESIS_REPEATS` runs whose mean meets the goal."""
+
+
+@dataclass(frozen=True)
+class FidelityCheck:
+    """The check's outcome over all runs and per block of :data:`THESIS_REPEATS` runs."""
+
+    runs: int
+    cells: list[CellCheck]
+    orderings_kept: int
+    orderings: int
+    blocks: int
+    blocks_all_cells: int
+    """Blocks in which every cell meets the goal and every ordering is kept."""
+    cells_met_per_block: list[int]
+
+    @property
+    def passed(self) -> bool:
+        """Whether every cell and ordering of the all-runs means meets the goal."""
+        return all(c.cell.meets_goal for c in self.cells) and \
+            self.orderings_kept == self.orderings
+
+
+def _measure(job: tuple[Scenario, str, int, PlantParameters]) -> RunMetrics:
+    scenario, controller, seed, params = job
+    return analyse_record(simulate(scenario, controller, seed, plant_parameters=params))
+
+
+def simulate_runs(params: PlantParameters, seeds: Sequence[int], jobs: int = 1,
+                  log: Log | None = print,
+                  scenarios: Mapping[str, Scenario] | None = None) -> list[RunMetrics]:
+    """Measure every thesis-table scenario with PC and SGC once per seed (progress to log).
+
+    ``jobs`` > 1 runs them in that many processes, 1 in this one.
+    """
+    tables = [s for s in (scenarios or load_scenarios()).values() if s.table]
+    work = [(s, c, seed, params) for s in tables for c in CONTROLLER_KEYS for seed in seeds]
+    runs: list[RunMetrics] = []
+    started = time.perf_counter()
+    step = max(1, len(work) // 10)
+    with ProcessPoolExecutor(max_workers=jobs) if jobs > 1 \
+            else contextlib.nullcontext() as pool:
+        for run in pool.map(_measure, work, chunksize=4) if pool else map(_measure, work):
+            runs.append(run)
+            if log and (len(runs) % step == 0 or len(runs) == len(work)):
+                elapsed = time.perf_counter() - started
+                log(f'[{len(runs):5d}/{len(work)}] runs measured, {elapsed:5.0f} s, eta '
+                    f'{elapsed / len(runs) * (len(work) - len(runs)):4.0f} s')
+    return runs
+
+
+def _verdicts(runs: Sequence[RunMetrics],
+              thesis: Mapping[str, Any]) -> tuple[dict[str, Any], list[FidelityCell], int, int]:
+    results = results_document(runs, thesis)
+    checks = ordering_checks(results, thesis)
+    return results, fidelity_cells(results, thesis), sum(c.kept for c in checks), len(checks)
+
+
+def check(runs: Sequence[RunMetrics], thesis: Mapping[str, Any]) -> FidelityCheck:
+    """Judge the all-runs means and each block of consecutive seeds by the report's rule."""
+    results, cells, kept, orderings = _verdicts(runs, thesis)
+    seeds = sorted({r.seed for r in runs})
+    blocks = [set(seeds[i:i + THESIS_REPEATS])
+              for i in range(0, len(seeds) - THESIS_REPEATS + 1, THESIS_REPEATS)]
+    met = {_key(c): 0 for c in cells}
+    all_cells = 0
+    per_block = []
+    for block in blocks:
+        _, block_cells, block_kept, block_orderings = _verdicts(
+            [r for r in runs if r.seed in block], thesis)
+        for c in block_cells:
+            met[_key(c)] += c.meets_goal
+        per_block.append(sum(c.meets_goal for c in block_cells))
+        all_cells += per_block[-1] == len(block_cells) and block_kept == block_orderings
+    checked = [CellCheck(c, _standard_error(results, c), met[_key(c)]) for c in cells]
+    checked.sort(key=lambda c: (c.cell.meets_goal, c.blocks_met))
+    return FidelityCheck(len(seeds), checked, kept, orderings, len(blocks), all_cells,
+                         per_block)
+
+
+def _key(cell: FidelityCell) -> tuple[str, str, str]:
+    return cell.table, cell.controller, cell.metric
+
+
+def _standard_error(results: Mapping[str, Any], cell: FidelityCell) -> float:
+    entry = results['tables'][cell.table][cell.controller]
+    std = entry[cell.metric][1]
+    return math.nan if std is None else std / math.sqrt(entry['runs'])
+
+
+def format_check(result: FidelityCheck, seeds: Sequence[int]) -> list[str]:
+    """Return the check's printout: the verdict, the blocks, then one line per cell."""
+    met = sum(c.cell.meets_goal for c in result.cells)
+    lines = [f'{result.runs}-run means (seeds {seeds[0]}-{seeds[-1]}): {met}/{len(result.cells)} '
+             f'cells meet the goal, {result.orderings_kept}/{result.orderings} orderings kept']
+    if result.blocks:
+        lines.append(
+            f'{result.blocks} blocks of {THESIS_REPEATS} runs (the thesis\'s repeats): all '
+            f'cells and orderings met in {result.blocks_all_cells}; cells met per block '
+            f'{min(result.cells_met_per_block)}-{max(result.cells_met_per_block)} of '
+            f'{len(result.cells)}')
+    lines.append(f'{"table":6s} {"controller":12s} {"metric":13s} {"thesis":>9s} '
+                 f'{"ours":>9s} {"SE":>8s} {"ratio":>6s} goal   blocks  reason')
+    for c in result.cells:
+        cell = c.cell
+        blocks = f'{c.blocks_met}/{result.blocks}' if result.blocks else '-'
+        lines.append(f'{cell.table:6s} {cell.controller:12s} {cell.metric:13s} '
+                     f'{fmt(cell.thesis):>9s} {fmt(cell.ours):>9s} '
+                     f'{fmt(c.standard_error):>8s} {fmt(cell.ratio):>6s} '
+                     f'{"met   " if cell.meets_goal else "MISSED"} {blocks:>6s}  {cell.reason}')
+    return lines
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the check and print it; see the module docstring."""
+    parser = argparse.ArgumentParser(prog='fidelity_check', description=__doc__.splitlines()[0])
+    parser.add_argument('--runs', type=int, default=100,
+                        help='runs per cell (default 100: 10 blocks of the thesis\'s 10)')
+    parser.add_argument('--first-seed', type=int, default=1001,
+                        help='first seed (default 1001: far from the seeds 1-130 that the '
+                             'shipped fit and its choices used)')
+    parser.add_argument('--plant-config', type=Path,
+                        help='plant parameters YAML (default: the shipped calibrated set)')
+    parser.add_argument('--jobs', type=int, default=default_jobs(),
+                        help='parallel processes (default: 2, or 1 on a single core)')
+    args = parser.parse_args(argv)
+    for name in ('runs', 'jobs'):
+        if getattr(args, name) < 1:
+            print(f'fidelity_check: --{name} must be at least 1, got {getattr(args, name)}',
+                  file=sys.stderr)
+            return 2
+    if args.first_seed < 0:
+        print(f'fidelity_check: --first-seed must not be negative, got {args.first_seed}',
+              file=sys.stderr)
+        return 2
+    try:
+        params = (PlantParameters.from_yaml(args.plant_config) if args.plant_config
+                  else default_parameters())
+    except (OSError, ValueError) as exc:
+        print(f'fidelity_check: {exc}', file=sys.stderr)
+        return 2
+    seeds = list(range(args.first_seed, args.first_seed + args.runs))
+    print(f'fidelity_check: thesis Tables 6.1-6.14, proportional and switched-gain, '
+          f'{args.runs} runs per cell on seeds {seeds[0]}-{seeds[-1]}, plant '
+          f'{args.plant_config or "shipped default"}', flush=True)
+    result = check(simulate_runs(params, seeds, args.jobs), load_thesis_results())
+    print('\n'.join(format_check(result, seeds)))
+    return 0 if result.passed else 1
+
+
+if __name__ == '__main__':
+    sys.exit(main())

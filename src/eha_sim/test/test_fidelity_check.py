@@ -1,0 +1,71 @@
+from dataclasses import replace
+
+import pytest
+
+from eha_sim.batch import load_scenarios
+from eha_sim.fidelity_check import check, format_check, main, simulate_runs
+from eha_sim.plant import default_parameters
+from eha_sim.report import RunMetrics, load_thesis_results
+
+STEP_10UM = {'metrics': {'kind': 'step'}, 'duration': 8.0}
+
+
+def _run(controller: str, seed: int, error_nm: float) -> RunMetrics:
+    return RunMetrics(bag=None, scenario='step_10um', variant=controller, controller=controller,
+                      mode='batch', seed=seed, table='6.4', kind='step',
+                      definition=STEP_10UM, values={'error_nm': error_nm})
+
+
+def _campaign(switched_gain_errors: list[float]) -> list[RunMetrics]:
+    return [_run('proportional', seed, 1167.0) for seed in range(1, 21)] + [
+        _run('switched_gain', seed, error) for seed, error in
+        zip(range(1, 21), switched_gain_errors, strict=True)]
+
+
+def test_the_all_runs_mean_is_judged_and_each_block_of_ten_runs_counted():
+    # Table 6.4 SGC: thesis 50 nm, the goal is within 50 nm. Seeds 1-10 end 120 nm off (a
+    # 10-run mean that misses), seeds 11-20 40 nm: the 20-run mean, 80 nm, meets it.
+    result = check(_campaign([120.0] * 10 + [40.0] * 10), load_thesis_results())
+    cells = {(c.cell.controller, c.cell.metric): c for c in result.cells}
+    switched = cells['switched', 'error_nm']
+    assert switched.cell.ours == pytest.approx(80.0)
+    assert switched.cell.meets_goal
+    assert switched.blocks_met == 1
+    assert switched.standard_error == pytest.approx(41.04 / 20 ** 0.5, rel=1e-3)
+    assert cells['proportional', 'error_nm'].blocks_met == 2
+    assert (result.blocks, result.blocks_all_cells, result.cells_met_per_block) == (2, 1, [1, 2])
+    assert result.orderings_kept == result.orderings == 1
+    assert result.passed
+    # The cell met in fewer blocks is listed first.
+    assert result.cells[0] is switched
+    assert '20-run means (seeds 1-20): 2/2 cells meet the goal' in format_check(
+        result, list(range(1, 21)))[0]
+
+
+def test_a_missed_all_runs_mean_fails_the_check_and_comes_first():
+    result = check(_campaign([160.0] * 20), load_thesis_results())
+    assert not result.passed
+    assert not result.cells[0].cell.meets_goal
+    assert result.cells[0].blocks_met == 0
+    assert 'MISSED' in format_check(result, list(range(1, 21)))[3]
+
+
+def test_runs_are_measured_as_the_report_measures_a_bag():
+    short = replace(load_scenarios()['step_1cm'], duration=1.5)
+    runs = simulate_runs(default_parameters(), [7], jobs=1, log=None,
+                         scenarios={'step_1cm': short})
+    assert sorted(r.controller for r in runs) == ['proportional', 'switched_gain']
+    assert {(r.seed, r.table, r.bag) for r in runs} == {(7, '6.1', None)}
+    # 0.5 s after the step the load is still on its way in (see test_calibrate).
+    assert all(r.values['error_nm'] > 1e3 for r in runs)
+
+
+@pytest.mark.parametrize('argv, message', [
+    (['--runs', '0'], '--runs must be at least 1'),
+    (['--jobs', '0'], '--jobs must be at least 1'),
+    (['--first-seed', '-1'], '--first-seed must not be negative'),
+    (['--plant-config', '/nonexistent/plant.yaml'], 'No such file'),
+])
+def test_bad_arguments_are_refused_with_a_message(argv, message, capsys):
+    assert main(argv) == 2
+    assert message in capsys.readouterr().err
