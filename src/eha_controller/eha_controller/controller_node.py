@@ -790,7 +790,11 @@ class ControllerNode(Node):
         command = MotorCommand()
         command.header.stamp = self._clock.now().to_msg()
         self._command_pub.publish(command)
-        self._command_pub.wait_for_all_acked(Duration(seconds=STOP_ACK_TIMEOUT))
+        if not self._command_pub.wait_for_all_acked(Duration(seconds=STOP_ACK_TIMEOUT)):
+            self.get_logger().warning(
+                f'the zero motor command was not acknowledged within {STOP_ACK_TIMEOUT:g} s '
+                "by every subscriber; the amplifier node's watchdog (watchdog_time) sends "
+                '0 rpm once the last demand is that old')
 
     def destroy_node(self) -> None:
         """Stop the ticks (the tick thread first: it publishes) and destroy the node."""

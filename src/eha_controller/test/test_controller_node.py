@@ -588,3 +588,22 @@ def test_sigterm_publishes_a_zero_command_last_and_exits_0(context):
             process.wait()
         peer.executor.shutdown()
         peer.node.destroy_node()
+
+
+def test_an_unacknowledged_zero_command_at_stop_is_reported(harness_factory, capfd):
+    # A subscriber that never takes the zero command (a wedged amplifier node, a lost
+    # link): the stop still ends, and says which safeguard is left.
+    h = harness_factory(reference_position=0.06)
+    h.feed(0.059)
+    waited = []
+
+    def never_acked(timeout):
+        waited.append(timeout.nanoseconds)
+        return False
+
+    h.controller._command_pub.wait_for_all_acked = never_acked
+    h.controller.safe_stop()
+    assert waited == [500_000_000]
+    err = capfd.readouterr().err
+    assert 'the zero motor command was not acknowledged within 0.5 s' in err
+    assert "watchdog (watchdog_time)" in err
