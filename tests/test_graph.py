@@ -235,7 +235,9 @@ def test_graph_runs_the_proportional_loop_and_stops_cleanly() -> None:
     assert len(readings) > 400
     assert len(commands) > 400
     assert any(c.demand_volts > 0 for c in commands)  # towards the step
-    assert commands[-1].speed_word == 0  # the controller's zero command at stop
+    # The controller's zero command at stop (its log says when a subscriber did not
+    # acknowledge it).
+    assert commands[-1].speed_word == 0, output
 
     start_position = truths[0].position
     reference = start_position + step
