@@ -232,12 +232,17 @@ def test_1khz_commands_reach_the_wire_byte_for_byte_newest_first(server, harness
     assert final.frames_sent == len(frames)
     assert final.prompt_timeouts == 0
     assert final.last_word == words[-1]
-    # command_rate is the rate of the report period: rate times period counts the frames.
+    # command_rate is the frames of the report period over that period: rate times period
+    # counts the period's frames. The node times the period on the steady clock, the stamps
+    # are ROS (wall-clock) time, which a time daemon may slew against it (this machine:
+    # 0.5 %), hence the 2 %.
     window = h.statuses[reports - 1:h.statuses.index(final) + 1]
     stamps = [Time.from_msg(s.header.stamp).nanoseconds * 1e-9 for s in window]
     periods = [t1 - t0 for t0, t1 in itertools.pairwise(stamps)]
     counts = [s.command_rate * period for s, period in zip(window[1:], periods, strict=True)]
-    assert sum(counts) == pytest.approx(len(frames), abs=0.1)
+    frames_per_report = [b.frames_sent - a.frames_sent for a, b in itertools.pairwise(window)]
+    assert sum(frames_per_report) == len(frames)
+    assert counts == pytest.approx(frames_per_report, rel=0.02, abs=0.05)
     assert all(c <= p / FRAME_AND_PROMPT + 1 for c, p in zip(counts, periods, strict=True))
     during = [s for s in window if s.command_rate > 0]
     assert all(0.0 <= s.command_to_wire_latency < 0.05 for s in during)

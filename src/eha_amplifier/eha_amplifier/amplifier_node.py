@@ -439,13 +439,15 @@ class AmplifierNode(LifecycleNode):
         stats = self._link_stats()
         msg = AmplifierStatus()
         msg.header.stamp = self.get_clock().now().to_msg()
+        # The rate's period (steady clock) ends next to the stamp, not after the state and
+        # word reads below, which may wait for the link's lock.
+        now = time.monotonic()
         msg.port = self.port if self._link_config is None else self._link_config.port
         state = self.lifecycle_state
         msg.state = 'fault' if self._fault_text and state != 'finalized' else state
         msg.last_word = self._last_word()
         msg.errors = self._fault_count + self._rejected_before
         msg.last_error = self._last_error
-        now = time.monotonic()
         mark_time, mark_frames = self._rate_mark
         msg.command_to_wire_latency = math.nan
         if stats is not None:
