@@ -28,6 +28,7 @@ import contextlib
 import math
 import sys
 import time
+from collections.abc import Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -122,7 +123,18 @@ def thesis_cells(path: Path = THESIS_RESULTS) -> dict[tuple[str, str, str], floa
     return cells
 
 
-def _one_run(args: tuple[Scenario, str, int, PlantParameters]) -> tuple[str, str, dict]:
+Job = tuple[Scenario, str, int, PlantParameters]
+"""One batch run: scenario, controller, seed, plant parameters."""
+
+
+def table_jobs(params: PlantParameters, seeds: Sequence[int],
+               scenarios: Mapping[str, Scenario]) -> list[Job]:
+    """One (scenario, controller, seed, params) per thesis-table scenario, PC/SGC and seed."""
+    return [(s, c, seed, params) for s in scenarios.values() if s.table
+            for c in CONTROLLER_KEYS for seed in seeds]
+
+
+def _one_run(args: Job) -> tuple[str, str, dict]:
     scenario, controller, seed, params = args
     record = simulate(scenario, controller, seed, plant_parameters=params)
     metrics = run_metrics(scenario.metrics, scenario.make_reference(), record.time,
@@ -142,8 +154,7 @@ def simulate_cells(
     at its record's end, as in the report's fidelity section.
     """
     scenarios = scenarios or load_scenarios()
-    jobs = [(s, c, seed, params) for s in scenarios.values() if s.table
-            for c in CONTROLLER_KEYS for seed in seeds]
+    jobs = table_jobs(params, seeds, scenarios)
     results = pool.map(_one_run, jobs) if pool else map(_one_run, jobs)
     record_end = {s.table: s.duration for s in scenarios.values() if s.table}
     values: dict[tuple[str, str, str], list[float]] = {}

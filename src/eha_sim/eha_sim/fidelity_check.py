@@ -30,7 +30,7 @@ from pathlib import Path
 from typing import Any
 
 from eha_sim.batch import Scenario, load_scenarios, simulate
-from eha_sim.calibrate import CONTROLLER_KEYS
+from eha_sim.calibrate import Job, table_jobs
 from eha_sim.experiment import default_jobs
 from eha_sim.plant import PlantParameters, default_parameters
 from eha_sim.report import (
@@ -66,7 +66,8 @@ class CellCheck:
 class FidelityCheck:
     """The check's outcome over all runs and per block of :data:`THESIS_REPEATS` runs."""
 
-    runs: int
+    seeds: list[int]
+    """The seeds judged, sorted: one run per cell each."""
     cells: list[CellCheck]
     orderings_kept: int
     orderings: int
@@ -76,13 +77,18 @@ class FidelityCheck:
     cells_met_per_block: list[int]
 
     @property
+    def runs(self) -> int:
+        """Runs per cell."""
+        return len(self.seeds)
+
+    @property
     def passed(self) -> bool:
         """Whether every cell and ordering of the all-runs means meets the goal."""
         return all(c.cell.meets_goal for c in self.cells) and \
             self.orderings_kept == self.orderings
 
 
-def _measure(job: tuple[Scenario, str, int, PlantParameters]) -> RunMetrics:
+def _measure(job: Job) -> RunMetrics:
     scenario, controller, seed, params = job
     return analyse_record(simulate(scenario, controller, seed, plant_parameters=params))
 
@@ -94,8 +100,7 @@ def simulate_runs(params: PlantParameters, seeds: Sequence[int], jobs: int = 1,
 
     ``jobs`` > 1 runs them in that many processes, 1 in this one.
     """
-    tables = [s for s in (scenarios or load_scenarios()).values() if s.table]
-    work = [(s, c, seed, params) for s in tables for c in CONTROLLER_KEYS for seed in seeds]
+    work = table_jobs(params, seeds, scenarios or load_scenarios())
     runs: list[RunMetrics] = []
     started = time.perf_counter()
     step = max(1, len(work) // 10)
@@ -135,8 +140,7 @@ def check(runs: Sequence[RunMetrics], thesis: Mapping[str, Any]) -> FidelityChec
         all_cells += per_block[-1] == len(block_cells) and block_kept == block_orderings
     checked = [CellCheck(c, _standard_error(results, c), met[_key(c)]) for c in cells]
     checked.sort(key=lambda c: (c.cell.meets_goal, c.blocks_met))
-    return FidelityCheck(len(seeds), checked, kept, orderings, len(blocks), all_cells,
-                         per_block)
+    return FidelityCheck(seeds, checked, kept, orderings, len(blocks), all_cells, per_block)
 
 
 def _key(cell: FidelityCell) -> tuple[str, str, str]:
@@ -149,10 +153,11 @@ def _standard_error(results: Mapping[str, Any], cell: FidelityCell) -> float:
     return math.nan if std is None else std / math.sqrt(entry['runs'])
 
 
-def format_check(result: FidelityCheck, seeds: Sequence[int]) -> list[str]:
+def format_check(result: FidelityCheck) -> list[str]:
     """Return the check's printout: the verdict, the blocks, then one line per cell."""
     met = sum(c.cell.meets_goal for c in result.cells)
-    lines = [f'{result.runs}-run means (seeds {seeds[0]}-{seeds[-1]}): {met}/{len(result.cells)} '
+    first, last = result.seeds[0], result.seeds[-1]
+    lines = [f'{result.runs}-run means (seeds {first}-{last}): {met}/{len(result.cells)} '
              f'cells meet the goal, {result.orderings_kept}/{result.orderings} orderings kept']
     if result.blocks:
         lines.append(
@@ -205,7 +210,7 @@ def main(argv: list[str] | None = None) -> int:
           f'{args.runs} runs per cell on seeds {seeds[0]}-{seeds[-1]}, plant '
           f'{args.plant_config or "shipped default"}', flush=True)
     result = check(simulate_runs(params, seeds, args.jobs), load_thesis_results())
-    print('\n'.join(format_check(result, seeds)))
+    print('\n'.join(format_check(result)))
     return 0 if result.passed else 1
 
 

@@ -38,8 +38,7 @@ def test_the_all_runs_mean_is_judged_and_each_block_of_ten_runs_counted():
     assert result.passed
     # The cell met in fewer blocks is listed first.
     assert result.cells[0] is switched
-    assert '20-run means (seeds 1-20): 2/2 cells meet the goal' in format_check(
-        result, list(range(1, 21)))[0]
+    assert '20-run means (seeds 1-20): 2/2 cells meet the goal' in format_check(result)[0]
 
 
 def test_a_missed_all_runs_mean_fails_the_check_and_comes_first():
@@ -47,7 +46,7 @@ def test_a_missed_all_runs_mean_fails_the_check_and_comes_first():
     assert not result.passed
     assert not result.cells[0].cell.meets_goal
     assert result.cells[0].blocks_met == 0
-    assert 'MISSED' in format_check(result, list(range(1, 21)))[3]
+    assert 'MISSED' in format_check(result)[3]
 
 
 def test_runs_are_measured_as_the_report_measures_a_bag():
