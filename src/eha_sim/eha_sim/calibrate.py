@@ -2,15 +2,16 @@
 
 ``ros2 run eha_sim calibrate`` runs the thesis-table scenarios (Tables 6.1-6.14) with the
 proportional and switched-gain controllers over a few seeds for each candidate parameter
-set, scores every cell against ``config/thesis_results.yaml``, adds appendix E's open-loop
-identification (swept sines at 0.1, 0.35 and 1.0 V RMS: -40 dB and ~8 Hz at 0.1 V, -37 dB
-and ~55 Hz from 0.35 V up), and minimises the score with scipy's bounded Nelder-Mead (or,
-``--method differential-evolution``, a seeded evolutionary search whose first population
-scatters around the start) over the uncertain parameters (friction, its memory and
-pre-sliding, leakage, low-speed motor behaviour, pump dips). The fuzzy controller's results
-are never used: they are the held-out check of whether the fit generalises. The fitted set
-is written to ``config/plant_calibrated.yaml``, which the simulator loads by default, with
-the cost and every parameter printed.
+set, measures the runs and judges their means against ``config/thesis_results.yaml`` as the
+report and ``fidelity_check`` do (:func:`eha_sim.fidelity_check.judge`), scores them, adds
+appendix E's open-loop identification (swept sines at 0.1, 0.35 and 1.0 V RMS: -40 dB and
+~8 Hz at 0.1 V, -37 dB and ~55 Hz from 0.35 V up), and minimises the score with scipy's
+bounded Nelder-Mead (or, ``--method differential-evolution``, a seeded evolutionary search whose
+first population scatters around the start) over the uncertain parameters (friction, its
+memory and pre-sliding, leakage, low-speed motor behaviour, pump dips). The fuzzy
+controller's results are never used: they are the held-out check of whether the fit
+generalises. The fitted set is written to ``config/plant_calibrated.yaml``, which the
+simulator loads by default, with the cost and every parameter printed.
 
 Cost per cell: ``log(ours / thesis)^2`` (a factor of 2 costs 0.48), and for thesis values
 under 100 nm ``(|ours - thesis| / 50 nm)^2`` when that is smaller (the issue's goal), at
@@ -28,31 +29,30 @@ import contextlib
 import math
 import sys
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
-import yaml
 
-from eha_sim.analysis import mean_std, order, ordering_kept, run_metrics, settle_mean
-from eha_sim.batch import Scenario, load_scenarios, simulate
+from eha_sim.batch import load_scenarios
+from eha_sim.fidelity_check import judge, simulate_runs
 from eha_sim.identification import BodeSummary, IdentificationSettings, identify_magnitude
 from eha_sim.plant import (
     CALIBRATED_CONFIG,
     DEFAULT_CONFIG,
     SOURCE_CONFIG_DIR,
     PlantParameters,
-    config_path,
+)
+from eha_sim.report import (
+    GOAL_ABSOLUTE_BELOW_NM,
+    GOAL_ABSOLUTE_NM,
+    FidelityCell,
+    OrderingCheck,
+    load_thesis_results,
 )
 
-THESIS_RESULTS = config_path('thesis_results.yaml')
-CONTROLLER_KEYS = {'proportional': 'proportional', 'switched_gain': 'switched'}
-"""Our controller names -> the thesis results' keys (the fuzzy rows are withheld)."""
-SMALL_VALUE = 100e-9
-"""Below this thesis value [m] a cell also meets the goal within :data:`SMALL_TOLERANCE`."""
-SMALL_TOLERANCE = 50e-9
 MISSING_COST = 4.0
 """Cost of a cell with no value (no run measured it), and the most any cell costs: a factor of
 e^2 = 7.4 off, so that one cell near zero cannot outweigh the rest of the tables."""
@@ -105,68 +105,12 @@ DE_MEMBERS_PER_PARAMETER = 4
 """Differential evolution's population per free parameter (the rows of its ``init``)."""
 
 
-def thesis_cells(path: Path = THESIS_RESULTS) -> dict[tuple[str, str, str], float]:
-    """Thesis means by (table, controller, metric) in SI units (errors in metres)."""
-    data = yaml.safe_load(path.read_text())['tables']
-    cells = {}
-    for table, entry in data.items():
-        for controller, key in CONTROLLER_KEYS.items():
-            for metric, (mean, _std) in entry.get(key, {}).items():
-                if metric == 'discrete_nm':
-                    continue
-                if metric == 'error_nm':
-                    cells[(table, controller, 'error')] = mean * 1e-9
-                elif metric == 'error_um':
-                    cells[(table, controller, 'error')] = mean * 1e-6
-                else:
-                    cells[(table, controller, metric)] = mean
-    return cells
-
-
-Job = tuple[Scenario, str, int, PlantParameters]
-"""One batch run: scenario, controller, seed, plant parameters."""
-
-
-def table_jobs(params: PlantParameters, seeds: Sequence[int],
-               scenarios: Mapping[str, Scenario]) -> list[Job]:
-    """One (scenario, controller, seed, params) per thesis-table scenario, PC/SGC and seed."""
-    return [(s, c, seed, params) for s in scenarios.values() if s.table
-            for c in CONTROLLER_KEYS for seed in seeds]
-
-
-def _one_run(args: Job) -> tuple[str, str, dict]:
-    scenario, controller, seed, params = args
-    record = simulate(scenario, controller, seed, plant_parameters=params)
-    metrics = run_metrics(scenario.metrics, scenario.make_reference(), record.time,
-                          record.control['position'], record.control['reference'])
-    return scenario.table, controller, metrics
-
-
-def simulate_cells(
-    params: PlantParameters,
-    seeds: list[int],
-    pool: ProcessPoolExecutor | None = None,
-    scenarios: dict[str, Scenario] | None = None,
-) -> dict[tuple[str, str, str], float]:
-    """Our means by (table, controller, metric) for the PC and SGC rows over ``seeds``.
-
-    Settling times by :func:`~eha_sim.analysis.settle_mean`: a run that never settles counts
-    at its record's end, as in the report's fidelity section.
-    """
-    scenarios = scenarios or load_scenarios()
-    jobs = table_jobs(params, seeds, scenarios)
-    results = pool.map(_one_run, jobs) if pool else map(_one_run, jobs)
-    record_end = {s.table: s.duration for s in scenarios.values() if s.table}
-    values: dict[tuple[str, str, str], list[float]] = {}
-    for table, controller, metrics in results:
-        for metric, value in metrics.items():
-            values.setdefault((table, controller, metric), []).append(value)
-    return {key: settle_mean(v, record_end[key[0]]) if key[2] == 'settle_s'
-            else mean_std(v)[0] for key, v in values.items()}
-
-
 def cell_cost(ours: float, thesis: float, metric: str) -> float:
-    """Score one cell (0 when equal, at most :data:`MISSING_COST`; see the module docstring)."""
+    """Score one cell (0 when equal, at most :data:`MISSING_COST`; see the module docstring).
+
+    ``metric`` and the units are the report's: ``error_nm``, ``error_um``, ``settle_s``,
+    ``overshoot_pct``.
+    """
     if not math.isfinite(ours):
         return MISSING_COST  # no run measured it
     return min(_cell_cost(ours, thesis, metric), MISSING_COST)
@@ -177,34 +121,18 @@ def _cell_cost(ours: float, thesis: float, metric: str) -> float:
         if math.copysign(1, ours) != math.copysign(1, thesis):
             return 2.0 + math.log(1 + abs(ours - thesis) / abs(thesis)) ** 2
         ours, thesis = abs(ours), abs(thesis)
-    ratio_cost = math.log(max(ours, 1e-12) / thesis) ** 2
-    if metric == 'error' and thesis < SMALL_VALUE:
-        return min(ratio_cost, (abs(ours - thesis) / SMALL_TOLERANCE) ** 2)
+    ratio_cost = math.log(max(ours / thesis, 1e-12)) ** 2
+    if metric.startswith('error_'):
+        scale = 1e3 if metric == 'error_um' else 1.0
+        if thesis * scale < GOAL_ABSOLUTE_BELOW_NM:
+            return min(ratio_cost, (abs(ours - thesis) * scale / GOAL_ABSOLUTE_NM) ** 2)
     return ratio_cost
 
 
-def ordering_flips(ours: dict, thesis: dict) -> int:
-    """Count (table, metric) pairs whose proportional/switched-gain order is not kept.
-
-    The report's rule (:func:`~eha_sim.analysis.ordering_kept`): signed values, a tie within
-    5 % on either side counts as kept.
-    """
-    flips = 0
-    for (table, controller, metric), value in thesis.items():
-        other = (table, 'switched_gain', metric)
-        mine = (table, controller, metric)
-        if controller != 'proportional' or other not in thesis or mine not in ours \
-                or other not in ours:
-            continue
-        flips += not ordering_kept(order(value, thesis[other]), order(ours[mine], ours[other]))
-    return flips
-
-
-def total_cost(ours: dict, thesis: dict) -> float:
-    """Sum of the cell costs plus one per flipped ordering."""
-    cells = sum(cell_cost(ours.get(key, math.nan), value, key[2])
-                for key, value in thesis.items())
-    return cells + ordering_flips(ours, thesis)
+def table_cost(cells: Sequence[FidelityCell], orderings: Sequence[OrderingCheck]) -> float:
+    """Sum of the cell costs plus one per ordering the report finds not kept."""
+    return sum(cell_cost(c.ours, c.thesis, c.metric) for c in cells) + \
+        sum(not o.kept for o in orderings)
 
 
 def identification_cost(params: PlantParameters) -> tuple[float, dict[float, BodeSummary]]:
@@ -259,13 +187,13 @@ def main(argv: list[str] | None = None) -> int:
     start_path = args.start or (CALIBRATED_CONFIG if CALIBRATED_CONFIG.exists()
                                 else DEFAULT_CONFIG)
     base = PlantParameters.from_yaml(start_path)
-    thesis = thesis_cells()
+    thesis = load_thesis_results()
     seeds = list(range(1, args.seeds + 1))
     x0 = np.array([math.log(min(max(getattr(base, p.name), p.low), p.high))
                    for p in FREE_PARAMETERS])
     bounds = [(math.log(p.low), math.log(p.high)) for p in FREE_PARAMETERS]
-    print(f'calibrate: {len(thesis)} thesis cells (proportional and switched-gain rows of '
-          f'Tables 6.1-6.14), {args.seeds} seeds, start {start_path}', flush=True)
+    print(f'calibrate: the proportional and switched-gain rows of Tables 6.1-6.14, '
+          f'{args.seeds} seeds, start {start_path}', flush=True)
     best: dict = {'cost': math.inf}
     count = 0
     started = time.perf_counter()
@@ -277,16 +205,17 @@ def main(argv: list[str] | None = None) -> int:
             nonlocal count
             count += 1
             params = _with(base, x)
-            ours = simulate_cells(params, seeds, pool, scenarios)
-            tables = total_cost(ours, thesis)
+            _, cells, orderings = judge(simulate_runs(params, seeds, pool, None, scenarios),
+                                        thesis)
+            tables = table_cost(cells, orderings)
             identified, summaries = identification_cost(params)
             cost = tables + identified
             if cost < best['cost']:
                 best.update(cost=cost, tables=tables, identified=identified, params=params,
-                            ours=ours, summaries=summaries)
+                            summaries=summaries)
                 write_best(args.out, best, args.seeds, count)
-            print(f'[{count:3d}/{args.evaluations}] cost {cost:7.3f} = {tables:.3f} tables + '
-                  f'{identified:.3f} appendix E (best {best["cost"]:.3f}) '
+            print(f'[{count:3d}/{args.evaluations}] cost {cost:7.3f} = {tables:.3f} tables '
+                  f'({len(cells)} cells) + {identified:.3f} appendix E (best {best["cost"]:.3f}) '
                   f'{time.perf_counter() - started:5.0f} s  ' + ' '.join(
                       f'{p.name}={getattr(params, p.name):.3g}' for p in FREE_PARAMETERS),
                   flush=True)

@@ -24,17 +24,17 @@ import math
 import sys
 import time
 from collections.abc import Callable, Mapping, Sequence
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import Executor, ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from eha_sim.batch import Scenario, load_scenarios, simulate
-from eha_sim.calibrate import Job, table_jobs
 from eha_sim.experiment import default_jobs
 from eha_sim.plant import PlantParameters, default_parameters
 from eha_sim.report import (
     FidelityCell,
+    OrderingCheck,
     RunMetrics,
     analyse_record,
     fidelity_cells,
@@ -47,8 +47,12 @@ from eha_sim.report import (
 THESIS_REPEATS = 10
 """Runs per cell in the thesis (thesis_results.yaml: "mean and standard deviation over 10
 repeated runs"): the size of one block."""
+TABLE_CONTROLLERS = ('proportional', 'switched_gain')
+"""Controllers with thesis rows to meet (the fuzzy rows are withheld)."""
 
 Log = Callable[[str], None]
+Job = tuple[Scenario, str, int, PlantParameters]
+"""One batch run: scenario, controller, seed, plant parameters."""
 
 
 @dataclass(frozen=True)
@@ -88,43 +92,48 @@ class FidelityCheck:
             self.orderings_kept == self.orderings
 
 
+def table_jobs(params: PlantParameters, seeds: Sequence[int],
+               scenarios: Mapping[str, Scenario]) -> list[Job]:
+    """One (scenario, controller, seed, params) per thesis-table scenario, PC/SGC and seed."""
+    return [(s, c, seed, params) for s in scenarios.values() if s.table
+            for c in TABLE_CONTROLLERS for seed in seeds]
+
+
 def _measure(job: Job) -> RunMetrics:
     scenario, controller, seed, params = job
     return analyse_record(simulate(scenario, controller, seed, plant_parameters=params))
 
 
-def simulate_runs(params: PlantParameters, seeds: Sequence[int], jobs: int = 1,
+def simulate_runs(params: PlantParameters, seeds: Sequence[int], pool: Executor | None = None,
                   log: Log | None = print,
                   scenarios: Mapping[str, Scenario] | None = None) -> list[RunMetrics]:
     """Measure every thesis-table scenario with PC and SGC once per seed (progress to log).
 
-    ``jobs`` > 1 runs them in that many processes, 1 in this one.
+    The runs go to ``pool`` when given (its processes), else run in this process.
     """
     work = table_jobs(params, seeds, scenarios or load_scenarios())
     runs: list[RunMetrics] = []
     started = time.perf_counter()
     step = max(1, len(work) // 10)
-    with ProcessPoolExecutor(max_workers=jobs) if jobs > 1 \
-            else contextlib.nullcontext() as pool:
-        for run in pool.map(_measure, work, chunksize=4) if pool else map(_measure, work):
-            runs.append(run)
-            if log and (len(runs) % step == 0 or len(runs) == len(work)):
-                elapsed = time.perf_counter() - started
-                log(f'[{len(runs):5d}/{len(work)}] runs measured, {elapsed:5.0f} s, eta '
-                    f'{elapsed / len(runs) * (len(work) - len(runs)):4.0f} s')
+    for run in pool.map(_measure, work, chunksize=4) if pool else map(_measure, work):
+        runs.append(run)
+        if log and (len(runs) % step == 0 or len(runs) == len(work)):
+            elapsed = time.perf_counter() - started
+            log(f'[{len(runs):5d}/{len(work)}] runs measured, {elapsed:5.0f} s, eta '
+                f'{elapsed / len(runs) * (len(work) - len(runs)):4.0f} s')
     return runs
 
 
-def _verdicts(runs: Sequence[RunMetrics],
-              thesis: Mapping[str, Any]) -> tuple[dict[str, Any], list[FidelityCell], int, int]:
+def judge(runs: Sequence[RunMetrics], thesis: Mapping[str, Any]
+          ) -> tuple[dict[str, Any], list[FidelityCell], list[OrderingCheck]]:
+    """Return the runs' results document, goal cells and orderings, as the report has them."""
     results = results_document(runs, thesis)
-    checks = ordering_checks(results, thesis)
-    return results, fidelity_cells(results, thesis), sum(c.kept for c in checks), len(checks)
+    return results, fidelity_cells(results, thesis), ordering_checks(results, thesis)
 
 
 def check(runs: Sequence[RunMetrics], thesis: Mapping[str, Any]) -> FidelityCheck:
     """Judge the all-runs means and each block of consecutive seeds by the report's rule."""
-    results, cells, kept, orderings = _verdicts(runs, thesis)
+    results, cells, orderings = judge(runs, thesis)
     seeds = sorted({r.seed for r in runs})
     blocks = [set(seeds[i:i + THESIS_REPEATS])
               for i in range(0, len(seeds) - THESIS_REPEATS + 1, THESIS_REPEATS)]
@@ -132,15 +141,15 @@ def check(runs: Sequence[RunMetrics], thesis: Mapping[str, Any]) -> FidelityChec
     all_cells = 0
     per_block = []
     for block in blocks:
-        _, block_cells, block_kept, block_orderings = _verdicts(
-            [r for r in runs if r.seed in block], thesis)
+        _, block_cells, block_orderings = judge([r for r in runs if r.seed in block], thesis)
         for c in block_cells:
             met[_key(c)] += c.meets_goal
         per_block.append(sum(c.meets_goal for c in block_cells))
-        all_cells += per_block[-1] == len(block_cells) and block_kept == block_orderings
+        all_cells += per_block[-1] == len(block_cells) and all(o.kept for o in block_orderings)
     checked = [CellCheck(c, _standard_error(results, c), met[_key(c)]) for c in cells]
     checked.sort(key=lambda c: (c.cell.meets_goal, c.blocks_met))
-    return FidelityCheck(seeds, checked, kept, orderings, len(blocks), all_cells, per_block)
+    return FidelityCheck(seeds, checked, sum(o.kept for o in orderings), len(orderings),
+                         len(blocks), all_cells, per_block)
 
 
 def _key(cell: FidelityCell) -> tuple[str, str, str]:
@@ -209,7 +218,10 @@ def main(argv: list[str] | None = None) -> int:
     print(f'fidelity_check: thesis Tables 6.1-6.14, proportional and switched-gain, '
           f'{args.runs} runs per cell on seeds {seeds[0]}-{seeds[-1]}, plant '
           f'{args.plant_config or "shipped default"}', flush=True)
-    result = check(simulate_runs(params, seeds, args.jobs), load_thesis_results())
+    with ProcessPoolExecutor(max_workers=args.jobs) if args.jobs > 1 \
+            else contextlib.nullcontext() as pool:
+        runs = simulate_runs(params, seeds, pool)
+    result = check(runs, load_thesis_results())
     print('\n'.join(format_check(result)))
     return 0 if result.passed else 1
 

@@ -1,3 +1,4 @@
+import copy
 import math
 from dataclasses import replace
 
@@ -10,59 +11,63 @@ from eha_sim.calibrate import (
     FREE_PARAMETERS,
     _population,
     cell_cost,
-    ordering_flips,
-    simulate_cells,
-    thesis_cells,
-    total_cost,
+    table_cost,
     write_best,
 )
+from eha_sim.fidelity_check import judge, simulate_runs
 from eha_sim.plant import PlantParameters, default_parameters
+from eha_sim.report import (
+    FidelityCell,
+    OrderingCheck,
+    fidelity_cells,
+    load_thesis_results,
+    ordering_checks,
+)
 
 
-def test_thesis_cells_are_the_pc_and_sgc_rows_in_si_units_without_fuzzy():
-    cells = thesis_cells()
-    assert cells[('6.1', 'switched_gain', 'error')] == pytest.approx(133e-9)
-    assert cells[('6.10', 'proportional', 'error')] == pytest.approx(18.1e-6)
-    assert cells[('6.4', 'proportional', 'overshoot_pct')] == pytest.approx(-11.0)
-    assert {key[1] for key in cells} == {'proportional', 'switched_gain'}
+def _thesis_as_results(thesis: dict) -> dict:
+    """A results document whose PC and SGC means are the thesis's own."""
+    return {'tables': {table: {c: copy.deepcopy(spec[c]) for c in ('switched', 'proportional')}
+                       for table, spec in thesis['tables'].items()}}
+
+
+def test_the_thesis_itself_costs_nothing_over_its_44_pc_and_sgc_cells():
+    thesis = load_thesis_results()
+    results = _thesis_as_results(thesis)
+    cells = fidelity_cells(results, thesis)
     # 14 error cells per controller, settling time and overshoot for Tables 6.1-6.4.
     assert len(cells) == 2 * 14 + 2 * 2 * 4
+    assert {c.controller for c in cells} == {'proportional', 'switched'}
+    assert table_cost(cells, ordering_checks(results, thesis)) == 0.0
+    # Table 6.1's SGC error doubled costs log(2)^2.
+    results['tables']['6.1']['switched']['error_nm'] = [266.0, 53.7]
+    assert table_cost(fidelity_cells(results, thesis), ordering_checks(results, thesis)) == \
+        pytest.approx(math.log(2) ** 2)
 
 
 def test_cell_cost_factor_of_two_small_values_and_sign():
-    assert cell_cost(800e-9, 400e-9, 'error') == pytest.approx(math.log(2) ** 2)
-    assert cell_cost(400e-9, 400e-9, 'error') == 0.0
-    # Under 100 nm, 50 nm off costs 1 even when the ratio is large.
-    assert cell_cost(10e-9, 50e-9, 'error') == pytest.approx(min(math.log(5) ** 2, 0.8 ** 2))
+    assert cell_cost(800.0, 400.0, 'error_nm') == pytest.approx(math.log(2) ** 2)
+    assert cell_cost(400.0, 400.0, 'error_nm') == 0.0
+    # Under 100 nm, 50 nm off costs 1 even when the ratio is large, in either unit.
+    assert cell_cost(10.0, 50.0, 'error_nm') == pytest.approx(min(math.log(5) ** 2, 0.8 ** 2))
+    assert cell_cost(0.01, 0.05, 'error_um') == pytest.approx(cell_cost(10.0, 50.0, 'error_nm'))
+    assert cell_cost(2.0, 1.0, 'error_um') == pytest.approx(math.log(2) ** 2)
     # An overshoot of the wrong sign costs more than any same-sign factor of 2.
     assert cell_cost(0.5, -11.0, 'overshoot_pct') > cell_cost(-22.0, -11.0, 'overshoot_pct')
     assert cell_cost(math.nan, 3.4, 'settle_s') == 4.0
     # No cell costs more than one without a value: a zero error is a miss, not a disaster.
-    assert cell_cost(1e-18, 133e-9, 'error') == 4.0
-    assert cell_cost(133e-9 * math.exp(1.9), 133e-9, 'error') == pytest.approx(1.9 ** 2)
+    assert cell_cost(1e-9, 133.0, 'error_nm') == 4.0
+    assert cell_cost(133.0 * math.exp(1.9), 133.0, 'error_nm') == pytest.approx(1.9 ** 2)
 
 
-def test_ordering_flip_is_counted_and_ties_are_not():
-    thesis = {('6.1', 'proportional', 'error'): 400e-9,
-              ('6.1', 'switched_gain', 'error'): 133e-9,
-              ('6.10', 'proportional', 'error'): 18.1e-6,
-              ('6.10', 'switched_gain', 'error'): 18.23e-6}
-    kept = {('6.1', 'proportional', 'error'): 900e-9, ('6.1', 'switched_gain', 'error'): 90e-9,
-            ('6.10', 'proportional', 'error'): 20e-6, ('6.10', 'switched_gain', 'error'): 19e-6}
-    flipped = dict(kept)
-    flipped[('6.1', 'switched_gain', 'error')] = 1e-6
-    assert ordering_flips(kept, thesis) == 0
-    assert ordering_flips(flipped, thesis) == 1
-    assert total_cost(flipped, thesis) > total_cost(kept, thesis) + 1
-    # A tie on our side is kept too, as the report's ordering check has it (Table 6.12:
-    # both controllers act alike 18 um off the reference; thesis 5.58 and 3.98 um).
-    thesis[('6.12', 'proportional', 'error')] = 5.58e-6
-    thesis[('6.12', 'switched_gain', 'error')] = 3.98e-6
-    tied = kept | {('6.12', 'proportional', 'error'): 2.389e-6,
-                   ('6.12', 'switched_gain', 'error'): 2.393e-6}
-    assert ordering_flips(tied, thesis) == 0
-    tied[('6.12', 'switched_gain', 'error')] = 2.6e-6
-    assert ordering_flips(tied, thesis) == 1
+def test_each_ordering_the_report_finds_not_kept_costs_one():
+    cell = FidelityCell('6.1', 'switched', 'error_nm', 133.0, 266.0, 2.0, True, '')
+    kept = OrderingCheck('6.1', 'error_nm', 400.0, 133.0, 800.0, 266.0, '>',
+                         '>', True)
+    flipped = OrderingCheck('6.2', 'error_nm', 367.0, 216.0, 100.0, 200.0, '>',
+                            '<', False)
+    assert table_cost([cell], [kept]) == pytest.approx(math.log(2) ** 2)
+    assert table_cost([cell], [kept, flipped]) == pytest.approx(math.log(2) ** 2 + 1)
 
 
 def test_the_shipped_default_is_the_calibrated_plant_within_the_search_bounds():
@@ -101,7 +106,9 @@ def test_a_run_that_never_settles_counts_at_its_record_end():
     # 0.5 s after a 1 cm step no controller is within 50 nm yet (the rise alone takes 0.3 s
     # to 95 %): the cell is the record's 1.5 s, not a missing value that the fit would skip.
     short = replace(load_scenarios()['step_1cm'], duration=1.5)
-    ours = simulate_cells(default_parameters(), [1], scenarios={'step_1cm': short})
-    assert ours['6.1', 'proportional', 'settle_s'] == 1.5
-    assert ours['6.1', 'switched_gain', 'settle_s'] == 1.5
-    assert ours['6.1', 'proportional', 'error'] > 1e-6  # still on its way in
+    runs = simulate_runs(default_parameters(), [1], log=None, scenarios={'step_1cm': short})
+    _, cells, _ = judge(runs, load_thesis_results())
+    ours = {(c.controller, c.metric): c.ours for c in cells}
+    assert ours['proportional', 'settle_s'] == 1.5
+    assert ours['switched', 'settle_s'] == 1.5
+    assert ours['proportional', 'error_nm'] > 1e3  # still on its way in

@@ -51,7 +51,7 @@ def test_a_missed_all_runs_mean_fails_the_check_and_comes_first():
 
 def test_runs_are_measured_as_the_report_measures_a_bag():
     short = replace(load_scenarios()['step_1cm'], duration=1.5)
-    runs = simulate_runs(default_parameters(), [7], jobs=1, log=None,
+    runs = simulate_runs(default_parameters(), [7], log=None,
                          scenarios={'step_1cm': short})
     assert sorted(r.controller for r in runs) == ['proportional', 'switched_gain']
     assert {(r.seed, r.table, r.bag) for r in runs} == {(7, '6.1', None)}
