@@ -164,6 +164,9 @@ def main(argv: list[str] | None = None) -> int:
 
     parser = argparse.ArgumentParser(prog='calibrate', description=__doc__.splitlines()[0])
     parser.add_argument('--seeds', type=int, default=3, help='runs per cell (default 3)')
+    parser.add_argument('--first-seed', type=int, default=1,
+                        help='first seed of the runs (default 1; fidelity_check holds out 1001 '
+                             'on)')
     parser.add_argument('--evaluations', type=int, default=60,
                         help='cost evaluations of the search (default 60)')
     parser.add_argument('--start', type=Path, default=None,
@@ -184,16 +187,33 @@ def main(argv: list[str] | None = None) -> int:
                         help='search: nelder-mead (local, from the start; default) or '
                              'differential-evolution (population search, seeded)')
     args = parser.parse_args(argv)
+    for name in ('seeds', 'evaluations', 'jobs'):
+        if getattr(args, name) < 1:
+            print(f'calibrate: --{name} must be at least 1, got {getattr(args, name)}',
+                  file=sys.stderr)
+            return 2
+    if args.first_seed < 0:
+        print(f'calibrate: --first-seed must not be negative, got {args.first_seed}',
+              file=sys.stderr)
+        return 2
+    if not 0 < args.simplex <= 1:
+        print(f'calibrate: --simplex must lie in (0, 1] (a fraction of each log range), got '
+              f'{args.simplex}', file=sys.stderr)
+        return 2
     start_path = args.start or (CALIBRATED_CONFIG if CALIBRATED_CONFIG.exists()
                                 else DEFAULT_CONFIG)
-    base = PlantParameters.from_yaml(start_path)
+    try:
+        base = PlantParameters.from_yaml(start_path)
+    except (OSError, ValueError) as exc:
+        print(f'calibrate: --start {start_path}: {exc}', file=sys.stderr)
+        return 2
     thesis = load_thesis_results()
-    seeds = list(range(1, args.seeds + 1))
+    seeds = list(range(args.first_seed, args.first_seed + args.seeds))
     x0 = np.array([math.log(min(max(getattr(base, p.name), p.low), p.high))
                    for p in FREE_PARAMETERS])
     bounds = [(math.log(p.low), math.log(p.high)) for p in FREE_PARAMETERS]
     print(f'calibrate: the proportional and switched-gain rows of Tables 6.1-6.14, '
-          f'{args.seeds} seeds, start {start_path}', flush=True)
+          f'{args.seeds} seeds ({seeds[0]}-{seeds[-1]}), start {start_path}', flush=True)
     best: dict = {'cost': math.inf}
     count = 0
     started = time.perf_counter()

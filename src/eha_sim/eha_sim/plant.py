@@ -341,9 +341,19 @@ class PlantParameters:
 
     @classmethod
     def from_yaml(cls, path: str | Path = DEFAULT_CONFIG) -> PlantParameters:
-        """Return parameters from a YAML file holding a flat mapping of field names."""
+        """Return parameters from a YAML file holding a flat mapping of field names.
+
+        Raises:
+            OSError: The file cannot be read.
+            ValueError: It is not YAML, not a mapping, or holds an unknown name or bad value.
+
+        """
         text = Path(path).read_text(encoding='utf-8')
-        values = yaml.safe_load(text)
+        try:
+            values = yaml.safe_load(text)
+        except yaml.YAMLError as exc:
+            msg = f'{path} is not valid YAML: {exc}'
+            raise ValueError(msg) from None
         return cls.from_mapping({} if values is None else values)
 
     def to_mapping(self) -> dict[str, Any]:

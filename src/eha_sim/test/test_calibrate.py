@@ -11,6 +11,7 @@ from eha_sim.calibrate import (
     FREE_PARAMETERS,
     _population,
     cell_cost,
+    main,
     table_cost,
     write_best,
 )
@@ -112,3 +113,17 @@ def test_a_run_that_never_settles_counts_at_its_record_end():
     assert ours['proportional', 'settle_s'] == 1.5
     assert ours['switched', 'settle_s'] == 1.5
     assert ours['proportional', 'error_nm'] > 1e3  # still on its way in
+
+
+@pytest.mark.parametrize('argv, message', [
+    (['--seeds', '0'], '--seeds must be at least 1'),
+    (['--evaluations', '0'], '--evaluations must be at least 1'),
+    (['--jobs', '0'], '--jobs must be at least 1'),
+    (['--first-seed', '-1'], '--first-seed must not be negative'),
+    (['--simplex', '0'], '--simplex must lie in (0, 1]'),
+    (['--start', '/nonexistent/plant.yaml'], 'No such file'),
+])
+def test_bad_arguments_are_refused_with_a_message(argv, message, tmp_path, capsys):
+    assert main([*argv, '--out', str(tmp_path / 'fit.yaml')]) == 2
+    assert message in capsys.readouterr().err
+    assert not (tmp_path / 'fit.yaml').exists()

@@ -68,6 +68,13 @@ def test_yaml_round_trip(tmp_path) -> None:
     assert PlantParameters.from_yaml(path) == params
 
 
+def test_a_malformed_yaml_file_is_refused_by_name(tmp_path) -> None:
+    path = tmp_path / 'plant.yaml'
+    path.write_text('static_friction: [22\n', encoding='utf-8')
+    with pytest.raises(ValueError, match=r'plant\.yaml is not valid YAML'):
+        PlantParameters.from_yaml(path)
+
+
 @pytest.mark.parametrize(('changes', 'name'), [
     ({'mass': -1.0}, 'mass'),
     ({'leakage': float('nan')}, 'leakage'),
