@@ -36,6 +36,7 @@ from pathlib import Path
 
 import numpy as np
 
+from eha_sim import arguments
 from eha_sim.batch import load_scenarios
 from eha_sim.fidelity_check import judge, simulate_runs
 from eha_sim.identification import BodeSummary, IdentificationSettings, identify_magnitude
@@ -163,11 +164,12 @@ def main(argv: list[str] | None = None) -> int:
     from scipy.optimize import differential_evolution, minimize
 
     parser = argparse.ArgumentParser(prog='calibrate', description=__doc__.splitlines()[0])
-    parser.add_argument('--seeds', type=int, default=3, help='runs per cell (default 3)')
-    parser.add_argument('--first-seed', type=int, default=1,
+    parser.add_argument('--seeds', type=arguments.count, default=3,
+                        help='runs per cell (default 3)')
+    parser.add_argument('--first-seed', type=arguments.seed, default=1,
                         help='first seed of the runs (default 1; fidelity_check holds out 1001 '
                              'on)')
-    parser.add_argument('--evaluations', type=int, default=60,
+    parser.add_argument('--evaluations', type=arguments.count, default=60,
                         help='cost evaluations of the search (default 60)')
     parser.add_argument('--start', type=Path, default=None,
                         help='starting parameters YAML (default: the calibrated set if '
@@ -177,7 +179,7 @@ def main(argv: list[str] | None = None) -> int:
         / CALIBRATED_CONFIG.name,
         help="output YAML (default: the source tree's config/plant_calibrated.yaml, "
              "else the installed one)")
-    parser.add_argument('--jobs', type=int, default=1,
+    parser.add_argument('--jobs', type=arguments.count, default=1,
                         help='parallel simulation processes (default 1: in this process)')
     parser.add_argument('--simplex', type=float, default=0.25,
                         help='start simplex edge (nelder-mead) or spread of the first '
@@ -187,15 +189,6 @@ def main(argv: list[str] | None = None) -> int:
                         help='search: nelder-mead (local, from the start; default) or '
                              'differential-evolution (population search, seeded)')
     args = parser.parse_args(argv)
-    for name in ('seeds', 'evaluations', 'jobs'):
-        if getattr(args, name) < 1:
-            print(f'calibrate: --{name} must be at least 1, got {getattr(args, name)}',
-                  file=sys.stderr)
-            return 2
-    if args.first_seed < 0:
-        print(f'calibrate: --first-seed must not be negative, got {args.first_seed}',
-              file=sys.stderr)
-        return 2
     if not 0 < args.simplex <= 1:
         print(f'calibrate: --simplex must lie in (0, 1] (a fraction of each log range), got '
               f'{args.simplex}', file=sys.stderr)

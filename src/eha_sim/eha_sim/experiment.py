@@ -28,6 +28,7 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
+from eha_sim import arguments
 from eha_sim.batch import Scenario, load_scenarios, simulate, write_bag
 from eha_sim.plant import PlantParameters
 
@@ -209,7 +210,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--scenarios', help='scenarios YAML (default: the thesis matrix)')
     parser.add_argument('--scenario', action='append', help='scenario to run (repeatable)')
     parser.add_argument('--controller', action='append', help='controller filter (repeatable)')
-    parser.add_argument('--runs', type=int, default=3, help='runs per scenario and controller')
+    parser.add_argument('--runs', type=arguments.count, default=3,
+                        help='runs per scenario and controller')
     parser.add_argument('--full', action='store_true',
                         help='every scenario of the thesis tables, 10 runs each')
     parser.add_argument('--live', action='append', default=[],
@@ -218,15 +220,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--no-live', action='store_true', help='batch runs only')
     parser.add_argument('--plant-config', help='plant parameters YAML (default: shipped)')
     parser.add_argument('--out', type=Path, help='output directory (default runs/<time>)')
-    parser.add_argument('--jobs', type=int,
+    parser.add_argument('--jobs', type=arguments.count,
                         help='parallel processes for the batch runs and the report (default: '
                              '2, or 1 on a single core)')
     parser.add_argument('--report-only', type=Path, metavar='DIR',
                         help='only (re)write the report of an earlier campaign')
     args = parser.parse_args(argv)
-    if args.jobs is not None and args.jobs < 1:
-        print(f'experiment: --jobs must be at least 1, got {args.jobs}', file=sys.stderr)
-        return 2
     jobs = args.jobs or default_jobs()
 
     from eha_sim.report import write_report
@@ -239,9 +238,6 @@ def main(argv: list[str] | None = None) -> int:
         scenarios = load_scenarios(args.scenarios)
     except ValueError as exc:
         print(f'experiment: {exc}', file=sys.stderr)
-        return 2
-    if args.runs < 1:
-        print('experiment: --runs must be at least 1', file=sys.stderr)
         return 2
     if args.full:
         names = [n for n, s in scenarios.items() if s.table in THESIS_TABLE_SCENARIOS]

@@ -29,6 +29,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from eha_sim import arguments
 from eha_sim.batch import Scenario, load_scenarios, simulate
 from eha_sim.experiment import default_jobs
 from eha_sim.plant import PlantParameters, default_parameters
@@ -189,25 +190,16 @@ def format_check(result: FidelityCheck) -> list[str]:
 def main(argv: list[str] | None = None) -> int:
     """Run the check and print it; see the module docstring."""
     parser = argparse.ArgumentParser(prog='fidelity_check', description=__doc__.splitlines()[0])
-    parser.add_argument('--runs', type=int, default=100,
+    parser.add_argument('--runs', type=arguments.count, default=100,
                         help='runs per cell (default 100: 10 blocks of the thesis\'s 10)')
-    parser.add_argument('--first-seed', type=int, default=1001,
+    parser.add_argument('--first-seed', type=arguments.seed, default=1001,
                         help='first seed (default 1001: far from the seeds 1-130 that the '
                              'shipped fit and its choices used)')
     parser.add_argument('--plant-config', type=Path,
                         help='plant parameters YAML (default: the shipped calibrated set)')
-    parser.add_argument('--jobs', type=int, default=default_jobs(),
+    parser.add_argument('--jobs', type=arguments.count, default=default_jobs(),
                         help='parallel processes (default: 2, or 1 on a single core)')
     args = parser.parse_args(argv)
-    for name in ('runs', 'jobs'):
-        if getattr(args, name) < 1:
-            print(f'fidelity_check: --{name} must be at least 1, got {getattr(args, name)}',
-                  file=sys.stderr)
-            return 2
-    if args.first_seed < 0:
-        print(f'fidelity_check: --first-seed must not be negative, got {args.first_seed}',
-              file=sys.stderr)
-        return 2
     try:
         params = (PlantParameters.from_yaml(args.plant_config) if args.plant_config
                   else default_parameters())

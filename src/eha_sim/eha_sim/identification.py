@@ -45,6 +45,7 @@ import control as ct
 import numpy as np
 import scipy.signal
 
+from eha_sim import arguments
 from eha_sim.linear_model import identified_velocity_models
 from eha_sim.plant import (
     CALIBRATED_CONFIG,
@@ -523,7 +524,7 @@ def main(argv: list[str] | None = None) -> int:
                         help='encoder resolution (m); default 1e-6, the paper\'s encoder')
     parser.add_argument('--dac-bits', type=int, default=12,
                         help='DAQ resolution (bits, 0 = exact); default 12')
-    parser.add_argument('--seed', type=int, default=0, help='first plant seed')
+    parser.add_argument('--seed', type=arguments.seed, default=0, help='first plant seed')
     parser.add_argument('--quick', action='store_true',
                         help=f'{len(QUICK_MAGNITUDES)} magnitudes, 1-'
                              f'{QUICK_LAST_FREQUENCY:g} Hz, fewer DC voltages (tests, CI)')
@@ -536,8 +537,6 @@ def main(argv: list[str] | None = None) -> int:
             settings = replace(settings, last_frequency=QUICK_LAST_FREQUENCY)
         params = default_parameters() if args.plant_config is None \
             else PlantParameters.from_yaml(args.plant_config)
-        if args.seed < 0:
-            raise ValueError(f'seed must not be negative, got {args.seed}')
         for v in args.voltages or ():
             if not (math.isfinite(v) and v > 0):
                 raise ValueError(f'--voltages must be positive RMS volts, got {v!r}')

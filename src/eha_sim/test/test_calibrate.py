@@ -116,14 +116,24 @@ def test_a_run_that_never_settles_counts_at_its_record_end():
 
 
 @pytest.mark.parametrize('argv, message', [
-    (['--seeds', '0'], '--seeds must be at least 1'),
-    (['--evaluations', '0'], '--evaluations must be at least 1'),
-    (['--jobs', '0'], '--jobs must be at least 1'),
-    (['--first-seed', '-1'], '--first-seed must not be negative'),
+    (['--seeds', '0'], 'argument --seeds: must be at least 1, got 0'),
+    (['--evaluations', '0'], 'argument --evaluations: must be at least 1, got 0'),
+    (['--jobs', '1.5'], "argument --jobs: must be an integer, got '1.5'"),
+    (['--first-seed', '-1'], 'argument --first-seed: must be non-negative, got -1'),
+])
+def test_bad_counts_and_seeds_are_refused_by_the_parser(argv, message, tmp_path, capsys):
+    with pytest.raises(SystemExit) as exited:
+        main([*argv, '--out', str(tmp_path / 'fit.yaml')])
+    assert exited.value.code == 2
+    assert message in capsys.readouterr().err
+    assert not (tmp_path / 'fit.yaml').exists()
+
+
+@pytest.mark.parametrize('argv, message', [
     (['--simplex', '0'], '--simplex must lie in (0, 1]'),
     (['--start', '/nonexistent/plant.yaml'], 'No such file'),
 ])
-def test_bad_arguments_are_refused_with_a_message(argv, message, tmp_path, capsys):
+def test_a_bad_simplex_or_start_is_refused_with_a_message(argv, message, tmp_path, capsys):
     assert main([*argv, '--out', str(tmp_path / 'fit.yaml')]) == 2
     assert message in capsys.readouterr().err
     assert not (tmp_path / 'fit.yaml').exists()

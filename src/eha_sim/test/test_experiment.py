@@ -6,12 +6,14 @@ from eha_sim.experiment import default_jobs, main
 
 
 @pytest.mark.parametrize(('argv', 'message'), [
-    (['--jobs', '0'], '--jobs must be at least 1, got 0'),
-    (['--jobs', '-2', '--report-only', 'runs/none'], '--jobs must be at least 1, got -2'),
-    (['--runs', '0'], '--runs must be at least 1'),
+    (['--jobs', '0'], 'argument --jobs: must be at least 1, got 0'),
+    (['--jobs', '-2', '--report-only', 'runs/none'], 'argument --jobs: must be at least 1'),
+    (['--runs', '0'], 'argument --runs: must be at least 1, got 0'),
 ])
 def test_bad_counts_are_refused_with_a_message(argv, message, capsys, tmp_path):
-    assert main([*argv, '--out', str(tmp_path / 'campaign')]) == 2
+    with pytest.raises(SystemExit) as exited:
+        main([*argv, '--out', str(tmp_path / 'campaign')])
+    assert exited.value.code == 2
     assert message in capsys.readouterr().err
     assert not (tmp_path / 'campaign').exists()
 

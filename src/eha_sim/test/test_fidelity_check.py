@@ -60,11 +60,17 @@ def test_runs_are_measured_as_the_report_measures_a_bag():
 
 
 @pytest.mark.parametrize('argv, message', [
-    (['--runs', '0'], '--runs must be at least 1'),
-    (['--jobs', '0'], '--jobs must be at least 1'),
-    (['--first-seed', '-1'], '--first-seed must not be negative'),
-    (['--plant-config', '/nonexistent/plant.yaml'], 'No such file'),
+    (['--runs', '0'], 'argument --runs: must be at least 1, got 0'),
+    (['--jobs', 'two'], "argument --jobs: must be an integer, got 'two'"),
+    (['--first-seed', '-1'], 'argument --first-seed: must be non-negative, got -1'),
 ])
 def test_bad_arguments_are_refused_with_a_message(argv, message, capsys):
-    assert main(argv) == 2
+    with pytest.raises(SystemExit) as exited:
+        main(argv)
+    assert exited.value.code == 2
     assert message in capsys.readouterr().err
+
+
+def test_an_unreadable_plant_config_is_refused_with_a_message(capsys):
+    assert main(['--plant-config', '/nonexistent/plant.yaml']) == 2
+    assert 'No such file' in capsys.readouterr().err
