@@ -25,12 +25,10 @@ identified magnitude ``((gain - paper) / 3 dB)^2 + log(bandwidth / paper)^2``.
 from __future__ import annotations
 
 import argparse
-import contextlib
 import math
 import sys
 import time
 from collections.abc import Sequence
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -38,6 +36,7 @@ import numpy as np
 
 from eha_sim import arguments
 from eha_sim.batch import load_scenarios
+from eha_sim.experiment import process_pool
 from eha_sim.fidelity_check import judge, simulate_runs
 from eha_sim.identification import BodeSummary, IdentificationSettings, identify_magnitude
 from eha_sim.plant import (
@@ -47,10 +46,10 @@ from eha_sim.plant import (
     PlantParameters,
 )
 from eha_sim.report import (
-    GOAL_ABSOLUTE_BELOW_NM,
     GOAL_ABSOLUTE_NM,
     FidelityCell,
     OrderingCheck,
+    absolute_goal_distance_nm,
     load_thesis_results,
 )
 
@@ -123,10 +122,9 @@ def _cell_cost(ours: float, thesis: float, metric: str) -> float:
             return 2.0 + math.log(1 + abs(ours - thesis) / abs(thesis)) ** 2
         ours, thesis = abs(ours), abs(thesis)
     ratio_cost = math.log(max(ours / thesis, 1e-12)) ** 2
-    if metric.startswith('error_'):
-        scale = 1e3 if metric == 'error_um' else 1.0
-        if thesis * scale < GOAL_ABSOLUTE_BELOW_NM:
-            return min(ratio_cost, (abs(ours - thesis) * scale / GOAL_ABSOLUTE_NM) ** 2)
+    off_nm = absolute_goal_distance_nm(metric, thesis, ours)
+    if off_nm is not None:
+        return min(ratio_cost, (off_nm / GOAL_ABSOLUTE_NM) ** 2)
     return ratio_cost
 
 
@@ -210,8 +208,7 @@ def main(argv: list[str] | None = None) -> int:
     best: dict = {'cost': math.inf}
     count = 0
     started = time.perf_counter()
-    with ProcessPoolExecutor(max_workers=args.jobs) if args.jobs > 1 \
-            else contextlib.nullcontext() as pool:
+    with process_pool(args.jobs) as pool:
         scenarios = load_scenarios()
 
         def objective(x: np.ndarray) -> float:

@@ -17,12 +17,14 @@ controller and recorder processes).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import subprocess
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
+from contextlib import AbstractContextManager
 from dataclasses import dataclass, replace
 from datetime import UTC, datetime
 from pathlib import Path
@@ -162,6 +164,11 @@ def _run_live(task: RunTask, scenario: Scenario, plant_yaml: str | None) -> dict
 def default_jobs() -> int:
     """Return the processes of a campaign without ``--jobs``: 2, or 1 on a single core."""
     return min(2, os.cpu_count() or 1)
+
+
+def process_pool(jobs: int) -> AbstractContextManager[ProcessPoolExecutor | None]:
+    """Return a pool of ``jobs`` processes to work in, or None (work in this one) for 1."""
+    return ProcessPoolExecutor(max_workers=jobs) if jobs > 1 else contextlib.nullcontext()
 
 
 def run_campaign(

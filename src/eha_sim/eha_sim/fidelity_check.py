@@ -19,19 +19,18 @@ its thesis results are withheld.
 from __future__ import annotations
 
 import argparse
-import contextlib
 import math
 import sys
 import time
 from collections.abc import Callable, Mapping, Sequence
-from concurrent.futures import Executor, ProcessPoolExecutor
+from concurrent.futures import Executor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from eha_sim import arguments
 from eha_sim.batch import Scenario, load_scenarios, simulate
-from eha_sim.experiment import default_jobs
+from eha_sim.experiment import default_jobs, process_pool
 from eha_sim.plant import PlantParameters, default_parameters
 from eha_sim.report import (
     FidelityCell,
@@ -210,8 +209,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f'fidelity_check: thesis Tables 6.1-6.14, proportional and switched-gain, '
           f'{args.runs} runs per cell on seeds {seeds[0]}-{seeds[-1]}, plant '
           f'{args.plant_config or "shipped default"}', flush=True)
-    with ProcessPoolExecutor(max_workers=args.jobs) if args.jobs > 1 \
-            else contextlib.nullcontext() as pool:
+    with process_pool(args.jobs) as pool:
         runs = simulate_runs(params, seeds, pool)
     result = check(runs, load_thesis_results())
     print('\n'.join(format_check(result)))

@@ -29,12 +29,10 @@ stamps) are measured alike.
 
 from __future__ import annotations
 
-import contextlib
 import json
 import math
 import time
 from collections.abc import Callable, Mapping, Sequence
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from functools import partial
 from pathlib import Path
@@ -58,7 +56,7 @@ from eha_sim.analysis import (
 )
 from eha_sim.bag import IncompleteBagError, bag_summary, topics_arrays
 from eha_sim.batch import RunRecord, Scenario, default_scenarios_path
-from eha_sim.experiment import variant_name
+from eha_sim.experiment import process_pool, variant_name
 
 THESIS_TABLES = tuple(f'6.{i}' for i in range(1, 15))
 """Chapter 6 tables, in report order."""
@@ -539,8 +537,7 @@ def analyse_campaign(campaign_dir: Path | str, log: Log | None = print,
     seen: set[tuple[str, str, str]] = set()
     start = time.perf_counter()
     measure = partial(analyse_bag, keep_trace=True)
-    with ProcessPoolExecutor(max_workers=jobs) if jobs > 1 and len(bags) > 1 \
-            else contextlib.nullcontext() as pool:
+    with process_pool(jobs if len(bags) > 1 else 1) as pool:
         measured = pool.map(measure, bags, chunksize=4) if pool else map(measure, bags)
         for i, run in enumerate(measured, 1):
             runs.append(_keep_first_trace(run, seen))
@@ -763,16 +760,28 @@ def _judge(metric: str, thesis: float, ours: float) -> tuple[float, bool, str]:
     magnitude = abs(ratio)
     if 1 / GOAL_FACTOR <= magnitude <= GOAL_FACTOR:
         return ratio, True, f'ratio {magnitude:.3g} within x{GOAL_FACTOR:g}'
-    if metric.startswith('error_'):
-        scale = 1e3 if metric == 'error_um' else 1.0
-        thesis_nm, diff_nm = abs(thesis) * scale, abs(ours - thesis) * scale
-        if thesis_nm < GOAL_ABSOLUTE_BELOW_NM:
-            if diff_nm <= GOAL_ABSOLUTE_NM:
-                return ratio, True, (f'{diff_nm:.3g} nm off, within {GOAL_ABSOLUTE_NM:g} nm '
-                                     f'(thesis under {GOAL_ABSOLUTE_BELOW_NM:g} nm)')
-            return ratio, False, (f'ratio {magnitude:.3g} outside x{GOAL_FACTOR:g} and '
-                                  f'{diff_nm:.3g} nm off (> {GOAL_ABSOLUTE_NM:g} nm)')
+    diff_nm = absolute_goal_distance_nm(metric, thesis, ours)
+    if diff_nm is not None:
+        if diff_nm <= GOAL_ABSOLUTE_NM:
+            return ratio, True, (f'{diff_nm:.3g} nm off, within {GOAL_ABSOLUTE_NM:g} nm '
+                                 f'(thesis under {GOAL_ABSOLUTE_BELOW_NM:g} nm)')
+        return ratio, False, (f'ratio {magnitude:.3g} outside x{GOAL_FACTOR:g} and '
+                              f'{diff_nm:.3g} nm off (> {GOAL_ABSOLUTE_NM:g} nm)')
     return ratio, False, f'ratio {magnitude:.3g} outside x{GOAL_FACTOR:g}'
+
+
+def absolute_goal_distance_nm(metric: str, thesis: float, ours: float) -> float | None:
+    """Return ``|ours - thesis|`` in nm where the goal's absolute rule applies, else None.
+
+    It applies to an error column (``error_nm``, ``error_um``) whose thesis value is under
+    :data:`GOAL_ABSOLUTE_BELOW_NM`.
+    """
+    if not metric.startswith('error_'):
+        return None
+    scale = 1e3 if metric == 'error_um' else 1.0
+    if abs(thesis) * scale >= GOAL_ABSOLUTE_BELOW_NM:
+        return None
+    return abs(ours - thesis) * scale
 
 
 def fidelity_cells(results: Mapping[str, Any], thesis: Mapping[str, Any]) -> list[FidelityCell]:

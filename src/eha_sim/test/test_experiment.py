@@ -2,7 +2,7 @@
 
 import pytest
 
-from eha_sim.experiment import default_jobs, main
+from eha_sim.experiment import default_jobs, main, process_pool
 
 
 @pytest.mark.parametrize(('argv', 'message'), [
@@ -20,3 +20,10 @@ def test_bad_counts_are_refused_with_a_message(argv, message, capsys, tmp_path):
 
 def test_default_jobs_is_two_processes_at_most():
     assert 1 <= default_jobs() <= 2
+
+
+def test_process_pool_is_this_process_for_one_job_else_a_pool():
+    with process_pool(1) as pool:
+        assert pool is None
+    with process_pool(2) as pool:
+        assert pool.submit(abs, -3).result() == 3
