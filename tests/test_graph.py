@@ -231,10 +231,12 @@ def test_graph_runs_the_proportional_loop_and_stops_cleanly() -> None:
     commands = watcher.messages(MotorCommand)
     truths = watcher.messages(PlantTruth)
     # Both flow at 1 kHz for over 4 s; this process, on the same machine as the graph,
-    # may see only part of them (best-effort readings, a reliable queue of depth 10).
+    # may see only part of them (best-effort readings, a reliable queue of depth 10), and
+    # the commands only from when discovery has matched it to the controller, which can be
+    # after the step has begun.
     assert len(readings) > 400
     assert len(commands) > 400
-    assert any(c.demand_volts > 0 for c in commands)  # towards the step
+    assert any(t.motor_speed_demand_rpm > 0 for t in truths)  # towards the step
     # The controller's zero command at stop (its log says when a subscriber did not
     # acknowledge it).
     assert commands[-1].speed_word == 0, output

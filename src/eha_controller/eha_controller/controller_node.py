@@ -131,8 +131,8 @@ DEFAULT_CONTROLLER = 'fuzzy'
 """Law of the generic ``controller`` executable."""
 LATE_FACTOR = 1.5
 """A tick is late when it follows the previous one by more than this many periods."""
-STOP_ACK_TIMEOUT = 0.5
-"""Longest wait [s] for the subscribers to acknowledge the zero command at exit."""
+STOP_ACK_TIMEOUT = 2.0
+"""Longest wait [s] for the subscribers to acknowledge the zero commands at exit."""
 SCHEDULERS = ('realtime', 'timer')
 """Values of parameter ``scheduler``."""
 DEFAULT_PHASE = 3e-4
@@ -783,13 +783,22 @@ class ControllerNode(Node):
             self.tick_loop.stop()
 
     def safe_stop(self) -> None:
-        """Stop the ticks and publish a zero MotorCommand (speed word 0), waiting for its ack."""
+        """Stop the ticks and publish zero MotorCommands (speed word 0), waiting for the acks.
+
+        As many zero commands as the publisher's history holds (``RELIABLE_QOS.depth``),
+        so that a reader that lost samples (a starved process's full shared-memory queue)
+        is repaired from a history of zeros only, and so that Fast DDS, which sends its
+        heartbeat with a sample only when the history is full, asks the readers for their
+        acknowledgement at once. With one zero command the acknowledgement waited for the
+        periodic heartbeat (3 s by default), beyond :data:`STOP_ACK_TIMEOUT`.
+        """
         self._stop_ticks()
         with self._lock:
             self._stopped = True
-        command = MotorCommand()
-        command.header.stamp = self._clock.now().to_msg()
-        self._command_pub.publish(command)
+        for _ in range(RELIABLE_QOS.depth):
+            command = MotorCommand()
+            command.header.stamp = self._clock.now().to_msg()
+            self._command_pub.publish(command)
         if not self._command_pub.wait_for_all_acked(Duration(seconds=STOP_ACK_TIMEOUT)):
             self.get_logger().warning(
                 f'the zero motor command was not acknowledged within {STOP_ACK_TIMEOUT:g} s '

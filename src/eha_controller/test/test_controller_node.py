@@ -580,8 +580,13 @@ def test_sigterm_publishes_a_zero_command_last_and_exits_0(context):
         assert peer.keep_sending(0.06, 10.0, until=lambda: process.poll() is not None)
         peer.spin(0.2)
         assert process.wait() == 0, process.stdout.read()
-        assert_zero(peer.commands[-1])
-        assert peer.commands[-2].demand_volts == pytest.approx(0.585)
+        output = process.stdout.read()
+        # As many zero commands as the publisher's history holds (depth 10), acknowledged
+        # at once.
+        for command in peer.commands[-10:]:
+            assert_zero(command)
+        assert peer.commands[-11].demand_volts == pytest.approx(0.585)
+        assert 'not acknowledged' not in output, output
     finally:
         if process.poll() is None:
             process.kill()
@@ -603,7 +608,7 @@ def test_an_unacknowledged_zero_command_at_stop_is_reported(harness_factory, cap
 
     h.controller._command_pub.wait_for_all_acked = never_acked
     h.controller.safe_stop()
-    assert waited == [500_000_000]
+    assert waited == [2_000_000_000]
     err = capfd.readouterr().err
-    assert 'the zero motor command was not acknowledged within 0.5 s' in err
+    assert 'the zero motor command was not acknowledged within 2 s' in err
     assert "watchdog (watchdog_time)" in err
