@@ -73,6 +73,12 @@ reversal_contact_state: 0.0   # lambda_r, off here (calibrated): a load breaking
 initial_contact_state: 1.0    # lambda at the start of a run (with tau_f > 0): 1 = long at
                               # rest, aged; lower = moved into place shortly before (the
                               # thesis waits 1 s before each step for the start's transients)
+slip_weakening_force: 0.0     # dF (N), off here (calibrated): a slide from rest loses dF of
+                              # its holding friction within D_w of slip and gets it back when
+                              # it sticks, so a slowing micro-slide (an SGC return) stops
+                              # while the lagging pump still turns (Tables 6.1-6.4: the SGC
+                              # returns end short of the target and stay)
+slip_weakening_distance: 1.0e-6  # D_w (m), guess (with tau_f > 0 and dF > 0)
 presliding_stiffness: 0.0     # k_p (N/m) of the contacts below breakaway, off here
                               # (calibrated): a held load creeps by F / k_p as the pump
                               # pressurises it and springs back as leakage relaxes that

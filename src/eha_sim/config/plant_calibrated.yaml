@@ -1,14 +1,16 @@
 # Plant parameters fitted by `calibrate` (10 seeds, best at evaluation 1) on the
-# proportional and switched-gain rows of thesis Tables 6.1-6.14 and appendix E's swept sines; cost 4.702
-# (4.016 tables + 0.687 appendix E). See config/README.md for the
+# proportional and switched-gain rows of thesis Tables 6.1-6.14 and appendix E's swept sines; cost 5.261
+# (4.545 tables + 0.716 appendix E). See config/README.md for the
 # fitted parameters. The fuzzy results were not used. Regenerate: ros2 run eha_sim calibrate
 # Search: the previous fit (Nelder-Mead fits, then v_s 1.5e-4 m/s and tau_f 12.8 s chosen on
 # seeds 11-30, directional memory lambda_r 1 chosen on seeds 1-50, the pump's breakaway rising
-# with pressure, 7e-7 V/Pa, chosen on seeds 1-50; config/README.md) with the load's contact
-# state at the start of a run: initial_contact_state 1 -> 0.6, static_friction 18.2 -> 22 N
-# and static_friction_spread_run 0.34 -> 0.2, chosen over 0.5-0.8, 20-23 N and 0.15-0.42 on
-# seeds 1-50 (seeds 51-90 also ruled out 23 N); seeds 91-110 checked it afterwards.
-# Cost above: calibrate --start <that set> --seeds 10 --evaluations 1.
+# with pressure, 7e-7 V/Pa, chosen on seeds 1-50, the start contact state 0.6 with F_s 22 N and
+# a run spread of 0.2 chosen on seeds 1-50; config/README.md) with slip weakening added:
+# slip_weakening_force 0 -> 1 N within slip_weakening_distance 1 um, chosen over 0.5-1.5 N and
+# 0.5-2 um on seeds 3001-3100 (there cost 5.219 -> 4.578 = 3.862 tables + 0.716 appendix E);
+# seeds 1001-1100 and 2001-2100 checked it afterwards. On seeds 1-10 it costs more (4.702 ->
+# 5.261): 10 seeds scatter by that much. Cost above: calibrate --start <that set> --seeds 10
+# --evaluations 1.
 area: 0.000505
 mass: 20.0
 viscous_friction: 760.0
@@ -40,6 +42,8 @@ stribeck_velocity: 0.00015000000000000004
 friction_memory_time: 12.799999999999999
 reversal_contact_state: 1.0
 initial_contact_state: 0.6
+slip_weakening_force: 1.0
+slip_weakening_distance: 1.0e-06
 presliding_stiffness: 9964083356.368044
 quadratic_friction: 0.0
 pressure_friction: 0.0

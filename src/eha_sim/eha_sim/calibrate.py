@@ -75,6 +75,8 @@ FREE_PARAMETERS = (
     FreeParameter('reversal_contact_state', 0.01, 1.0),
     FreeParameter('initial_contact_state', 0.05, 1.0),
     FreeParameter('presliding_stiffness', 1e7, 1e10),
+    FreeParameter('slip_weakening_force', 0.01, 10.0),
+    FreeParameter('slip_weakening_distance', 1e-8, 1e-4),
     FreeParameter('cross_port_leakage', 5e-14, 1e-12),
     FreeParameter('motor_deadband', 1e-5, 5e-3),
     FreeParameter('motor_low_speed_voltage', 1e-5, 5e-3),

@@ -65,6 +65,16 @@ Model, positive ``x`` = rod extension = pump speed ``omega > 0`` delivering into
   LuGre's bristles re-deflecting from zero). After an overshoot, the return meets the
   friction of a short move from rest, not the worn contact of the approach; a long
   one-way approach is unaffected. Pre-sliding deflections do not count as sliding.
+- Slip weakening (optional, ``slip_weakening_force`` ``dF > 0``, with ``tau_f > 0``): a
+  slide from rest loses ``dF`` of its holding friction within the slip distance
+  ``slip_weakening_distance`` ``D_w`` (``w' = -|v| w / D_w``, the sliding friction
+  ``F_k - dF (1 - w)``, never below ``F_c``), and a load that sticks has it back at once
+  (``w = 1``): the linear slip-weakening of fault mechanics at the micron scale, beside the
+  frictional memory's millimetres. A micro-slide (a switched-gain return after its
+  overshoot) that slows down stops with a margin of ``dF`` over its sliding friction, which
+  the lagging pump's flow must build before it moves again; without it the friction of a
+  micro-slide stays at the breakaway, the load follows the pump, and the speed word's fall,
+  which reaches the pump late (the CV frames, the speed loop), carries it past the target.
 - Pre-sliding (optional, ``presliding_stiffness`` ``k_p > 0``): a load that does not slide
   is not held rigidly but by the elastic deflection of its contacts (seals, rails), the
   pre-sliding displacement of Dahl (1968) and the elasto-plastic models (Dupont et al.
@@ -222,6 +232,12 @@ class PlantParameters:
     """Contact state ``lambda`` in [0, 1] of the load's friction when a run starts (needs
     ``friction_memory_time``): 1 = at rest long enough to have aged, lower = moved into place
     shortly before, ``1 - exp(-t / tau_f)`` after a rest ``t`` that followed a long move."""
+    slip_weakening_force: float = 0.0
+    """Drop ``dF`` (N) of the sliding friction below the holding friction within the first
+    ``slip_weakening_distance`` of a slide from rest, back at once when the load sticks
+    (needs ``friction_memory_time``; 0 = off)."""
+    slip_weakening_distance: float = 1e-6
+    """Slip distance ``D_w`` (m) over which a slide from rest loses ``slip_weakening_force``."""
     presliding_stiffness: float = 0.0
     """Contact stiffness ``k_p`` (N/m) of the pre-sliding regime: a load below breakaway
     deflects by ``F / k_p`` (critically damped); 0 = held rigidly."""
@@ -376,14 +392,15 @@ _FIELD_KINDS: dict[str, type] = {
 _POSITIVE = ('area', 'mass', 'bulk_modulus', 'volume', 'pump_displacement', 'stroke',
              'accumulator_pressure', 'relief_pressure', 'motor_gain', 'gv_numerator_s',
              'gv_denominator_s2', 'gv_denominator_s', 'max_motor_speed_rpm', 'pump_tooth_count',
-             'stribeck_velocity', 'analog_noise_bandwidth', 'encoder_resolution', 'time_step')
+             'stribeck_velocity', 'slip_weakening_distance', 'analog_noise_bandwidth',
+             'encoder_resolution', 'time_step')
 _NONNEGATIVE = ('viscous_friction', 'cross_port_leakage', 'leakage', 'motor_deadband',
                 'motor_low_speed_voltage',
                 'motor_static_friction', 'motor_coulomb_friction', 'motor_pressure_breakaway',
                 'pump_flow_ripple',
                 'tooth_dip_compliance', 'coulomb_friction', 'static_friction',
                 'friction_memory_time', 'reversal_contact_state', 'initial_contact_state',
-                'presliding_stiffness',
+                'presliding_stiffness', 'slip_weakening_force',
                 'quadratic_friction', 'pressure_friction', 'static_friction_spread_run',
                 'static_friction_spread_event', 'spring_rate', 'analog_noise_rms',
                 'encoder_noise', 'pressure_noise', 'speed_noise')
@@ -428,7 +445,9 @@ _S_ANCHOR = 43
 """Anchor ``a`` (m) of the pre-sliding deflection while the load does not slide."""
 _S_DIRECTION = 44
 """Sign of the load's last gross sliding (0 = none since reset)."""
-_NS = 45
+_S_WEAKENING = 45
+"""Slip-weakening state ``w`` (1 = holding strength, 0 = weakened by ``slip_weakening_force``)."""
+_NS = 46
 
 _P = _NS
 (_P_H, _P_AREA, _P_MASS, _P_B, _P_BETA, _P_V0, _P_XMID, _P_STROKE, _P_DP, _P_XI, _P_L,
@@ -437,8 +456,8 @@ _P = _NS
  _P_SPREAD_EVENT, _P_SPRING, _P_KSPRING, _P_FSPRING, _P_XSPRING, _P_FBIAS, _P_ANALOG,
  _P_NOISE_RMS, _P_NOISE_RATE, _P_NOISE_DECAY, _P_RES, _P_PRESET, _P_ENC_NOISE,
  _P_P_NOISE, _P_W_NOISE, _P_TEETH_PER_RAD, _P_ULOW, _P_TAUF, _P_KP,
- _P_CP, _P_LAMBDA_R, _P_MPB) = range(_P, _P + 52)
-_NP = 52
+ _P_CP, _P_LAMBDA_R, _P_MPB, _P_WEAK_F, _P_WEAK_D) = range(_P, _P + 54)
+_NP = 54
 _PULSES = _P + _NP
 _BUF_SIZE = _PULSES + 3 * MAX_FORCE_PULSES
 
@@ -449,6 +468,7 @@ _STATE_NAMES = {
     'breakaway_force': _S_BREAKAWAY, 'external_force_setting': _S_FORCE,
     'flow_disturbance': _S_QDIS, 'contact_state': _S_CONTACT,
     'presliding_anchor': _S_ANCHOR, 'sliding_direction': _S_DIRECTION,
+    'slip_weakening': _S_WEAKENING,
 }
 
 _TINY = 1e-30
@@ -627,6 +647,12 @@ def _step(buf: np.ndarray, h: float, noise_decay: float, demand_rpm: float) -> N
         buf[_S_CONTACT] = contact
         breakaway = coulomb + (breakaway - coulomb) * contact
         kinetic = breakaway
+        weakening_force = buf[_P_WEAK_F]
+        if weakening_force > 0.0 and not was_stuck:
+            # Slip weakening: the slide from rest wears the holding strength within D_w.
+            weakening = buf[_S_WEAKENING] / (1.0 + h * abs(v) / buf[_P_WEAK_D])
+            buf[_S_WEAKENING] = weakening
+            kinetic = max(coulomb, breakaway - weakening_force * (1.0 - weakening))
     else:
         kinetic = breakaway if was_stuck else stribeck_friction(abs(v), coulomb, breakaway,
                                                                 buf[_P_VS])
@@ -659,6 +685,7 @@ def _step(buf: np.ndarray, h: float, noise_decay: float, demand_rpm: float) -> N
         stuck = True
         buf[_S_ANCHOR] = x_new
     if stuck and not was_stuck:
+        buf[_S_WEAKENING] = 1.0
         buf[_S_BREAKAWAY] = _draw_breakaway(buf, buf[_S_BREAKAWAY_RUN], buf[_P_SPREAD_EVENT])
     buf[_S_STUCK] = 1.0 if stuck else 0.0
     buf[_S_V] = v_new
@@ -769,6 +796,7 @@ def _parameter_vector(params: PlantParameters) -> np.ndarray:
         _P_CP: 2.0 * math.sqrt(params.presliding_stiffness * params.mass),
         _P_LAMBDA_R: params.reversal_contact_state,
         _P_MPB: params.gv_numerator_s * params.motor_pressure_breakaway,
+        _P_WEAK_F: params.slip_weakening_force, _P_WEAK_D: params.slip_weakening_distance,
     }
     vector = np.zeros(_NP)
     for index, value in values.items():
@@ -833,6 +861,7 @@ class Plant:
         state[_S_STUCK] = 1.0
         state[_S_MSTUCK] = 1.0
         state[_S_CONTACT] = self.params.initial_contact_state
+        state[_S_WEAKENING] = 1.0
         state[_S_ANCHOR] = position  # the contacts relaxed
         _reset_draws(self._buf)
 

@@ -564,6 +564,38 @@ def test_presliding_back_and_forth_is_not_a_reversal() -> None:
     assert 0.1 < state['contact_state'] < 0.2  # ageing only
 
 
+def test_slip_weakening_lowers_the_sliding_friction_and_a_stick_restores_it() -> None:
+    # A slide from rest loses dF of the holding friction within D_w (backward Euler of
+    # w' = -|v| w / D_w); the breakaway itself is not weakened, and a stick restores w = 1.
+    d_f, d_w = 3.0, 0.2e-6
+    params = make(friction_memory_time=1e4, static_friction=20.0, coulomb_friction=4.0,
+                  slip_weakening_force=d_f, slip_weakening_distance=d_w, viscous_friction=0.0,
+                  **NO_SPREAD)
+    plant = Plant(params)
+    net, lam = _ramp_to_breakaway(plant)
+    assert lam > 0.999
+    assert net == pytest.approx(20.0, abs=0.1)
+    start, samples = plant.truth().position, []
+    while plant.get_state()['load_stuck'] == 0.0:
+        state = plant.get_state()
+        samples.append((abs(plant.truth().position - start), state['slip_weakening'],
+                        abs(plant.truth().friction_force), state['contact_state']))
+        plant.advance(params.time_step, 0.0)
+    slid = [(s, w, f, c) for s, w, f, c in samples if s > 0.0]
+    assert len(slid) > 10
+    for _slip, weakening, friction, contact in slid[1:]:
+        holding = 4.0 + 16.0 * contact
+        assert friction == pytest.approx(holding - d_f * (1.0 - weakening), abs=1e-6)
+    far = [(s, w, f) for s, w, f, _ in slid if s > 5 * d_w]
+    assert far and all(w < 0.05 and f < 20.0 - 0.9 * d_f for _, w, f in far)
+    # w follows the slip distance s, one step behind (it wears with the step's old speed):
+    # within 0.02 of exp(-s / D_w) at 0.1 ms steps.
+    for (before, _, _, _), (_, weakening, _, _) in zip(samples[:-1], samples[1:], strict=True):
+        if before < 3 * d_w:
+            assert weakening == pytest.approx(math.exp(-before / d_w), abs=0.02)
+    assert plant.get_state()['slip_weakening'] == 1.0
+
+
 def test_advance_many_equals_advance_and_partial_steps() -> None:
     demands = 300.0 * np.sin(np.arange(500) / 40.0)
     one = Plant(seed=5)
