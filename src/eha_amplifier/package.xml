@@ -8,7 +8,7 @@
   <license>Apache-2.0</license>
 
   <exec_depend>eha_msgs</exec_depend>
-  <exec_depend>eha_encoder</exec_depend>
+  <exec_depend>eha_common</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>

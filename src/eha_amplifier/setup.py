@@ -25,6 +25,7 @@ setup(
     tests_require=['pytest'],
     entry_points={
         'console_scripts': [
+            'link_benchmark = eha_amplifier.link_benchmark:main',
             'amplifier = eha_amplifier.amplifier_node:main',
         ],
     },

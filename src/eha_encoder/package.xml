@@ -7,6 +7,7 @@
   <maintainer email="eha@example.org">eha developers</maintainer>
   <license>Apache-2.0</license>
 
+  <exec_depend>eha_common</exec_depend>
   <exec_depend>eha_msgs</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>std_msgs</exec_depend>

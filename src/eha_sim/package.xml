@@ -9,6 +9,7 @@
 
   <exec_depend>eha_msgs</exec_depend>
   <exec_depend>eha_amplifier</exec_depend>
+  <exec_depend>eha_common</exec_depend>
   <exec_depend>eha_encoder</exec_depend>
   <exec_depend>eha_controller</exec_depend>
   <exec_depend>rclpy</exec_depend>

@@ -67,7 +67,8 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rclpy.task import Future
 from std_msgs.msg import String
 
-from eha_encoder.node_runtime import descriptor, diagnostics_array, future_failure, run_node
+from eha_common.runtime import descriptor, diagnostics_array, future_failure, run_node
+from eha_common.topics import COMMAND_TOPIC, DIAGNOSTICS_TOPIC, SERIAL_PORT_TOPIC, STATUS_TOPIC
 from eha_msgs.msg import AmplifierStatus, MotorCommand
 
 from .link import (
@@ -95,10 +96,6 @@ if TYPE_CHECKING:
     from rclpy.parameter import Parameter
     from rclpy.subscription import Subscription
 
-COMMAND_TOPIC = '/eha/motor_command'
-STATUS_TOPIC = '/eha/amplifier/status'
-SERIAL_PORT_TOPIC = '/eha/sim/serial_port'
-DIAGNOSTICS_TOPIC = '/diagnostics'
 DIAGNOSTICS_PERIOD = 1.0
 """Seconds between two ``/diagnostics`` reports (docs/architecture.md: 1 Hz)."""
 FAULT_CHECK_PERIOD = 0.01

@@ -2,14 +2,14 @@
 
 The node wires a :class:`~eha_controller.loop.ControllerLoop` to the graph. Every ``1/rate``
 :meth:`ControllerNode.tick` takes the newest ``/eha/encoder/reading`` (a polled
-subscription, :mod:`eha_encoder.intake`: the tick takes the readings, not the executor),
+subscription, :mod:`eha_common.intake`: the tick takes the readings, not the executor),
 computes the
 reference, runs the control law and publishes ``/eha/motor_command`` and
 ``/eha/controller/state``. ``tick`` does not depend on how it is scheduled; every callback
 that touches the loop takes the same lock.
 
 Scheduling (read-only parameters; docs/performance.md has the measurements behind them).
-``scheduler:=realtime`` (default): a thread of its own (eha_encoder.realtime.DeadlineLoop)
+``scheduler:=realtime`` (default): a thread of its own (eha_common.realtime.DeadlineLoop)
 calls ``tick`` at absolute deadlines ``phase`` (0.3 ms) after each multiple of ``1/rate``
 of CLOCK_MONOTONIC, the grid on which the encoder samples, so a tick uses the reading taken
 ``phase`` before it; a tick whose reading has not arrived by then waits for it up to
@@ -97,8 +97,9 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from std_srvs.srv import Trigger
 
 from eha_amplifier.protocol import NegativeEncoding
-from eha_encoder.intake import PolledSubscription, intake_node
-from eha_encoder.node_runtime import (
+from eha_common.intake import PolledSubscription, intake_node
+from eha_common.realtime import DeadlineLoop, LoopSettings
+from eha_common.runtime import (
     EXECUTORS,
     descriptor,
     diagnostics_array,
@@ -106,7 +107,14 @@ from eha_encoder.node_runtime import (
     run_node,
     tune_for_loop,
 )
-from eha_encoder.realtime import DeadlineLoop, LoopSettings
+from eha_common.topics import (
+    COMMAND_TOPIC,
+    DIAGNOSTICS_TOPIC,
+    LOAD_FRAME_ID,
+    READING_TOPIC,
+    REFERENCE_TOPIC,
+    STATE_TOPIC,
+)
 from eha_msgs.msg import ControllerState, EncoderReading, MotorCommand, Reference
 
 from .laws import LAW_NAMES, ParameterSpec, make_law, parameter_specs
@@ -119,14 +127,8 @@ if TYPE_CHECKING:
     from .laws import ControlLaw
     from .reference import Reference as ReferenceGenerator
 
-READING_TOPIC = '/eha/encoder/reading'
-COMMAND_TOPIC = '/eha/motor_command'
-STATE_TOPIC = '/eha/controller/state'
-REFERENCE_TOPIC = '/eha/reference'
-DIAGNOSTICS_TOPIC = '/diagnostics'
 DIAGNOSTICS_PERIOD = 1.0
 """Seconds between two ``/diagnostics`` reports (docs/architecture.md: 1 Hz)."""
-FRAME_ID = 'eha_load'
 DEFAULT_CONTROLLER = 'fuzzy'
 """Law of the generic ``controller`` executable."""
 LATE_FACTOR = 1.5
@@ -360,13 +362,13 @@ class ControllerNode(Node):
 
         self._command_msg = MotorCommand()
         self._state_msg = ControllerState()
-        self._state_msg.header.frame_id = FRAME_ID
+        self._state_msg.header.frame_id = LOAD_FRAME_ID
         # A deeper history than 10 ms of ticks made a lagging recorder lose more, not less
         # (retransmissions on a saturated host; docs/performance.md): depth 10 it stays.
         self._command_pub = self.create_publisher(MotorCommand, COMMAND_TOPIC, RELIABLE_QOS)
         self._state_pub = self.create_publisher(ControllerState, STATE_TOPIC, RELIABLE_QOS)
         self._diagnostics_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, 10)
-        # The readings are taken by the tick itself (eha_encoder.intake), not by the executor.
+        # The readings are taken by the tick itself (eha_common.intake), not by the executor.
         self._intake = intake_node(self)
         self._readings: PolledSubscription[EncoderReading] = PolledSubscription(
             self._intake, EncoderReading, READING_TOPIC, READING_QOS)

@@ -23,7 +23,7 @@ The controller sees missing samples through its own timeout; ``/diagnostics``
 says why they are missing.
 
 Scheduling (read-only parameters). ``scheduler:=realtime`` (default): a thread of its own
-(:class:`~eha_encoder.realtime.DeadlineLoop`) samples at absolute deadlines ``phase``
+(:class:`~eha_common.realtime.DeadlineLoop`) samples at absolute deadlines ``phase``
 (default 0) after each multiple of ``1/sample_rate`` of CLOCK_MONOTONIC, the grid the
 controller ticks on, ``phase`` later; with ``realtime_priority`` > 0 (80) it runs
 SCHED_FIFO where the process may, ``main`` puts the other threads one priority lower and
@@ -53,9 +53,20 @@ from rclpy.qos import (
 )
 from rclpy.time import Time
 
+from eha_common.intake import PolledSubscription, intake_node
+from eha_common.realtime import DeadlineLoop, LoopSettings
+from eha_common.runtime import (
+    EXECUTORS,
+    INVALID_PARAMETER,
+    descriptor,
+    diagnostics_array,
+    loop_failure,
+    run_node,
+    tune_for_loop,
+)
+from eha_common.topics import COUNT_TOPIC, DIAGNOSTICS_TOPIC, LOAD_FRAME_ID, READING_TOPIC
 from eha_msgs.msg import EncoderCount, EncoderReading
 
-from .intake import PolledSubscription, intake_node
 from .isc3n import (
     CHANNELS,
     COUNTER_MASK,
@@ -73,26 +84,12 @@ from .isc3n import (
     PortAccessError,
     is_implausible_jump,
 )
-from .node_runtime import (
-    EXECUTORS,
-    INVALID_PARAMETER,
-    descriptor,
-    diagnostics_array,
-    loop_failure,
-    run_node,
-    tune_for_loop,
-)
-from .realtime import DeadlineLoop, LoopSettings
 
 if TYPE_CHECKING:
     from collections.abc import Sequence
 
     from rclpy.parameter import Parameter
 
-READING_TOPIC = '/eha/encoder/reading'
-COUNT_TOPIC = '/eha/sim/encoder_count'
-DIAGNOSTICS_TOPIC = '/diagnostics'
-FRAME_ID = 'eha_load'
 BACKENDS = ('isc3n', 'sim')
 SCHEDULERS = ('realtime', 'timer')
 
@@ -259,7 +256,7 @@ class EncoderNode(Node):
         self._intake: Node | None = None
         self._counts: PolledSubscription[EncoderCount] | None = None
         if self.emulator is not None:
-            # Taken at each sampling deadline, not by the executor (eha_encoder.intake).
+            # Taken at each sampling deadline, not by the executor (eha_common.intake).
             self._intake = intake_node(self)
             self._counts = PolledSubscription(self._intake, EncoderCount, COUNT_TOPIC,
                                               qos_profile_sensor_data)
@@ -376,7 +373,7 @@ class EncoderNode(Node):
 
         reading = EncoderReading()
         reading.header.stamp = stamp.to_msg()
-        reading.header.frame_id = FRAME_ID
+        reading.header.frame_id = LOAD_FRAME_ID
         reading.position = position
         reading.raw_count = position_counts & COUNTER_MASK
         reading.resolution = self.metres_per_count

@@ -13,7 +13,8 @@ import argparse
 import statistics
 import sys
 
-from eha_sim.batch import load_scenarios, simulate
+from eha_sim.batch.runner import simulate
+from eha_sim.campaign.scenarios import load_scenarios
 
 
 def _wall_times(scenario, controller: str, repeats: int) -> list[float]:

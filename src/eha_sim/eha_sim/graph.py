@@ -62,6 +62,7 @@ from rclpy.qos import (
 from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import String
 
+from eha_common.topics import COMMAND_TOPIC, READING_TOPIC, SERIAL_PORT_TOPIC, STATUS_TOPIC
 from eha_msgs.msg import AmplifierStatus, EncoderReading, MotorCommand
 
 if TYPE_CHECKING:
@@ -71,10 +72,6 @@ if TYPE_CHECKING:
 CONTROLLERS = ('fuzzy', 'proportional', 'switched_gain', 'nonlinear_pi')
 """Controller executables of eha_controller the graph can run (thesis chapters 4 and 5)."""
 
-SERIAL_PORT_TOPIC = '/eha/sim/serial_port'
-READING_TOPIC = '/eha/encoder/reading'
-STATUS_TOPIC = '/eha/amplifier/status'
-COMMAND_TOPIC = '/eha/motor_command'
 
 _RELIABLE = QoSProfile(
     history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE

@@ -9,7 +9,8 @@ The node plays the hardware of thesis chapter 2 and section 3.1 for the rest of 
   effect at the start of that interval, then publishes the ISC3N count on
   ``/eha/sim/encoder_count`` (for the encoder node's ``backend:=sim``) and the truth on
   ``/eha/sim/truth``, both stamped with the node clock at the sample (strictly increasing);
-- :class:`~eha_sim.smtbd1.PtyServer` serves an :class:`~eha_sim.smtbd1.SMTBD1Emulator` on a
+- :class:`~eha_amplifier.emulator.PtyServer` serves an
+  :class:`~eha_amplifier.emulator.SMTBD1Emulator` on a
   pseudo terminal; its path is logged and published, latched, on ``/eha/sim/serial_port``,
   where the amplifier node (``port`` empty) picks it up and drives it exactly as it drives
   the real amplifier's RS232 port.
@@ -60,15 +61,24 @@ from rclpy.time import Time
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
-from eha_encoder.node_runtime import (
+from eha_amplifier.emulator import PtyServer, SMTBD1Emulator
+from eha_common.runtime import (
     SWITCH_INTERVAL,
     descriptor,
     diagnostics_array,
     future_failure,
     run_node,
 )
+from eha_common.topics import (
+    COMMAND_TOPIC,
+    COUNT_TOPIC,
+    DIAGNOSTICS_TOPIC,
+    LOAD_FRAME_ID,
+    SERIAL_PORT_TOPIC,
+    TRUTH_TOPIC,
+)
 from eha_msgs.msg import EncoderCount, MotorCommand, PlantTruth
-from eha_sim.plant import (
+from eha_sim.plant.model import (
     CALIBRATED_CONFIG,
     DEFAULT_CONFIG,
     INPUT_MODES,
@@ -76,19 +86,12 @@ from eha_sim.plant import (
     Plant,
     PlantParameters,
 )
-from eha_sim.smtbd1 import PtyServer, SMTBD1Emulator
 
 if TYPE_CHECKING:
     from collections.abc import Sequence
 
     from rclpy.parameter import Parameter
 
-COUNT_TOPIC = '/eha/sim/encoder_count'
-TRUTH_TOPIC = '/eha/sim/truth'
-SERIAL_PORT_TOPIC = '/eha/sim/serial_port'
-COMMAND_TOPIC = '/eha/motor_command'
-DIAGNOSTICS_TOPIC = '/diagnostics'
-FRAME_ID = 'eha_load'
 
 TRUTH_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE
@@ -258,9 +261,9 @@ class PlantNode(Node):
             f'{initial_position * 1e3:g} mm')
 
         self._count_msg = EncoderCount()
-        self._count_msg.header.frame_id = FRAME_ID
+        self._count_msg.header.frame_id = LOAD_FRAME_ID
         self._truth_msg = PlantTruth()
-        self._truth_msg.header.frame_id = FRAME_ID
+        self._truth_msg.header.frame_id = LOAD_FRAME_ID
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name='plant-tick', daemon=True)
         self._thread.start()

@@ -74,11 +74,18 @@ from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
-from eha_encoder.intake import PolledSubscription, intake_node
-from eha_encoder.realtime import set_process_fifo, sleep_until
+from eha_common.intake import PolledSubscription, intake_node
+from eha_common.realtime import set_process_fifo, sleep_until
+from eha_common.topics import (
+    COUNT_TOPIC,
+    DIAGNOSTICS_TOPIC,
+    READING_TOPIC,
+    STATE_TOPIC,
+    STATUS_TOPIC,
+    TRUTH_TOPIC,
+)
 from eha_msgs.msg import AmplifierStatus, EncoderReading
-
-from .bag import topic_arrays
+from eha_sim.bags.store import topic_arrays
 
 if TYPE_CHECKING:
     from collections.abc import Iterable, Sequence
@@ -92,12 +99,6 @@ LIMIT_NS = 2_000_000
 JITTER_GOAL_US = 50.0
 LATENCY_GOAL_US = 300.0
 
-STATE_TOPIC = '/eha/controller/state'
-READING_TOPIC = '/eha/encoder/reading'
-STATUS_TOPIC = '/eha/amplifier/status'
-DIAGNOSTICS_TOPIC = '/diagnostics'
-TRUTH_TOPIC = '/eha/sim/truth'
-COUNT_TOPIC = '/eha/sim/encoder_count'
 
 KEEP_ALL = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE)
 """Reliable, keep all: every amplifier status of the run."""
@@ -309,7 +310,7 @@ def run_transport_pair(role: str, duration: float) -> None:
 
     Both run in SCHED_FIFO :data:`TRANSPORT_PRIORITY` where permitted, as the encoder and the
     controller do; the publisher sends an EncoderReading stamped at 1 kHz deadlines, the
-    subscriber waits for each on a wait set (eha_encoder.intake, as the controller's tick
+    subscriber waits for each on a wait set (eha_common.intake, as the controller's tick
     does) and prints a :class:`TransportFloor` as JSON. The benchmark runs both in
     subprocesses (``python -c`` importing this module).
     """
@@ -412,7 +413,7 @@ def foreign_nodes(node: Node, ours: set[str]) -> list[str]:
     """Return the nodes in ``node``'s domain that are neither ``ours`` nor the graph's."""
     known = {'recorder', 'plant', 'encoder', 'amplifier', 'controller', 'graph'} | ours
     return sorted(name for name in set(node.get_node_names())
-                  if name not in known  # nor one's hidden intake node (eha_encoder.intake):
+                  if name not in known  # nor one's hidden intake node (eha_common.intake):
                   and name.removeprefix('_').removesuffix('_intake') not in known)
 
 

@@ -1,6 +1,6 @@
 r"""Recorder node: writes every topic of the graph into one crash-safe rosbag2 bag.
 
-Subscriptions are polled (:mod:`eha_encoder.intake`): every ``poll_period`` the node takes
+Subscriptions are polled (:mod:`eha_common.intake`): every ``poll_period`` the node takes
 everything queued on every topic, in batches, instead of an executor callback per message
 (a callback costs several times the CPU of a take in a batch; five 1 kHz topics made the
 recorder fall behind on two shared cores, docs/performance.md). They are raw: the
@@ -37,10 +37,10 @@ from rclpy.exceptions import ParameterException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from eha_encoder.intake import PolledSubscription, intake_node
-from eha_encoder.node_runtime import descriptor, diagnostics_array, run_node
-
-from .bag import GRAPH_TOPICS, BagRecorder
+from eha_common.intake import PolledSubscription, intake_node
+from eha_common.runtime import descriptor, diagnostics_array, run_node
+from eha_common.topics import DIAGNOSTICS_TOPIC
+from eha_sim.bags.store import GRAPH_TOPICS, BagRecorder
 
 if TYPE_CHECKING:
     from collections.abc import Sequence
@@ -48,7 +48,6 @@ if TYPE_CHECKING:
     from rclpy.parameter import Parameter
     from rosbags.interfaces import Qos
 
-DIAGNOSTICS_TOPIC = '/diagnostics'
 SUBSCRIPTION_DEPTH = 1000
 """Queue of every recorder subscription [messages]: seconds of the 1 kHz topics."""
 

@@ -33,11 +33,16 @@ from rclpy.parameter import Parameter
 from rclpy.utilities import remove_ros_args
 from rosbags.interfaces import QosDurability
 
-from eha_encoder.node_runtime import descriptor, run_node
+from eha_common.runtime import descriptor, run_node
+from eha_common.topics import LOAD_FRAME_ID, REFERENCE_TOPIC
 from eha_msgs.msg import Reference
-
-from .bag import GRAPH_TOPICS, REFERENCE_TOPIC, RELIABLE_QOS, open_bag, recorded_references
-from .recorder_node import message_class, qos_profile
+from eha_sim.bags.store import (
+    GRAPH_TOPICS,
+    RELIABLE_QOS,
+    open_bag,
+    recorded_references,
+)
+from eha_sim.recorder_node import message_class, qos_profile
 
 if TYPE_CHECKING:
     from collections.abc import Iterator, Sequence
@@ -51,7 +56,6 @@ FAST_BATCH = 200
 """Messages published per tick at ``rate`` 0."""
 PUBLISHER_DEPTH = 1000
 """History of volatile replay publishers, so a fast replay keeps unacknowledged samples."""
-FRAME_ID = 'eha_load'
 
 
 _descriptor = partial(descriptor, read_only=True)
@@ -164,7 +168,7 @@ class ReplayNode(Node):
         else:
             reference = Reference()
             reference.header.stamp = self.get_clock().now().to_msg()
-            reference.header.frame_id = FRAME_ID
+            reference.header.frame_id = LOAD_FRAME_ID
             reference.position = payload
             self._replay_publishers[topic].publish(reference)
         self.published += 1

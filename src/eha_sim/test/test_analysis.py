@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from eha_controller.reference import Sine, Step
-from eha_sim.analysis import (
+from eha_sim.campaign.analysis import (
     discrete,
     mean_std,
     relative_step_error,

@@ -2,7 +2,7 @@ import argparse
 
 import pytest
 
-from eha_sim.arguments import count, seed
+from eha_sim.campaign.arguments import count, seed
 
 
 def test_counts_are_integers_from_one():

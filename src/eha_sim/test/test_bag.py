@@ -1,4 +1,4 @@
-"""Tests of eha_sim.bag and the eha_bag CLI against rosbags, mcap, rclpy and rosidl."""
+"""Tests of eha_sim.bags.store and the eha_bag CLI against rosbags, mcap, rclpy and rosidl."""
 
 from __future__ import annotations
 
@@ -25,8 +25,8 @@ from std_msgs.msg import String
 
 import eha_sim
 from eha_msgs.msg import ControllerState, EncoderReading, MotorCommand, Reference
-from eha_sim import bag as bagmod
-from eha_sim.bag import (
+from eha_sim.bags import store as bagmod
+from eha_sim.bags.store import (
     METADATA_TOPIC,
     BagRecorder,
     IncompleteBagError,
@@ -38,7 +38,7 @@ from eha_sim.bag import (
     recover_bag,
     topic_arrays,
 )
-from eha_sim.bag_tool import main as eha_bag
+from eha_sim.bags.tool import main as eha_bag
 
 METADATA = {
     'scenario': 'step_10um',
@@ -280,7 +280,7 @@ def test_recover_keeps_complete_chunks_and_metadata(tmp_path: Path) -> None:
 
 CHILD = textwrap.dedent('''
     import sys, time
-    from eha_sim.bag import BagRecorder, eha_typestore
+    from eha_sim.bags.store import BagRecorder, eha_typestore
     from rclpy.serialization import serialize_message
     from eha_msgs.msg import ControllerState, EncoderReading
     recorder = BagRecorder(sys.argv[1], {'scenario': 'crash', 'seed': 7}, flush_period=1.0)

@@ -4,12 +4,13 @@ import math
 import numpy as np
 import pytest
 
+from eha_amplifier.emulator import SMTBD1Emulator
 from eha_amplifier.protocol import speed_word_to_rpm
-from eha_sim.bag import bag_summary, topic_arrays
-from eha_sim.batch import CONTROL_FIELDS, load_scenarios, simulate, write_bag
-from eha_sim.experiment import plan
-from eha_sim.plant import PlantParameters
-from eha_sim.smtbd1 import SMTBD1Emulator
+from eha_sim.bags.store import bag_summary, topic_arrays
+from eha_sim.batch.runner import CONTROL_FIELDS, simulate, write_bag
+from eha_sim.campaign.experiment import plan
+from eha_sim.campaign.scenarios import load_scenarios
+from eha_sim.plant.model import PlantParameters
 
 SCENARIOS = load_scenarios()
 

@@ -5,8 +5,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from eha_sim.batch import load_scenarios
-from eha_sim.calibrate import (
+from eha_sim.campaign.calibrate import (
     DE_MEMBERS_PER_PARAMETER,
     FREE_PARAMETERS,
     _population,
@@ -15,15 +14,16 @@ from eha_sim.calibrate import (
     table_cost,
     write_best,
 )
-from eha_sim.fidelity_check import judge, simulate_runs
-from eha_sim.plant import PlantParameters, default_parameters
-from eha_sim.report import (
+from eha_sim.campaign.fidelity import judge, simulate_runs
+from eha_sim.campaign.report import (
     FidelityCell,
     OrderingCheck,
     fidelity_cells,
     load_thesis_results,
     ordering_checks,
 )
+from eha_sim.campaign.scenarios import load_scenarios
+from eha_sim.plant.model import PlantParameters, default_parameters
 
 
 def _thesis_as_results(thesis: dict) -> dict:

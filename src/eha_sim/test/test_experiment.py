@@ -2,7 +2,8 @@
 
 import pytest
 
-from eha_sim.experiment import default_jobs, main, process_pool
+from eha_sim.campaign.experiment import main
+from eha_sim.campaign.pool import default_jobs, process_pool
 
 
 @pytest.mark.parametrize(('argv', 'message'), [

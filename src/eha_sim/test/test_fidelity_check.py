@@ -2,10 +2,11 @@ from dataclasses import replace
 
 import pytest
 
-from eha_sim.batch import load_scenarios
-from eha_sim.fidelity_check import check, format_check, main, simulate_runs
-from eha_sim.plant import default_parameters
-from eha_sim.report import RunMetrics, load_thesis_results
+from eha_sim.campaign.fidelity import simulate_runs
+from eha_sim.campaign.fidelity_check import check, format_check, main
+from eha_sim.campaign.report import RunMetrics, load_thesis_results
+from eha_sim.campaign.scenarios import load_scenarios
+from eha_sim.plant.model import default_parameters
 
 STEP_10UM = {'metrics': {'kind': 'step'}, 'duration': 8.0}
 

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import scipy.signal
 
-from eha_sim.identification import (
+from eha_sim.campaign.identification import (
     MAGNITUDES,
     QUICK_MAGNITUDES,
     IdentificationSettings,
@@ -25,8 +25,8 @@ from eha_sim.identification import (
     swept_sine,
     table1_band,
 )
-from eha_sim.linear_model import LinearParameters, theoretical_velocity_tf
-from eha_sim.plant import PlantParameters
+from eha_sim.plant.linear import LinearParameters, theoretical_velocity_tf
+from eha_sim.plant.model import PlantParameters
 
 # A linear plant: no friction (load or motor), no deadband, no tooth dips, no ripple.
 LINEAR = PlantParameters(coulomb_friction=0.0, static_friction=0.0, tooth_dip_compliance=0.0,

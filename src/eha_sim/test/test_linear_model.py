@@ -4,7 +4,8 @@ import pytest
 import scipy.optimize
 import scipy.signal
 
-from eha_sim.linear_model import (
+from eha_sim.campaign.linear_analysis import main
+from eha_sim.plant.linear import (
     APPENDIX_D_GV_DENOMINATOR_S,
     LinearParameters,
     closed_loop_tf,
@@ -16,7 +17,6 @@ from eha_sim.linear_model import (
     hydraulic_tf,
     identified_velocity_models,
     loop_margins,
-    main,
     motor_pump_tf,
     open_loop_tf,
     step_metrics,

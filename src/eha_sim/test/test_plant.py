@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 import yaml
 
-from eha_sim.friction import stribeck_weight
-from eha_sim.plant import (
+from eha_sim.plant.friction import stribeck_weight
+from eha_sim.plant.model import (
     DEFAULT_CONFIG,
     ENCODER_MODULUS,
     RPM_PER_VOLT,

@@ -31,10 +31,10 @@ from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 from eha_amplifier.protocol import sequence_frames
-from eha_encoder.node_runtime import SWITCH_INTERVAL
+from eha_common.runtime import SWITCH_INTERVAL
 from eha_msgs.msg import EncoderCount, MotorCommand, PlantTruth
 from eha_sim import plant_node
-from eha_sim.plant import PlantParameters
+from eha_sim.plant.model import PlantParameters
 from eha_sim.plant_node import COMMAND_QOS, SERIAL_PORT_QOS, PlantNode
 
 DOMAIN_ID = random.Random(os.getpid()).randrange(201, 232)

@@ -21,8 +21,9 @@ from rclpy.parameter import Parameter
 from rclpy.qos import qos_profile_sensor_data
 
 import eha_sim
+from eha_common.topics import METADATA_TOPIC
 from eha_msgs.msg import ControllerState, EncoderReading
-from eha_sim.bag import GRAPH_TOPICS, METADATA_TOPIC, bag_summary, open_bag, read_topic
+from eha_sim.bags.store import GRAPH_TOPICS, bag_summary, open_bag, read_topic
 from eha_sim.recorder_node import RecorderNode
 
 DOMAIN_ID = random.Random(os.getpid()).randrange(120, 200)

@@ -16,7 +16,7 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.serialization import serialize_message
 
 from eha_msgs.msg import ControllerState, MotorCommand, Reference
-from eha_sim.bag import BagRecorder, open_bag
+from eha_sim.bags.store import BagRecorder, open_bag
 from eha_sim.replay_node import ReplayNode, main
 
 DOMAIN_ID = random.Random(os.getpid() + 1).randrange(120, 200)

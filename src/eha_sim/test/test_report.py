@@ -1,4 +1,4 @@
-"""Tests of eha_sim.report: a tiny simulated campaign, the fidelity rules, the formatting."""
+"""Tests of the campaign report: a tiny simulated campaign, the fidelity rules, the formatting."""
 
 from __future__ import annotations
 
@@ -12,9 +12,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from eha_sim.analysis import step_metrics
-from eha_sim.batch import load_scenarios, simulate, write_bag
-from eha_sim.report import (
+from eha_sim.batch.runner import simulate, write_bag
+from eha_sim.campaign.analysis import step_metrics
+from eha_sim.campaign.report import (
     RunMetrics,
     analyse_bag,
     analyse_campaign,
@@ -27,6 +27,7 @@ from eha_sim.report import (
     results_document,
     write_report,
 )
+from eha_sim.campaign.scenarios import load_scenarios
 
 STEP_DURATION = 4.0
 BLOW = {'kind': 'force_pulse', 'start': 2.0, 'duration': 0.01, 'force': 40.0}

@@ -53,6 +53,19 @@ from rosbags.rosbag2.storage_mcap import McapWriter
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from rosbags.typesys.base import Nodetype
 
+from eha_common.topics import (
+    COMMAND_TOPIC,
+    COUNT_TOPIC,
+    DIAGNOSTICS_TOPIC,
+    METADATA_TOPIC,
+    READING_TOPIC,
+    REFERENCE_TOPIC,
+    SERIAL_PORT_TOPIC,
+    STATE_TOPIC,
+    STATUS_TOPIC,
+    TRUTH_TOPIC,
+)
+
 if TYPE_CHECKING:
     from collections.abc import Iterator, Mapping, Sequence
 
@@ -63,8 +76,6 @@ if TYPE_CHECKING:
 ROSBAG2_VERSION = 9
 """Version of metadata.yaml written (rosbag2 Jazzy)."""
 
-METADATA_TOPIC = '/eha/experiment/metadata'
-"""Latched std_msgs/String topic holding the run metadata as one JSON document."""
 
 SIDECAR_NAME = 'recording.json'
 """File in the bag directory describing the recording, written when it starts."""
@@ -102,21 +113,19 @@ class TopicSpec(NamedTuple):
 
 
 GRAPH_TOPICS: dict[str, TopicSpec] = {
-    '/eha/encoder/reading': TopicSpec('eha_msgs/msg/EncoderReading', SENSOR_DATA_QOS),
-    '/eha/sim/encoder_count': TopicSpec('eha_msgs/msg/EncoderCount', SENSOR_DATA_QOS_DEPTH_5),
-    '/eha/motor_command': TopicSpec('eha_msgs/msg/MotorCommand', RELIABLE_QOS),
-    '/eha/controller/state': TopicSpec('eha_msgs/msg/ControllerState', RELIABLE_QOS),
-    '/eha/reference': TopicSpec('eha_msgs/msg/Reference', RELIABLE_QOS),
-    '/eha/sim/truth': TopicSpec('eha_msgs/msg/PlantTruth', RELIABLE_QOS),
-    '/eha/sim/serial_port': TopicSpec('std_msgs/msg/String', LATCHED_QOS),
-    '/eha/amplifier/status': TopicSpec('eha_msgs/msg/AmplifierStatus', RELIABLE_QOS),
-    '/diagnostics': TopicSpec('diagnostic_msgs/msg/DiagnosticArray', RELIABLE_QOS),
+    READING_TOPIC: TopicSpec('eha_msgs/msg/EncoderReading', SENSOR_DATA_QOS),
+    COUNT_TOPIC: TopicSpec('eha_msgs/msg/EncoderCount', SENSOR_DATA_QOS_DEPTH_5),
+    COMMAND_TOPIC: TopicSpec('eha_msgs/msg/MotorCommand', RELIABLE_QOS),
+    STATE_TOPIC: TopicSpec('eha_msgs/msg/ControllerState', RELIABLE_QOS),
+    REFERENCE_TOPIC: TopicSpec('eha_msgs/msg/Reference', RELIABLE_QOS),
+    TRUTH_TOPIC: TopicSpec('eha_msgs/msg/PlantTruth', RELIABLE_QOS),
+    SERIAL_PORT_TOPIC: TopicSpec('std_msgs/msg/String', LATCHED_QOS),
+    STATUS_TOPIC: TopicSpec('eha_msgs/msg/AmplifierStatus', RELIABLE_QOS),
+    DIAGNOSTICS_TOPIC: TopicSpec('diagnostic_msgs/msg/DiagnosticArray', RELIABLE_QOS),
     METADATA_TOPIC: TopicSpec('std_msgs/msg/String', LATCHED_QOS),
 }
 """Every topic of the graph (docs/architecture.md) with its type and publisher QoS."""
 
-CONTROLLER_STATE_TOPIC = '/eha/controller/state'
-REFERENCE_TOPIC = '/eha/reference'
 
 
 class IncompleteBagError(Exception):
@@ -128,7 +137,7 @@ def _eha_msg_dir() -> Path:
     try:
         return Path(get_package_share_directory('eha_msgs')) / 'msg'
     except PackageNotFoundError:
-        source = Path(__file__).resolve().parents[2] / 'eha_msgs' / 'msg'
+        source = Path(__file__).resolve().parents[3] / 'eha_msgs' / 'msg'
         if not source.is_dir():
             msg = 'eha_msgs: not installed (ament index) and no source tree beside eha_sim'
             raise FileNotFoundError(msg) from None
@@ -340,7 +349,7 @@ class BagRecorder:
 
     def _write_sidecar(self) -> None:
         _write_json_atomically(self.sidecar_path, {
-            'format': 'eha_sim.bag/1',
+            'format': 'eha_sim.bags.store/1',
             'metadata': self.metadata,
             'start_time_ns': self._start_time_ns,
             'flush_period': self.flush_period,
@@ -746,7 +755,7 @@ def topics_arrays(
 
 def recorded_references(reader: AnyReader) -> Iterator[tuple[int, float]]:
     """Yield (log time [ns], reference [m]) of the /eha/controller/state messages of a bag."""
-    connections = _connections(reader, CONTROLLER_STATE_TOPIC)
+    connections = _connections(reader, STATE_TOPIC)
     for connection, timestamp, data in reader.messages(connections):
         yield timestamp, reader.deserialize(data, connection.msgtype).reference
 

@@ -1,4 +1,4 @@
-"""The shared node main (eha_encoder.node_runtime): exit codes, signals, safe stop."""
+"""The shared node main (eha_common.runtime): exit codes, signals, safe stop."""
 
 import os
 import signal
@@ -8,7 +8,7 @@ import pytest
 from rclpy.exceptions import ParameterException
 from rclpy.node import Node
 
-from eha_encoder.node_runtime import (
+from eha_common.runtime import (
     EXECUTORS,
     INVALID_PARAMETER,
     descriptor,

@@ -3,7 +3,7 @@ import time
 import pytest
 import serial
 
-from eha_sim.smtbd1 import (
+from eha_amplifier.emulator import (
     REJECT_REPLY,
     AmplifierMode,
     PtyServer,

@@ -13,7 +13,7 @@ driver reading the plant's counter through the card's register emulator. Per 1 m
 
 The plant does step 1 for several ticks in one call while the emulator's demand is known
 not to change (until the frame in flight acts, or one written at the next tick could:
-:meth:`~eha_sim.smtbd1.SMTBD1Emulator.speed_fixed_until`); steps 2 to 4 then run tick by
+:meth:`~eha_amplifier.emulator.SMTBD1Emulator.speed_fixed_until`); steps 2 to 4 then run tick by
 tick on its counts, so the run is the same as advancing it one tick at a time.
 
 Every tick is recorded as columns (the topics of the live graph) for the bag and the
@@ -26,13 +26,13 @@ import itertools
 import math
 import time
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
-import yaml
 
+from eha_amplifier.emulator import SMTBD1Emulator
 from eha_amplifier.link import CommandScheduler, SchedulerConfig
 from eha_amplifier.protocol import (
     ANALOG_SPEED_CONTROL,
@@ -41,18 +41,24 @@ from eha_amplifier.protocol import (
     clamp_volts,
     sequence_frames,
 )
+from eha_common.topics import (
+    COMMAND_TOPIC,
+    LOAD_FRAME_ID,
+    READING_TOPIC,
+    STATE_TOPIC,
+    STATUS_TOPIC,
+    TRUTH_TOPIC,
+)
 from eha_controller.laws import LAW_NAMES, make_law
 from eha_controller.loop import ControllerLoop
-from eha_controller.reference import Reference, make_reference
+from eha_controller.reference import Reference
 from eha_encoder.isc3n import ISC3NDriver, ISC3NEmulator
-from eha_sim.plant import TRUTH_FIELDS, Plant, PlantParameters, config_path, default_parameters
-from eha_sim.smtbd1 import SMTBD1Emulator
+from eha_sim.plant.model import TRUTH_FIELDS, Plant, PlantParameters, default_parameters
 
 OPEN_LOOP = 'open_loop'
 """Pseudo-controller of Fig. 6.1: zero input to the amplifier, no position feedback."""
 CONTROLLERS = (*LAW_NAMES, OPEN_LOOP)
 LINKS = ('digital', 'analog')
-METRIC_KINDS = ('step', 'sine', 'drift', 'disturbance')
 TICK = 1e-3
 """Control period [s] (the thesis's 1000 Hz)."""
 
@@ -61,131 +67,25 @@ CONTROL_FIELDS = ('reference', 'position', 'error', 'gain', 'integral', 'volts',
 """Controller columns recorded every tick (besides ``time`` and the plant truth)."""
 
 
-def default_scenarios_path() -> Path:
-    """Return the shipped thesis scenarios file, ``config/scenarios/thesis.yaml``."""
-    return config_path('scenarios/thesis.yaml')
-
-
-@dataclass(frozen=True)
-class Scenario:
-    """One test of the matrix (see the header of ``config/scenarios/thesis.yaml``)."""
+class RunDefinition(Protocol):
+    """What a run needs of its scenario (``eha_sim.campaign.scenarios.Scenario``)."""
 
     name: str
     title: str
-    controllers: tuple[str, ...]
+    table: str | None
     start_position: float
     reference: Mapping[str, Any]
     duration: float
     metrics: Mapping[str, Any]
-    table: str | None = None
-    load: Mapping[str, Any] = field(default_factory=dict)
-    plant: Mapping[str, Any] = field(default_factory=dict)
-    link: str = 'digital'
-    disturbances: tuple[Mapping[str, Any], ...] = ()
-    controller_parameters: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
-    controller_sweep: Mapping[str, Mapping[str, list[Any]]] = field(default_factory=dict)
-
-    def __post_init__(self) -> None:
-        """Check the scenario; a bad entry raises ``ValueError`` naming it."""
-        where = f'scenario {self.name!r}'
-        for name in self.controllers:
-            if name not in CONTROLLERS:
-                msg = f'{where}: unknown controller {name!r} (known: {", ".join(CONTROLLERS)})'
-                raise ValueError(msg)
-        if self.link not in LINKS:
-            msg = f'{where}: link must be one of {LINKS}, got {self.link!r}'
-            raise ValueError(msg)
-        if not 0 < self.duration <= 3600:
-            msg = f'{where}: duration {self.duration} s must be in (0, 3600] s'
-            raise ValueError(msg)
-        if self.metrics.get('kind') not in METRIC_KINDS:
-            msg = f'{where}: metrics.kind must be one of {METRIC_KINDS}'
-            raise ValueError(msg)
-        for pulse in self.disturbances:
-            if pulse.get('kind') != 'force_pulse':
-                msg = f'{where}: disturbance kind must be force_pulse, got {pulse.get("kind")!r}'
-                raise ValueError(msg)
-        # Building the parts validates reference, load and plant overrides.
-        self.plant_parameters(PlantParameters())
-        self.make_reference()
+    load: Mapping[str, Any]
+    link: str
+    disturbances: tuple[Mapping[str, Any], ...]
 
     def make_reference(self) -> Reference:
-        """Build the reference generator of this scenario (``hold``: the start position)."""
-        spec = dict(self.reference)
-        kind = spec.pop('kind', None)
-        if kind == 'hold':
-            spec.setdefault('position', self.start_position)
-        elif kind == 'step':
-            spec.setdefault('start_position', self.start_position)
-        try:
-            return make_reference(kind, **spec)
-        except ValueError as exc:
-            msg = f'scenario {self.name!r}: reference: {exc}'
-            raise ValueError(msg) from exc
+        """Build the run's reference generator."""
 
     def plant_parameters(self, base: PlantParameters) -> PlantParameters:
-        """Return ``base`` with this scenario's start, load, link and plant overrides."""
-        values = dict(self.plant)
-        values['initial_position'] = self.start_position
-        values['input_mode'] = self.link
-        load = dict(self.load)
-        if load.pop('spring', False):
-            values['spring_attached'] = True
-            values['spring_contact_position'] = load.pop('spring_contact_position',
-                                                         self.start_position)
-        if 'bias_force' in load:
-            values['bias_force'] = load.pop('bias_force')
-        if load:
-            msg = f'scenario {self.name!r}: unknown load keys {sorted(load)}'
-            raise ValueError(msg)
-        try:
-            return replace(base, **values)
-        except TypeError as exc:
-            msg = f'scenario {self.name!r}: bad plant override: {exc}'
-            raise ValueError(msg) from exc
-
-    def runs(self) -> list[tuple[str, dict[str, Any]]]:
-        """Return the (controller, parameters) pairs this scenario runs, sweeps expanded."""
-        out: list[tuple[str, dict[str, Any]]] = []
-        for name in self.controllers:
-            params = dict(self.controller_parameters.get(name, {}))
-            sweep = self.controller_sweep.get(name, {})
-            if not sweep:
-                out.append((name, params))
-                continue
-            (key, values), *rest = sweep.items()
-            if rest:
-                msg = f'scenario {self.name!r}: sweep one parameter per controller'
-                raise ValueError(msg)
-            out.extend((name, {**params, key: value}) for value in values)
-        return out
-
-
-def load_scenarios(path: str | Path | None = None) -> dict[str, Scenario]:
-    """Read scenarios from YAML (default: the thesis's test matrix)."""
-    path = Path(path) if path is not None else default_scenarios_path()
-    try:
-        data = yaml.safe_load(path.read_text())
-    except OSError as exc:
-        msg = f'cannot read scenarios file {path}: {exc.strerror}'
-        raise ValueError(msg) from exc
-    if not isinstance(data, dict) or not isinstance(data.get('scenarios'), dict):
-        msg = f'{path}: expected a mapping with a "scenarios" mapping'
-        raise ValueError(msg)
-    out = {}
-    for name, entry in data['scenarios'].items():
-        if not isinstance(entry, dict):
-            msg = f'{path}: scenario {name!r} must be a mapping'
-            raise ValueError(msg)
-        entry = dict(entry)
-        entry['controllers'] = tuple(entry.get('controllers', ()))
-        entry['disturbances'] = tuple(entry.get('disturbances', ()))
-        try:
-            out[name] = Scenario(name=name, **entry)
-        except TypeError as exc:
-            msg = f'{path}: scenario {name!r}: {exc}'
-            raise ValueError(msg) from exc
-    return out
+        """Return ``base`` with the scenario's start, load, link and plant overrides."""
 
 
 @dataclass
@@ -202,7 +102,7 @@ class RunRecord:
 
 
 def simulate(
-    scenario: Scenario,
+    scenario: RunDefinition,
     controller: str,
     seed: int,
     controller_parameters: Mapping[str, Any] | None = None,
@@ -363,7 +263,7 @@ def write_bag(record: RunRecord, path: str | Path) -> Path:
     truth at every tick, the amplifier's frames as link status, and the run's metadata.
     Stamps are simulated time from 0.
     """
-    from eha_sim.bag import BagRecorder
+    from eha_sim.bags.store import BagRecorder
 
     path = Path(path)
     c, tr = record.control, record.truth
@@ -372,25 +272,25 @@ def write_bag(record: RunRecord, path: str | Path) -> Path:
     with BagRecorder(path, record.metadata, flush_period=math.inf, start_time_ns=0) as bag:
         position = c['position']
         raw = np.round(position / resolution).astype(np.int64) % (1 << 32)
-        bag.write_columns('/eha/encoder/reading', 'eha_msgs/msg/EncoderReading', stamps, {
-            'header.frame_id': 'eha_load', 'position': position,
+        bag.write_columns(READING_TOPIC, 'eha_msgs/msg/EncoderReading', stamps, {
+            'header.frame_id': LOAD_FRAME_ID, 'position': position,
             'raw_count': raw.astype(np.uint32), 'resolution': resolution})
         name = record.metadata['controller']
         fault = c['fault'].astype(bool)
-        bag.write_columns('/eha/controller/state', 'eha_msgs/msg/ControllerState', stamps, {
-            'header.frame_id': 'eha_load', 'controller': name,
+        bag.write_columns(STATE_TOPIC, 'eha_msgs/msg/ControllerState', stamps, {
+            'header.frame_id': LOAD_FRAME_ID, 'controller': name,
             'reference': c['reference'], 'position': position, 'error': c['error'],
             'position_stamp.sec': stamps // 1_000_000_000,
             'position_stamp.nanosec': stamps % 1_000_000_000,
             'gain': c['gain'], 'integral': c['integral'], 'output': c['volts'],
             'fault': fault, 'fault_reason': ''})
-        bag.write_columns('/eha/motor_command', 'eha_msgs/msg/MotorCommand', stamps, {
+        bag.write_columns(COMMAND_TOPIC, 'eha_msgs/msg/MotorCommand', stamps, {
             'header.frame_id': '', 'demand_volts': c['volts'], 'speed_rpm': c['speed_rpm'],
             'speed_word': c['speed_word'].astype(np.uint16),
             'clamped': c['clamped'].astype(bool),
             'threshold_raised': c['threshold_raised'].astype(bool)})
-        bag.write_columns('/eha/sim/truth', 'eha_msgs/msg/PlantTruth', stamps, {
-            'header.frame_id': 'eha_load', 'position': tr['position'],
+        bag.write_columns(TRUTH_TOPIC, 'eha_msgs/msg/PlantTruth', stamps, {
+            'header.frame_id': LOAD_FRAME_ID, 'position': tr['position'],
             'velocity': tr['velocity'], 'pressure_1': tr['p1'], 'pressure_2': tr['p2'],
             'pressure_difference': tr['pressure_difference'], 'pump_speed': tr['pump_speed'],
             'motor_speed_demand_rpm': c['speed_rpm'], 'friction_force': tr['friction_force'],
@@ -401,7 +301,7 @@ def write_bag(record: RunRecord, path: str | Path) -> Path:
             words = np.array([int(f[2:6], 16) if f.startswith(b'CV') else 0
                               for _, f in record.frames], dtype=np.uint16)
             n = len(times)
-            bag.write_columns('/eha/amplifier/status', 'eha_msgs/msg/AmplifierStatus',
+            bag.write_columns(STATUS_TOPIC, 'eha_msgs/msg/AmplifierStatus',
                               np.round(times * 1e9).astype(np.int64), {
                 'header.frame_id': '', 'port': 'batch', 'state': 'active',
                 'command_rate': record.link['command_rate_hz'], 'last_word': words,

@@ -3,7 +3,7 @@
 ``ros2 run eha_sim calibrate`` runs the thesis-table scenarios (Tables 6.1-6.14) with the
 proportional and switched-gain controllers over a few seeds for each candidate parameter
 set, measures the runs and judges their means against ``config/thesis_results.yaml`` as the
-report and ``fidelity_check`` do (:func:`eha_sim.fidelity_check.judge`), scores them, adds
+report and ``fidelity_check`` do (:func:`eha_sim.campaign.fidelity_check.judge`), scores them, adds
 appendix E's open-loop identification (swept sines at 0.1, 0.35 and 1.0 V RMS: -40 dB and
 ~8 Hz at 0.1 V, -37 dB and ~55 Hz from 0.35 V up), and minimises the score with scipy's
 bounded Nelder-Mead (or, ``--method differential-evolution``, a seeded evolutionary search whose
@@ -34,23 +34,23 @@ from pathlib import Path
 
 import numpy as np
 
-from eha_sim import arguments
-from eha_sim.batch import load_scenarios
-from eha_sim.experiment import process_pool
-from eha_sim.fidelity_check import judge, simulate_runs
-from eha_sim.identification import BodeSummary, IdentificationSettings, identify_magnitude
-from eha_sim.plant import (
-    CALIBRATED_CONFIG,
-    DEFAULT_CONFIG,
-    SOURCE_CONFIG_DIR,
-    PlantParameters,
-)
-from eha_sim.report import (
+from eha_sim.campaign import arguments
+from eha_sim.campaign.fidelity import judge, simulate_runs
+from eha_sim.campaign.identification import BodeSummary, IdentificationSettings, identify_magnitude
+from eha_sim.campaign.pool import process_pool
+from eha_sim.campaign.report import (
     GOAL_ABSOLUTE_NM,
     FidelityCell,
     OrderingCheck,
     absolute_goal_distance_nm,
     load_thesis_results,
+)
+from eha_sim.campaign.scenarios import load_scenarios
+from eha_sim.plant.model import (
+    CALIBRATED_CONFIG,
+    DEFAULT_CONFIG,
+    SOURCE_CONFIG_DIR,
+    PlantParameters,
 )
 
 MISSING_COST = 4.0

@@ -1,4 +1,4 @@
-"""Tests of the deadline loop and scheduling helpers (eha_encoder.realtime).
+"""Tests of the deadline loop and scheduling helpers (eha_common.realtime).
 
 References: clock_nanosleep(2) with TIMER_ABSTIME never returns before the deadline;
 sched_setscheduler(2) makes the calling thread SCHED_FIFO when permitted, which
@@ -14,7 +14,7 @@ import time
 
 import pytest
 
-from eha_encoder.realtime import (
+from eha_common.realtime import (
     DeadlineLoop,
     LoopSettings,
     freeze_gc,

@@ -3,9 +3,9 @@
 ``ros2 run eha_sim fidelity_check --runs 100 --first-seed 1001`` runs every thesis-table
 scenario (Tables 6.1-6.14) with the proportional and switched-gain controllers ``--runs``
 times, measures each run in memory as the report measures a bag
-(:func:`~eha_sim.report.analyse_record`, no bags written) and judges the means by the
-report's own rule (:func:`~eha_sim.report.fidelity_cells`,
-:func:`~eha_sim.report.ordering_checks`).
+(:func:`~eha_sim.campaign.report.analyse_record`, no bags written) and judges the means by the
+report's own rule (:func:`~eha_sim.campaign.report.fidelity_cells`,
+:func:`~eha_sim.campaign.report.ordering_checks`).
 
 Why: a campaign's 10 runs, like the thesis's 10, give means that scatter from one seed set
 to the next, and ``experiment --full`` runs seeds 1-10, which the fit chose on. This check
@@ -21,40 +21,21 @@ from __future__ import annotations
 import argparse
 import math
 import sys
-import time
 from collections.abc import Callable, Mapping, Sequence
-from concurrent.futures import Executor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from eha_sim import arguments
-from eha_sim.batch import Scenario, load_scenarios, simulate
-from eha_sim.experiment import default_jobs, process_pool
-from eha_sim.plant import PlantParameters, default_parameters
-from eha_sim.report import (
-    FidelityCell,
-    OrderingCheck,
-    RunMetrics,
-    analyse_record,
-    fidelity_cells,
-    fmt,
-    load_thesis_results,
-    ordering_checks,
-    results_document,
-)
+from eha_sim.campaign import arguments
+from eha_sim.campaign.fidelity import judge, simulate_runs
+from eha_sim.campaign.pool import default_jobs, process_pool
+from eha_sim.campaign.report import FidelityCell, RunMetrics, fmt, load_thesis_results
+from eha_sim.plant.model import PlantParameters, default_parameters
 
 THESIS_REPEATS = 10
 """Runs per cell in the thesis (thesis_results.yaml: "mean and standard deviation over 10
 repeated runs"): the size of one block."""
-TABLE_CONTROLLERS = ('proportional', 'switched_gain')
-"""Controllers with thesis rows to meet (the fuzzy rows are withheld)."""
-
 Log = Callable[[str], None]
-Job = tuple[Scenario, str, int, PlantParameters]
-"""One batch run: scenario, controller, seed, plant parameters."""
-
-
 @dataclass(frozen=True)
 class CellCheck:
     """One goal cell: the all-runs verdict, its standard error, and the blocks that met it."""
@@ -90,45 +71,6 @@ class FidelityCheck:
         """Whether every cell and ordering of the all-runs means meets the goal."""
         return all(c.cell.meets_goal for c in self.cells) and \
             self.orderings_kept == self.orderings
-
-
-def table_jobs(params: PlantParameters, seeds: Sequence[int],
-               scenarios: Mapping[str, Scenario]) -> list[Job]:
-    """One (scenario, controller, seed, params) per thesis-table scenario, PC/SGC and seed."""
-    return [(s, c, seed, params) for s in scenarios.values() if s.table
-            for c in TABLE_CONTROLLERS for seed in seeds]
-
-
-def _measure(job: Job) -> RunMetrics:
-    scenario, controller, seed, params = job
-    return analyse_record(simulate(scenario, controller, seed, plant_parameters=params))
-
-
-def simulate_runs(params: PlantParameters, seeds: Sequence[int], pool: Executor | None = None,
-                  log: Log | None = print,
-                  scenarios: Mapping[str, Scenario] | None = None) -> list[RunMetrics]:
-    """Measure every thesis-table scenario with PC and SGC once per seed (progress to log).
-
-    The runs go to ``pool`` when given (its processes), else run in this process.
-    """
-    work = table_jobs(params, seeds, scenarios or load_scenarios())
-    runs: list[RunMetrics] = []
-    started = time.perf_counter()
-    step = max(1, len(work) // 10)
-    for run in pool.map(_measure, work, chunksize=4) if pool else map(_measure, work):
-        runs.append(run)
-        if log and (len(runs) % step == 0 or len(runs) == len(work)):
-            elapsed = time.perf_counter() - started
-            log(f'[{len(runs):5d}/{len(work)}] runs measured, {elapsed:5.0f} s, eta '
-                f'{elapsed / len(runs) * (len(work) - len(runs)):4.0f} s')
-    return runs
-
-
-def judge(runs: Sequence[RunMetrics], thesis: Mapping[str, Any]
-          ) -> tuple[dict[str, Any], list[FidelityCell], list[OrderingCheck]]:
-    """Return the runs' results document, goal cells and orderings, as the report has them."""
-    results = results_document(runs, thesis)
-    return results, fidelity_cells(results, thesis), ordering_checks(results, thesis)
 
 
 def check(runs: Sequence[RunMetrics], thesis: Mapping[str, Any]) -> FidelityCheck:

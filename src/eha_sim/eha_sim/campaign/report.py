@@ -1,13 +1,13 @@
 """Campaign report: the thesis's chapter 6 tables, figures and a fidelity check, from bags.
 
 :func:`write_report` reads every bag of a campaign directory (``bags/`` and ``live/bags/``,
-layout ``<scenario>/<variant>/runNN``), measures each run with :mod:`eha_sim.analysis` by
+layout ``<scenario>/<variant>/runNN``), measures each run with :mod:`eha_sim.campaign.analysis` by
 the scenario's ``metrics.kind`` and writes ``report/report.md``, ``report/results.json`` and
 ``report/figures/*.png``:
 
 - ``step``: settling time (to within +-50 nm, or one encoder count if coarser, of the
   steady-state value; counted from the run's start as the thesis does, the step 1 s in, see
-  ``eha_sim.analysis``), percent overshoot, steady-state error over the scenario's
+  ``eha_sim.campaign.analysis``), percent overshoot, steady-state error over the scenario's
   ``metrics.window`` and the discrete error (Tables 6.1-6.6, 6.9-6.12);
 - ``sine``: mean peak error (reference peak minus response peak per half-cycle), first
   cycle skipped
@@ -42,8 +42,11 @@ import numpy as np
 import yaml
 from rosbags.highlevel import AnyReaderError
 
+from eha_common.topics import READING_TOPIC, STATE_TOPIC, TRUTH_TOPIC
 from eha_controller.reference import Sine, Step
-from eha_sim.analysis import (
+from eha_sim.bags.store import IncompleteBagError, bag_summary, topics_arrays
+from eha_sim.batch.runner import RunRecord
+from eha_sim.campaign.analysis import (
     ENCODER_INCREMENT,
     ORDERING_TIE,
     discrete,
@@ -54,9 +57,8 @@ from eha_sim.analysis import (
     settle_mean,
     steady_state_value,
 )
-from eha_sim.bag import IncompleteBagError, bag_summary, topics_arrays
-from eha_sim.batch import RunRecord, Scenario, default_scenarios_path
-from eha_sim.experiment import process_pool, variant_name
+from eha_sim.campaign.pool import process_pool
+from eha_sim.campaign.scenarios import Scenario, default_scenarios_path, variant_name
 
 THESIS_TABLES = tuple(f'6.{i}' for i in range(1, 15))
 """Chapter 6 tables, in report order."""
@@ -71,7 +73,8 @@ GOAL_METRICS = ('settle_s', 'overshoot_pct', 'error_nm', 'error_um')
 GOAL_CONTROLLERS = ('switched', 'proportional')
 SETTLE_COUNTING_UNSETTLED = 'settle_s_counting_unsettled'
 """results.json key of a group's mean settling time with its never-settled runs counted at
-the record's end (:func:`~eha_sim.analysis.settle_mean`): what the fidelity goal judges."""
+the record's end (:func:`~eha_sim.campaign.analysis.settle_mean`): what the fidelity goal
+    judges."""
 GOAL_FACTOR = 2.0
 """A cell meets the goal when ours is within this factor of the thesis's value..."""
 GOAL_ABSOLUTE_NM = 50.0
@@ -304,18 +307,18 @@ def read_trace(bag: Path | str, metadata: Mapping[str, Any] | None = None) -> Ru
     metadata = metadata if metadata is not None else summary.metadata
     scenario = _scenario(metadata)
     topics = {t.name for t in summary.topics if t.message_count}
-    wanted = {'/eha/encoder/reading': ['position', 'resolution'],
-              '/eha/controller/state': ['reference', 'gain'],
-              '/eha/sim/truth': ['position', 'external_force']}
+    wanted = {READING_TOPIC: ['position', 'resolution'],
+              STATE_TOPIC: ['reference', 'gain'],
+              TRUTH_TOPIC: ['position', 'external_force']}
     arrays = topics_arrays(bag, {t: f for t, f in wanted.items()
-                                 if t in topics or t == '/eha/encoder/reading'})
-    enc_ns, enc = arrays['/eha/encoder/reading']
+                                 if t in topics or t == READING_TOPIC})
+    enc_ns, enc = arrays[READING_TOPIC]
     if enc_ns.size < 2:
         msg = '/eha/encoder/reading holds fewer than 2 messages'
         raise ValueError(msg)
     closed_loop = metadata['controller'] != 'open_loop'
-    if '/eha/controller/state' in arrays:
-        state_ns, state = arrays['/eha/controller/state']
+    if STATE_TOPIC in arrays:
+        state_ns, state = arrays[STATE_TOPIC]
     elif closed_loop:
         msg = '/eha/controller/state missing: no reference or Kp to measure against'
         raise ValueError(msg)
@@ -325,8 +328,8 @@ def read_trace(bag: Path | str, metadata: Mapping[str, Any] | None = None) -> Ru
     offset = _time_offset_ns(scenario.make_reference(), state_ns, state['reference'],
                              summary.start_ns or 0)
     true_position = external_force = None
-    if '/eha/sim/truth' in arrays:
-        truth_ns, truth = arrays['/eha/sim/truth']
+    if TRUTH_TOPIC in arrays:
+        truth_ns, truth = arrays[TRUTH_TOPIC]
         true_position = _hold(truth_ns, truth['position'], enc_ns)
         external_force = _hold(truth_ns, truth['external_force'], enc_ns)
     return RunTrace(

@@ -107,7 +107,7 @@ import numpy as np
 import yaml
 from numba import njit
 
-from eha_sim.friction import (
+from eha_sim.plant.friction import (
     presliding_friction,
     set_valued_friction,
     stribeck_friction,
@@ -126,7 +126,7 @@ ENCODER_MODULUS = 1 << 32
 MAX_FORCE_PULSES = 16
 """Number of hammer pulses that can be scheduled at once."""
 
-SOURCE_CONFIG_DIR = Path(__file__).resolve().parent.parent / 'config'
+SOURCE_CONFIG_DIR = Path(__file__).resolve().parents[2] / 'config'
 """``config/`` of the source tree (absent in an installed package)."""
 
 

@@ -17,22 +17,21 @@ controller and recorder processes).
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
-import os
 import subprocess
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from contextlib import AbstractContextManager
 from dataclasses import dataclass, replace
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
-from eha_sim import arguments
-from eha_sim.batch import Scenario, load_scenarios, simulate, write_bag
-from eha_sim.plant import PlantParameters
+from eha_sim.batch.runner import simulate, write_bag
+from eha_sim.campaign import arguments
+from eha_sim.campaign.pool import default_jobs
+from eha_sim.campaign.scenarios import Scenario, load_scenarios, variant_name
+from eha_sim.plant.model import PlantParameters
 
 REPRESENTATIVE = ('step_1cm', 'step_10um', 'step_1um', 'sine_100um_0.2hz', 'spring_step_1cm')
 """Scenarios of the README's main job: large, micro and nano steps, a sine and a load."""
@@ -60,12 +59,6 @@ class RunTask:
                           for k, v in self.parameters)
         name = f'{self.controller} {params}' if params else self.controller
         return f'{self.scenario}/{name} run {self.index}'
-
-
-def variant_name(controller: str, parameters: dict[str, Any]) -> str:
-    """Return the directory name of a controller variant, e.g. ``nonlinear_pi_ki500``."""
-    return controller + ''.join(f'_{k}{v:g}' if isinstance(v, float) else f'_{k}{v}'
-                                for k, v in sorted(parameters.items()))
 
 
 def plan(
@@ -161,16 +154,6 @@ def _run_live(task: RunTask, scenario: Scenario, plant_yaml: str | None) -> dict
     return {'wall_time': time.perf_counter() - start, 'duration': scenario.duration}
 
 
-def default_jobs() -> int:
-    """Return the processes of a campaign without ``--jobs``: 2, or 1 on a single core."""
-    return min(2, os.cpu_count() or 1)
-
-
-def process_pool(jobs: int) -> AbstractContextManager[ProcessPoolExecutor | None]:
-    """Return a pool of ``jobs`` processes to work in, or None (work in this one) for 1."""
-    return ProcessPoolExecutor(max_workers=jobs) if jobs > 1 else contextlib.nullcontext()
-
-
 def run_campaign(
     tasks: list[RunTask],
     scenarios_path: str | None,
@@ -235,7 +218,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     jobs = args.jobs or default_jobs()
 
-    from eha_sim.report import write_report
+    from eha_sim.campaign.report import write_report
 
     if args.report_only:
         path = write_report(args.report_only, jobs=jobs)

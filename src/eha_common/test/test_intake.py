@@ -1,4 +1,4 @@
-"""Polled subscriptions (eha_encoder.intake) over a real middleware, one domain per test."""
+"""Polled subscriptions (eha_common.intake) over a real middleware, one domain per test."""
 
 import itertools
 import os
@@ -11,7 +11,7 @@ from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
-from eha_encoder.intake import PolledSubscription, intake_node
+from eha_common.intake import PolledSubscription, intake_node
 from eha_msgs.msg import EncoderCount
 
 _DOMAIN_BASE = 90 + os.getpid() % 100

@@ -26,9 +26,9 @@ import numpy as np
 from rosbags.highlevel import AnyReaderError
 from rosbags.typesys.base import Nodetype
 
-from .bag import (
-    CONTROLLER_STATE_TOPIC,
-    REFERENCE_TOPIC,
+from eha_common.topics import READING_TOPIC, REFERENCE_TOPIC, STATE_TOPIC
+
+from .store import (
     IncompleteBagError,
     bag_summary,
     leaf_fields,
@@ -40,9 +40,8 @@ from .bag import (
 if TYPE_CHECKING:
     from collections.abc import Sequence
 
-    from .bag import BagSummary
+    from .store import BagSummary
 
-ENCODER_TOPIC = '/eha/encoder/reading'
 _INDENT = ' ' * 19
 
 
@@ -154,9 +153,9 @@ def plot_bag(bag: Path | str, out: Path | str) -> list[str]:
     topics = {x.name for x in summary.topics if x.message_count}
     start = summary.start_ns or 0
     panels: list[tuple[str, str, list[tuple[np.ndarray, np.ndarray, str]]]] = []
-    if CONTROLLER_STATE_TOPIC in topics:
+    if STATE_TOPIC in topics:
         fields = ['position', 'reference', 'error', 'gain']
-        t, v = topic_arrays(bag, CONTROLLER_STATE_TOPIC, fields)
+        t, v = topic_arrays(bag, STATE_TOPIC, fields)
         t = (t - start) * 1e-9
         panels.append(('position and reference', 'position [µm]', [
             (t, v['reference'] * 1e6, 'reference'), (t, v['position'] * 1e6, 'position')]))
@@ -164,12 +163,12 @@ def plot_bag(bag: Path | str, out: Path | str) -> list[str]:
         panels.append(('proportional gain', 'Kp [V/m]', [(t, v['gain'], 'Kp')]))
     else:
         curves = []
-        for topic, label in ((REFERENCE_TOPIC, 'reference'), (ENCODER_TOPIC, 'position')):
+        for topic, label in ((REFERENCE_TOPIC, 'reference'), (READING_TOPIC, 'position')):
             if topic in topics:
                 t, v = topic_arrays(bag, topic, ['position'])
                 curves.append(((t - start) * 1e-9, v['position'] * 1e6, label))
         if not curves:
-            msg = (f'bag: no {CONTROLLER_STATE_TOPIC}, {ENCODER_TOPIC} or {REFERENCE_TOPIC} '
+            msg = (f'bag: no {STATE_TOPIC}, {READING_TOPIC} or {REFERENCE_TOPIC} '
                    'messages to plot')
             raise ValueError(msg)
         panels.append(('position and reference', 'position [µm]', curves))

@@ -13,9 +13,9 @@ import argparse
 import math
 import time
 
+from eha_amplifier.emulator import PtyServer, SMTBD1Config, SMTBD1Emulator
 from eha_amplifier.link import LinkConfig, SerialLink
 from eha_amplifier.protocol import BAUD_RATE, byte_time, rpm_to_speed_word
-from eha_sim.smtbd1 import PtyServer, SMTBD1Config, SMTBD1Emulator
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -3,6 +3,7 @@ import time
 
 import pytest
 
+from eha_amplifier.emulator import AmplifierMode, PtyServer, SMTBD1Config, SMTBD1Emulator
 from eha_amplifier.link import (
     CommandScheduler,
     LinkConfig,
@@ -14,7 +15,6 @@ from eha_amplifier.link import (
     SchedulerState,
     SerialLink,
 )
-from eha_sim.smtbd1 import AmplifierMode, PtyServer, SMTBD1Config, SMTBD1Emulator
 
 BYTE = 10 / 9600  # 8N1 at 9600 bit/s
 STOP = [b'CV0000\r', b'SS\r', b'AR\r', b'SS\r']  # mdlTerminate's 0 rpm, then stop.txt

@@ -29,9 +29,9 @@ from std_msgs.msg import String
 
 from eha_amplifier import amplifier_node
 from eha_amplifier.amplifier_node import AmplifierNode
+from eha_amplifier.emulator import AmplifierMode, PtyServer, SMTBD1Emulator
 from eha_amplifier.protocol import volts_to_speed_word
 from eha_msgs.msg import AmplifierStatus, MotorCommand
-from eha_sim.smtbd1 import AmplifierMode, PtyServer, SMTBD1Emulator
 
 DOMAIN_ID = 61
 BYTE = 10 / 9600  # 8N1 at 9600 bit/s
@@ -43,7 +43,7 @@ INITIATE = (
 MANUAL = ['SS', 'MS', 'DI', 'MA', 'SS']
 STOP = ['CV0000', 'SS', 'AR', 'SS']  # mdlTerminate's 0 rpm, then stop.txt
 DISCONNECT = ['MS', 'SS', 'MS0']
-CONFIG = Path(__file__).resolve().parents[1] / 'src/eha_amplifier/config/amplifier.yaml'
+CONFIG = Path(__file__).resolve().parents[1] / 'config/amplifier.yaml'
 # A loaded test machine can hold a prompt back longer than the 0.1 s default; the exact
 # command sequences asserted below assume no resend, so tests allow 0.5 s unless they test
 # the timeout itself.

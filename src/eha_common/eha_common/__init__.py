@@ -1,0 +1,1 @@
+"""Node support every EHA node uses: runtime, polled subscriptions, real time, topics."""

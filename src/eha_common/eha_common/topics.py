@@ -1,0 +1,81 @@
+"""Every topic of the EHA graph: its name, message type and QoS, and the load's frame id."""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+from rclpy.qos import (
+    DurabilityPolicy,
+    HistoryPolicy,
+    QoSProfile,
+    ReliabilityPolicy,
+    qos_profile_sensor_data,
+)
+
+READING_TOPIC = '/eha/encoder/reading'
+"""Load position from the encoder card (``eha_msgs/EncoderReading``, 1 kHz)."""
+COUNT_TOPIC = '/eha/sim/encoder_count'
+"""The simulated card's raw counter (``eha_msgs/EncoderCount``), for the encoder's sim backend."""
+COMMAND_TOPIC = '/eha/motor_command'
+"""Motor demand from the controller to the amplifier (``eha_msgs/MotorCommand``)."""
+STATE_TOPIC = '/eha/controller/state'
+"""The controller's state at every tick (``eha_msgs/ControllerState``)."""
+REFERENCE_TOPIC = '/eha/reference'
+"""External position reference (``eha_msgs/Reference``, controller ``reference:=topic``)."""
+TRUTH_TOPIC = '/eha/sim/truth'
+"""The simulated plant's ground truth (``eha_msgs/PlantTruth``)."""
+SERIAL_PORT_TOPIC = '/eha/sim/serial_port'
+"""Path of the simulator's pty that stands for the amplifier's RS232 port (latched)."""
+STATUS_TOPIC = '/eha/amplifier/status'
+"""Status of the amplifier's serial link (``eha_msgs/AmplifierStatus``)."""
+DIAGNOSTICS_TOPIC = '/diagnostics'
+"""Every node's ``diagnostic_msgs/DiagnosticArray``, 1 Hz."""
+METADATA_TOPIC = '/eha/experiment/metadata'
+"""A recorded run's metadata as JSON (``std_msgs/String``, latched), in bags only."""
+
+LOAD_FRAME_ID = 'eha_load'
+"""Frame of load positions (REP 103: metres along the actuator's axis)."""
+
+SENSOR_DATA_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST, depth=10,
+    reliability=ReliabilityPolicy.BEST_EFFORT, durability=DurabilityPolicy.VOLATILE)
+"""Sensor data, depth 10: the encoder reading's publisher."""
+NEWEST_READING_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST, depth=1,
+    reliability=ReliabilityPolicy.BEST_EFFORT, durability=DurabilityPolicy.VOLATILE)
+"""Sensor data, depth 1: a consumer to whom only the newest reading matters."""
+COUNT_QOS = qos_profile_sensor_data
+"""rclpy's sensor-data profile (depth 5): the simulated counter."""
+RELIABLE_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE)
+"""Reliable, volatile, depth 10 (also the ROS default profile)."""
+TRUTH_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE)
+"""Reliable, depth 100: a tick's truth is not lost to a slow subscriber."""
+LATCHED_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST, depth=1,
+    reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+"""Reliable, transient local, depth 1: published once, delivered to late subscribers."""
+
+
+class Topic(NamedTuple):
+    """A graph topic: name, message type and its publisher's QoS."""
+
+    name: str
+    msgtype: str
+    qos: QoSProfile
+
+
+GRAPH_TOPICS: tuple[Topic, ...] = (
+    Topic(READING_TOPIC, 'eha_msgs/msg/EncoderReading', SENSOR_DATA_QOS),
+    Topic(COUNT_TOPIC, 'eha_msgs/msg/EncoderCount', COUNT_QOS),
+    Topic(COMMAND_TOPIC, 'eha_msgs/msg/MotorCommand', RELIABLE_QOS),
+    Topic(STATE_TOPIC, 'eha_msgs/msg/ControllerState', RELIABLE_QOS),
+    Topic(REFERENCE_TOPIC, 'eha_msgs/msg/Reference', RELIABLE_QOS),
+    Topic(TRUTH_TOPIC, 'eha_msgs/msg/PlantTruth', RELIABLE_QOS),
+    Topic(SERIAL_PORT_TOPIC, 'std_msgs/msg/String', LATCHED_QOS),
+    Topic(STATUS_TOPIC, 'eha_msgs/msg/AmplifierStatus', RELIABLE_QOS),
+    Topic(DIAGNOSTICS_TOPIC, 'diagnostic_msgs/msg/DiagnosticArray', RELIABLE_QOS),
+    Topic(METADATA_TOPIC, 'std_msgs/msg/String', LATCHED_QOS),
+)
+"""Every topic of the graph and of its bags (docs/architecture.md)."""

@@ -1,0 +1,1 @@
+"""Bags: crash-safe rosbag2 recording, recovery and reading, and the eha_bag command."""

@@ -1,0 +1,1 @@
+"""Campaigns: scenarios, experiments, analysis, the report, calibration and identification."""

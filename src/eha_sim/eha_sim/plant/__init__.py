@@ -1,0 +1,1 @@
+"""The EHA plant: the nonlinear model, its friction laws and its linearisation."""
