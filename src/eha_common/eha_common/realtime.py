@@ -1,18 +1,8 @@
-"""Real-time helpers of the 1 kHz nodes (encoder, controller): deadline loop, SCHED_FIFO, gc.
+"""Real-time helpers of the 1 kHz nodes: deadline loop, SCHED_FIFO, timer slack, gc.freeze.
 
-:class:`DeadlineLoop` calls a function in its own thread at absolute deadlines
-``k * period + phase`` of ``CLOCK_MONOTONIC``: the thread sleeps in ``clock_nanosleep`` with
-``TIMER_ABSTIME`` (through libc, the GIL released), so a late wake-up does not shift the
-deadlines that follow, and deadlines of different processes with the same period share one
-grid (the phase says where a loop sits in it). A deadline that passed while the function was
-still running is skipped and counted, never made up by a burst.
-
-The thread asks for ``SCHED_FIFO`` at ``priority`` where the process may (root, or
-``CAP_SYS_NICE``/``RLIMIT_RTPRIO``); otherwise it keeps ``SCHED_OTHER``, with the reason in
-:attr:`DeadlineLoop.scheduling`. A ``SCHED_OTHER`` thread sets its timer slack to 1 ns (the
-default of 50 us would delay every wake-up by up to that much).
-
-The module is Linux-only (``clock_nanosleep``, ``prctl``) and does not import rclpy.
+:class:`DeadlineLoop` calls a function in a thread of its own at absolute deadlines
+``k * period + phase`` of ``CLOCK_MONOTONIC``, skipping (and counting) deadlines it missed.
+How the loop sleeps, schedules and shares its grid: docs/nodes.md. Linux only; no rclpy.
 """
 
 from __future__ import annotations
@@ -150,6 +140,8 @@ class DeadlineLoop:
         overruns: Deadlines skipped because ``function`` still ran when they passed.
         scheduling: The thread's policy once started (see :func:`set_fifo`), empty before.
         error: The exception ``function`` raised, which ended the thread; None otherwise.
+        deadline_ns: The deadline of the call in progress, or of the latest one
+            [ns of CLOCK_MONOTONIC]; 0 before the first.
 
     """
 
@@ -161,6 +153,7 @@ class DeadlineLoop:
         self.overruns = 0
         self.scheduling = ''
         self.error: BaseException | None = None
+        self.deadline_ns = 0
         self._function = function
         self._on_error = on_error
         self._period_ns = round(settings.period * 1e9)
@@ -212,6 +205,7 @@ class DeadlineLoop:
                 sleep_until(deadline)
                 if self._stop.is_set():
                     return
+                self.deadline_ns = deadline
                 self._function()
                 now = time.monotonic_ns()
                 deadline += period

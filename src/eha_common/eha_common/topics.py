@@ -1,7 +1,12 @@
-"""Every topic of the EHA graph: its name, message type and QoS, and the load's frame id."""
+"""Every topic of the EHA graph: its name, message type and QoS, and the load's frame id.
+
+Nodes, the recorder, the replay and the bag writer take names and profiles from here;
+:data:`GRAPH_TOPICS` lists the graph with the QoS its publishers offer.
+"""
 
 from __future__ import annotations
 
+import importlib
 from typing import NamedTuple
 
 from rclpy.qos import (
@@ -59,7 +64,7 @@ LATCHED_QOS = QoSProfile(
 
 
 class Topic(NamedTuple):
-    """A graph topic: name, message type and its publisher's QoS."""
+    """A graph topic: name, message type (``pkg/msg/Name``) and the QoS its publisher offers."""
 
     name: str
     msgtype: str
@@ -78,4 +83,34 @@ GRAPH_TOPICS: tuple[Topic, ...] = (
     Topic(DIAGNOSTICS_TOPIC, 'diagnostic_msgs/msg/DiagnosticArray', RELIABLE_QOS),
     Topic(METADATA_TOPIC, 'std_msgs/msg/String', LATCHED_QOS),
 )
-"""Every topic of the graph and of its bags (docs/architecture.md)."""
+"""Every topic of the graph and of its bags (docs/architecture.md).
+
+The QoS is what a subscriber matches and a bag records; the plant's truth publisher keeps
+a deeper history (:data:`TRUTH_QOS`) with the same reliability and durability.
+"""
+
+
+def find_topic(name: str) -> Topic | None:
+    """Return the graph topic called ``name``, None when it is not one."""
+    return next((topic for topic in GRAPH_TOPICS if topic.name == name), None)
+
+
+def with_depth(qos: QoSProfile, depth: int) -> QoSProfile:
+    """Return ``qos``'s history, reliability and durability with a history of ``depth``."""
+    return QoSProfile(history=qos.history, depth=depth, reliability=qos.reliability,
+                      durability=qos.durability)
+
+
+def message_class(msgtype: str) -> type:
+    """Return the rclpy message class of a ``pkg/msg/Name`` type."""
+    package, kind, name = msgtype.split('/')
+    return getattr(importlib.import_module(f'{package}.{kind}'), name)
+
+
+__all__ = [
+    'COMMAND_TOPIC', 'COUNT_QOS', 'COUNT_TOPIC', 'DIAGNOSTICS_TOPIC', 'GRAPH_TOPICS',
+    'LATCHED_QOS', 'LOAD_FRAME_ID', 'METADATA_TOPIC', 'NEWEST_READING_QOS', 'READING_TOPIC',
+    'REFERENCE_TOPIC', 'RELIABLE_QOS', 'SENSOR_DATA_QOS', 'SERIAL_PORT_TOPIC', 'STATE_TOPIC',
+    'STATUS_TOPIC', 'TRUTH_QOS', 'TRUTH_TOPIC', 'Topic', 'find_topic', 'message_class',
+    'with_depth',
+]

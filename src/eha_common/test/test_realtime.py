@@ -69,6 +69,26 @@ def test_calls_come_one_per_deadline_never_before_it():
     assert loop.error is None
 
 
+def test_each_call_sees_its_own_deadline_on_the_grid():
+    phase_ns = 400_000
+    seen = []
+    loop = DeadlineLoop(lambda: seen.append((loop.deadline_ns, time.monotonic_ns())),
+                        LoopSettings(1e-3, phase_ns * 1e-9))
+    assert loop.deadline_ns == 0
+    loop.start()
+    time.sleep(0.05)
+    loop.stop()
+    assert len(seen) > 5
+    deadlines = [deadline for deadline, _ in seen]
+    assert all((deadline - phase_ns) % PERIOD_NS == 0 for deadline in deadlines)
+    assert all(b > a for a, b in zip(deadlines, deadlines[1:], strict=False))
+    # Called at or after its deadline, and before the next one began.
+    assert all(called >= deadline for deadline, called in seen)
+    assert all(called < deadline for (_, called), (deadline, _) in zip(seen, seen[1:],
+                                                                          strict=False))
+    assert loop.deadline_ns == deadlines[-1]
+
+
 def test_a_late_call_skips_deadlines_instead_of_bursting():
     calls = []
 

@@ -1,56 +1,22 @@
 """Encoder node: publishes the load position read from the Gurley ISC3N card.
 
-The node always runs ISC3NDriver, the port of the thesis's ``isc3n`` S-function.
-With ``backend:=isc3n`` the driver accesses the card through ``/dev/port``;
-with ``backend:=sim`` it accesses an ISC3NEmulator whose counter follows the
-latest ``/eha/sim/encoder_count`` message, so the simulated loop exercises the
-same register sequence. The simulator's count is the card's counter including
-its preset: the first count overwrites the preset that ``start`` loaded.
-
-Every ``1/sample_rate`` the node reads the counter and publishes an
-EncoderReading stamped with the time of the read. A sample is published only
-when it is backed by a successful read of fresh data:
-
-- a failed read (ISC3NReadError) is counted and not published;
-- a sample that moved farther than ``max_plausible_speed`` allows since the
-  previous read is counted as an implausible jump and not published; the next
-  sample is judged against it, so a lasting step of the counter costs one
-  sample and a single corrupted read costs two;
-- with ``backend:=sim``, nothing is published before the first count arrives,
-  nor while the newest count is older than ``stale_timeout``.
-
-The controller sees missing samples through its own timeout; ``/diagnostics``
-says why they are missing.
-
-Scheduling (read-only parameters). ``scheduler:=realtime`` (default): a thread of its own
-(:class:`~eha_common.realtime.DeadlineLoop`) samples at absolute deadlines ``phase``
-(default 0) after each multiple of ``1/sample_rate`` of CLOCK_MONOTONIC, the grid the
-controller ticks on, ``phase`` later; with ``realtime_priority`` > 0 (80) it runs
-SCHED_FIFO where the process may, ``main`` puts the other threads one priority lower and
-shortens the interpreter's switch interval to 0.1 ms. ``scheduler:=timer``: an rclpy timer
-of the executor samples. ``executor``: ``events`` (rclpy's EventsExecutor, default) or
-``single_threaded``. ``gc_freeze`` (default true): ``main`` freezes the start-up objects
-out of the garbage collector.
+The node wires an :class:`~eha_encoder.isc3n.ISC3NDriver` (``backend:=isc3n``: the card
+through ``/dev/port``; ``backend:=sim``: an ISC3NEmulator following the simulator's counts)
+and an :class:`~eha_encoder.sampler.EncoderSampler` to ROS: every ``1/sample_rate`` it
+publishes what the sampler accepts and reports on ``/diagnostics`` what it withheld.
+Scheduling, signals and parameters: docs/nodes.md.
 """
 
 from __future__ import annotations
 
 import threading
 import time
-from dataclasses import dataclass
 from functools import partial
 from typing import TYPE_CHECKING
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.node import Node
-from rclpy.qos import (
-    DurabilityPolicy,
-    HistoryPolicy,
-    QoSProfile,
-    ReliabilityPolicy,
-    qos_profile_sensor_data,
-)
 from rclpy.time import Time
 
 from eha_common.intake import PolledSubscription, intake_node
@@ -64,12 +30,19 @@ from eha_common.runtime import (
     run_node,
     tune_for_loop,
 )
-from eha_common.topics import COUNT_TOPIC, DIAGNOSTICS_TOPIC, LOAD_FRAME_ID, READING_TOPIC
+from eha_common.topics import (
+    COUNT_QOS,
+    COUNT_TOPIC,
+    DIAGNOSTICS_TOPIC,
+    LOAD_FRAME_ID,
+    READING_TOPIC,
+    RELIABLE_QOS,
+    SENSOR_DATA_QOS,
+)
 from eha_msgs.msg import EncoderCount, EncoderReading
 
 from .isc3n import (
     CHANNELS,
-    COUNTER_MASK,
     DEFAULT_METRES_PER_COUNT,
     MAX_ACTUATOR_SPEED,
     MAX_BASE_ADDRESS,
@@ -79,11 +52,10 @@ from .isc3n import (
     ISC3NDriver,
     ISC3NEmulator,
     ISC3NMode,
-    ISC3NReadError,
     ISC3NStartError,
     PortAccessError,
-    is_implausible_jump,
 )
+from .sampler import EncoderSampler
 
 if TYPE_CHECKING:
     from collections.abc import Sequence
@@ -92,39 +64,6 @@ if TYPE_CHECKING:
 
 BACKENDS = ('isc3n', 'sim')
 SCHEDULERS = ('realtime', 'timer')
-
-READING_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST,
-    depth=10,
-    reliability=ReliabilityPolicy.BEST_EFFORT,
-    durability=DurabilityPolicy.VOLATILE,
-)
-"""Sensor-data QoS with depth 10 (docs/architecture.md)."""
-
-
-@dataclass
-class SampleCounters:
-    """What happened to the samples of one diagnostics period (or since start).
-
-    Attributes:
-        published: Readings published.
-        read_failures: Reads that raised ISC3NReadError.
-        implausible_jumps: Samples withheld as faster than the actuator moves.
-        stale_samples: Samples skipped because the simulator's count was stale.
-        last_failure: Message of the latest read failure.
-        largest_jump: Largest withheld jump in metres.
-        max_interval: Longest time between two published readings in seconds.
-
-    """
-
-    published: int = 0
-    read_failures: int = 0
-    implausible_jumps: int = 0
-    stale_samples: int = 0
-    last_failure: str = ''
-    largest_jump: float = 0.0
-    max_interval: float = 0.0
-
 
 _descriptor = partial(descriptor, read_only=True)
 """Descriptor of an encoder parameter: all are read-only."""
@@ -182,8 +121,7 @@ class EncoderNode(Node):
     Attributes:
         driver: The ISC3N driver, started.
         emulator: The register emulator of ``backend:=sim``, None with ``isc3n``.
-        period_counters: Counters of the current diagnostics period.
-        total_counters: Counters since start.
+        sampler: The sampling policy: what is published, what withheld and why.
 
     """
 
@@ -207,8 +145,6 @@ class EncoderNode(Node):
         }
         self.backend: str = par['backend']
         self.metres_per_count: float = par['metres_per_count']
-        self.max_plausible_speed: float = par['max_plausible_speed']
-        self._stale_timeout_ns = round(par['stale_timeout'] * 1e9)
         self._sample_rate: float = par['sample_rate']
         self._channel: int = par['channel']
         base_address: int = par['base_address']
@@ -241,25 +177,22 @@ class EncoderNode(Node):
             self._close_port()
             raise
 
-        self.period_counters = SampleCounters()
-        self.total_counters = SampleCounters()
+        self.sampler = EncoderSampler(self.driver, par['max_plausible_speed'],
+                                      par['stale_timeout'], simulated=self.emulator is not None)
+        self.sampler.start_period(time.monotonic_ns())
         self._last_reading: EncoderReading | None = None
-        self._last_publish_ns: int | None = None
-        self._previous_sample: tuple[int, int] | None = None
-        self._count_received_ns: int | None = None
-        self._count_stamp_ns = 0
-        self._period_start_ns = time.monotonic_ns()
         self._lock = threading.Lock()
 
-        self._reading_pub = self.create_publisher(EncoderReading, READING_TOPIC, READING_QOS)
-        self._diagnostics_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, 10)
+        self._reading_pub = self.create_publisher(EncoderReading, READING_TOPIC, SENSOR_DATA_QOS)
+        self._diagnostics_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC,
+                                                      RELIABLE_QOS)
         self._intake: Node | None = None
         self._counts: PolledSubscription[EncoderCount] | None = None
         if self.emulator is not None:
             # Taken at each sampling deadline, not by the executor (eha_common.intake).
             self._intake = intake_node(self)
             self._counts = PolledSubscription(self._intake, EncoderCount, COUNT_TOPIC,
-                                              qos_profile_sensor_data)
+                                              COUNT_QOS)
         self.create_timer(par['diagnostics_period'], self.publish_diagnostics)
         self.sample_loop: DeadlineLoop | None = None
         if par['scheduler'] == 'timer':
@@ -322,8 +255,7 @@ class EncoderNode(Node):
         stamp_ns = Time.from_msg(msg.header.stamp).nanoseconds
         with self._lock:
             self.emulator.set_count(self._channel, msg.count)
-            self._count_received_ns = time.monotonic_ns()
-            self._count_stamp_ns = stamp_ns
+            self.sampler.count_arrived(stamp_ns, time.monotonic_ns())
 
     def sample(self) -> EncoderReading | None:
         """Read the counter and publish the reading; return it, or None if withheld.
@@ -340,101 +272,41 @@ class EncoderNode(Node):
         self.get_logger().fatal(f'sampling thread failed: {type(exc).__name__}: {exc}')
 
     def _sample(self) -> EncoderReading | None:
-        now_ns = time.monotonic_ns()
-        if self.emulator is not None:
-            if self._count_received_ns is None:
-                return None
-            if now_ns - self._count_received_ns > self._stale_timeout_ns:
-                self._count('stale_samples')
-                return None
-            sample_time_ns = self._count_stamp_ns
-        else:
-            sample_time_ns = now_ns
         stamp = self.get_clock().now()
-        try:
-            position_counts = self.driver.read_position_counts()
-        except ISC3NReadError as exc:
-            self._count('read_failures')
-            self.period_counters.last_failure = self.total_counters.last_failure = str(exc)
+        sample = self.sampler.sample(time.monotonic_ns())
+        if sample is None:
             return None
-        previous, self._previous_sample = self._previous_sample, (sample_time_ns, position_counts)
-        position = position_counts * self.metres_per_count
-        if previous is not None and position_counts != previous[1]:
-            dt = (sample_time_ns - previous[0]) * 1e-9
-            previous_position = previous[1] * self.metres_per_count
-            if dt <= 0.0 or is_implausible_jump(
-                previous_position, position, dt, self.max_plausible_speed, self.metres_per_count
-            ):
-                self._count('implausible_jumps')
-                jump = abs(position - previous_position)
-                for counters in (self.period_counters, self.total_counters):
-                    counters.largest_jump = max(counters.largest_jump, jump)
-                return None
-
         reading = EncoderReading()
         reading.header.stamp = stamp.to_msg()
         reading.header.frame_id = LOAD_FRAME_ID
-        reading.position = position
-        reading.raw_count = position_counts & COUNTER_MASK
+        reading.position = sample.position
+        reading.raw_count = sample.raw_count
         reading.resolution = self.metres_per_count
         self._reading_pub.publish(reading)
-        published_ns = time.monotonic_ns()
-        if self._last_publish_ns is not None:
-            interval = (published_ns - self._last_publish_ns) * 1e-9
-            for counters in (self.period_counters, self.total_counters):
-                counters.max_interval = max(counters.max_interval, interval)
-        self._last_publish_ns = published_ns
         self._last_reading = reading
-        self._count('published')
         return reading
 
-    def _count(self, name: str) -> None:
-        for counters in (self.period_counters, self.total_counters):
-            setattr(counters, name, getattr(counters, name) + 1)
-
     def diagnostic_status(self) -> DiagnosticStatus:
-        """Summarise the current diagnostics period; the worst condition sets the level."""
-        period, total = self.period_counters, self.total_counters
-        stale_timeout = self._stale_timeout_ns * 1e-9
-        problems: list[tuple[bytes, str]] = []
-        if self.emulator is not None and self._count_received_ns is None:
-            problems.append((DiagnosticStatus.WARN, 'waiting for simulator counts'))
-        elif self.emulator is not None:
-            age = (time.monotonic_ns() - self._count_received_ns) * 1e-9
-            if age > stale_timeout:
-                problems.append((DiagnosticStatus.ERROR, (
-                    f'simulator counts stale: none for {age * 1e3:.1f} ms '
-                    f'(stale_timeout {stale_timeout * 1e3:g} ms), not publishing')))
-            elif period.stale_samples:
-                problems.append((DiagnosticStatus.WARN, (
-                    f'{period.stale_samples} samples skipped on stale simulator counts')))
-        if period.read_failures:
-            problems.append((DiagnosticStatus.ERROR, (
-                f'{period.read_failures} read failures, not published; last: '
-                f'{period.last_failure}')))
-        if period.implausible_jumps:
-            problems.append((DiagnosticStatus.ERROR, (
-                f'{period.implausible_jumps} implausible jumps (up to '
-                f'{period.largest_jump:.3g} m, faster than {self.max_plausible_speed:.3g} m/s), '
-                'not published')))
-        if period.max_interval > stale_timeout:
-            problems.append((DiagnosticStatus.WARN, (
-                f'readings late: up to {period.max_interval * 1e3:.1f} ms apart')))
-        elapsed = max((time.monotonic_ns() - self._period_start_ns) * 1e-9, 1e-9)
+        """Summarise the current diagnostics period; the worst problem sets the level."""
+        sampler = self.sampler
+        period, total = sampler.period_counters, sampler.total_counters
+        now_ns = time.monotonic_ns()
+        problems = sampler.problems(now_ns)
+        rate = sampler.publish_rate(now_ns)
         status = DiagnosticStatus()
         status.name = f'{self.get_name()}: ISC3N channel {self._channel}'
         status.hardware_id = self.hardware_id
         if problems:
-            status.level = max(level for level, _ in problems)
+            status.level = bytes((max(level for level, _ in problems),))
             status.message = '; '.join(message for _, message in problems)
         else:
             status.level = DiagnosticStatus.OK
-            status.message = f'publishing at {period.published / elapsed:.0f} Hz'
+            status.message = f'publishing at {rate:.0f} Hz'
         reading = self._last_reading
         values = {
             'backend': self.backend,
             'sample_rate [Hz]': f'{self._sample_rate:g}',
-            'publish_rate [Hz]': f'{period.published / elapsed:.1f}',
+            'publish_rate [Hz]': f'{rate:.1f}',
             'position [m]': 'none' if reading is None else f'{reading.position:.9f}',
             'raw_count': 'none' if reading is None else str(reading.raw_count),
             'read_failures (period/total)': f'{period.read_failures}/{total.read_failures}',
@@ -450,8 +322,7 @@ class EncoderNode(Node):
         """Publish the period's status and start a new period."""
         status = self.diagnostic_status()
         self._diagnostics_pub.publish(diagnostics_array(self.get_clock(), status))
-        self.period_counters = SampleCounters()
-        self._period_start_ns = time.monotonic_ns()
+        self.sampler.start_period(time.monotonic_ns())
 
     def _close_port(self) -> None:
         if self._port is not None:
@@ -479,4 +350,4 @@ def main(argv: Sequence[str] | None = None) -> int:
                       ((PortAccessError, ISC3NStartError), 1, 'cannot use the ISC3N card')))
 
 
-__all__ = ['EncoderNode', 'SampleCounters', 'main']
+__all__ = ['EncoderNode', 'main']

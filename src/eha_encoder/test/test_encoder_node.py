@@ -265,7 +265,7 @@ def test_failed_reads_are_never_published(harness_factory):
     assert {r.raw_count for r in harness.readings} <= {4_242, *sent}
     for reading in harness.readings:
         assert reading.position == pytest.approx(reading.raw_count * RESOLUTION, abs=1e-12)
-    assert harness.node.total_counters.read_failures > 0
+    assert harness.node.sampler.total_counters.read_failures > 0
 
 
 # isc3n backend: DevPortIO on a file standing in for /dev/port

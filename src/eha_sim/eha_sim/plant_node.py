@@ -1,36 +1,10 @@
-r"""Plant node: the nonlinear EHA plant in real time behind an emulated SMT-BD1 on a pty.
+"""Plant node: the nonlinear EHA plant in real time behind an emulated SMT-BD1 on a pty.
 
-The node plays the hardware of thesis chapter 2 and section 3.1 for the rest of the graph:
-
-- a dedicated thread advances :class:`~eha_sim.plant.Plant` on absolute deadlines every
-  ``tick`` (1 ms; the plant integrates internally at its 0.1 ms step). Each tick advances
-  the plant by the time that actually elapsed since the previous tick (late ticks are
-  integrated exactly, not rounded), with the speed demand the emulated amplifier had in
-  effect at the start of that interval, then publishes the ISC3N count on
-  ``/eha/sim/encoder_count`` (for the encoder node's ``backend:=sim``) and the truth on
-  ``/eha/sim/truth``, both stamped with the node clock at the sample (strictly increasing);
-- :class:`~eha_amplifier.emulator.PtyServer` serves an
-  :class:`~eha_amplifier.emulator.SMTBD1Emulator` on a
-  pseudo terminal; its path is logged and published, latched, on ``/eha/sim/serial_port``,
-  where the amplifier node (``port`` empty) picks it up and drives it exactly as it drives
-  the real amplifier's RS232 port.
-
-``link:=digital`` (default: ``input_mode`` of the plant file) is the thesis's RS232 speed
-word. With ``link:=analog`` the plant also carries the EMI pick-up of the +-10 V line
-(Fig. 6.1), and the node plays the data-acquisition card's analog output: it follows
-``demand_volts`` of ``/eha/motor_command`` into the emulator's analog input. The emulator
-follows that input only in automatic mode, i.e. after ``initiate.txt`` and
-``automatic.txt`` were sent over the pty (section 3.1).
-
-Run-time parameters: ``external_force`` and ``flow_disturbance`` apply from the next tick;
-the ``~/hammer`` service (std_srvs/Trigger) strikes the load with ``hammer_force`` for
-``hammer_duration`` from now. ``/diagnostics`` reports tick statistics over each period
-(period p50/p99/max, late ticks, overruns) and the pty path. Shutdown stops the thread and
-closes the pty, which the amplifier sees as a disconnected port.
-
-Example::
-
-    plant --ros-args -p seed:=3 -p spring:=true -p spring_contact_position:=0.06
+It plays the hardware of thesis chapter 2 and section 3.1 for the rest of the graph: a
+:class:`~eha_common.realtime.DeadlineLoop` advances :class:`~eha_sim.plant.model.Plant`
+every ``tick`` and publishes the ISC3N count and the truth; a
+:class:`~eha_amplifier.emulator.PtyServer` serves the SMT-BD1 emulator on a pty whose path
+is latched on ``/eha/sim/serial_port``. Ticks, links, run-time inputs: docs/nodes.md.
 """
 
 from __future__ import annotations
@@ -49,19 +23,13 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
-from rclpy.qos import (
-    DurabilityPolicy,
-    HistoryPolicy,
-    QoSProfile,
-    ReliabilityPolicy,
-    qos_profile_sensor_data,
-)
 from rclpy.task import Future
 from rclpy.time import Time
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 from eha_amplifier.emulator import PtyServer, SMTBD1Emulator
+from eha_common.realtime import DeadlineLoop, LoopSettings
 from eha_common.runtime import (
     SWITCH_INTERVAL,
     descriptor,
@@ -71,10 +39,14 @@ from eha_common.runtime import (
 )
 from eha_common.topics import (
     COMMAND_TOPIC,
+    COUNT_QOS,
     COUNT_TOPIC,
     DIAGNOSTICS_TOPIC,
+    LATCHED_QOS,
     LOAD_FRAME_ID,
+    RELIABLE_QOS,
     SERIAL_PORT_TOPIC,
+    TRUTH_QOS,
     TRUTH_TOPIC,
 )
 from eha_msgs.msg import EncoderCount, MotorCommand, PlantTruth
@@ -92,24 +64,6 @@ if TYPE_CHECKING:
 
     from rclpy.parameter import Parameter
 
-
-TRUTH_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE
-)
-"""Reliable, depth 100: a tick's truth is not lost to a slow subscriber."""
-
-SERIAL_PORT_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST,
-    depth=1,
-    reliability=ReliabilityPolicy.RELIABLE,
-    durability=DurabilityPolicy.TRANSIENT_LOCAL,
-)
-"""Latched: published once, delivered to late subscribers (the amplifier)."""
-
-COMMAND_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE
-)
-"""Reliable, depth 10 (docs/architecture.md)."""
 
 LATE_FRACTION = 0.5
 """A tick that wakes more than this fraction of ``tick`` after its deadline is late."""
@@ -142,20 +96,19 @@ def _load_config(path: str) -> PlantParameters:
 
 @dataclass
 class TickStatistics:
-    """What the real-time thread did over one diagnostics period (or since start).
+    """What the tick loop did over one diagnostics period (or since start).
 
     Attributes:
         ticks: Ticks run (each advanced the plant and published).
         late: Ticks that woke more than ``LATE_FRACTION`` of a tick after their deadline.
-        overruns: Deadlines that passed without a tick of their own (the thread was held
-            up past the next deadline; the following tick integrates the whole interval).
         max_lateness: Largest delay of a wake-up after its deadline [s].
 
+    Deadlines that passed without a tick of their own (the following tick integrates the
+    whole interval) are the loop's ``overruns``.
     """
 
     ticks: int = 0
     late: int = 0
-    overruns: int = 0
     max_lateness: float = 0.0
 
 
@@ -164,16 +117,17 @@ class PlantNode(Node):
 
     Attributes:
         plant: The simulated plant (use under :attr:`plant_lock`).
-        plant_lock: Serialises the real-time thread and run-time changes.
+        plant_lock: Serialises the tick loop and run-time changes.
         server: The pty server of the SMT-BD1 emulator; ``server.path`` is the port.
         link: ``digital`` or ``analog`` (see the module docstring).
         tick: Nominal tick [s].
-        failure: Done, with the reason, when the real-time thread failed.
+        tick_loop: The loop that runs the ticks.
+        failure: Done, with the reason, when the tick loop failed.
 
     """
 
     def __init__(self, **kwargs: object) -> None:
-        """Declare the parameters, build the plant, open the pty and start the thread.
+        """Declare the parameters, build the plant, open the pty and start the tick loop.
 
         Args:
             kwargs: Passed to rclpy.node.Node (context, parameter_overrides, ...).
@@ -207,6 +161,9 @@ class PlantNode(Node):
         self.tick: float = self.declare_parameter('tick', 1e-3, _descriptor(
             'real-time tick [s]: the plant advances and publishes once a tick',
             floating=(1e-4, 1e-2))).value
+        phase = self.declare_parameter('phase', 5e-4, _descriptor(
+            'tick this long after the multiples of tick of CLOCK_MONOTONIC [s], shorter than '
+            'tick; the encoder samples at 0', floating=(0.0, 1e-2))).value
         external_force = self.declare_parameter('external_force', 0.0, _descriptor(
             'constant user force on the load [N], positive along +x (settable at run time)',
             floating=(-MAX_FORCE, MAX_FORCE), read_only=False)).value
@@ -236,24 +193,26 @@ class PlantNode(Node):
         self.period_statistics = TickStatistics()
         self.total_statistics = TickStatistics()
         self._periods_ns: list[int] = []
+        self._overruns_before_period = 0
         self._demand_rpm = 0.0
         self._analog_rejected = 0
         self._last_stamp_ns = 0
+        self._last_tick_ns: int | None = None
         self.failure = Future()
-        self._thread_error = ''
+        self._loop_error = ''
 
-        self._count_pub = self.create_publisher(
-            EncoderCount, COUNT_TOPIC, qos_profile_sensor_data)
+        self._count_pub = self.create_publisher(EncoderCount, COUNT_TOPIC, COUNT_QOS)
         self._truth_pub = self.create_publisher(PlantTruth, TRUTH_TOPIC, TRUTH_QOS)
-        self._port_pub = self.create_publisher(String, SERIAL_PORT_TOPIC, SERIAL_PORT_QOS)
-        self._diagnostics_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, 10)
-        self._failure_guard = self.create_guard_condition(self._on_thread_failure)
+        self._port_pub = self.create_publisher(String, SERIAL_PORT_TOPIC, LATCHED_QOS)
+        self._diagnostics_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC,
+                                                      RELIABLE_QOS)
+        self._failure_guard = self.create_guard_condition(self._on_loop_failure)
         self.create_service(Trigger, '~/hammer', self._hammer)
         self.create_timer(diagnostics_period, self.publish_diagnostics)
 
         self.server = PtyServer(SMTBD1Emulator())
         if self.link == 'analog':
-            self.create_subscription(MotorCommand, COMMAND_TOPIC, self._on_command, COMMAND_QOS)
+            self.create_subscription(MotorCommand, COMMAND_TOPIC, self._on_command, RELIABLE_QOS)
         self._port_pub.publish(String(data=self.server.path))
         self.get_logger().info(
             f'SMT-BD1 emulator on {self.server.path} (published on {SERIAL_PORT_TOPIC}); '
@@ -264,9 +223,10 @@ class PlantNode(Node):
         self._count_msg.header.frame_id = LOAD_FRAME_ID
         self._truth_msg = PlantTruth()
         self._truth_msg.header.frame_id = LOAD_FRAME_ID
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, name='plant-tick', daemon=True)
-        self._thread.start()
+        self._demand = self.server.speed_rpm()
+        self.tick_loop = DeadlineLoop(self._tick, LoopSettings(self.tick, phase), 'plant-tick',
+                                      self._on_loop_error)
+        self.tick_loop.start()
 
     def _check_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
         """Check what the descriptors' ranges cannot express."""
@@ -280,6 +240,15 @@ class PlantNode(Node):
                 return SetParametersResult(successful=False, reason=(
                     f'link: must be "digital" (RS232 speed word) or "analog" (+-10 V line), '
                     f'got "{parameter.value}"'))
+        proposed = {parameter.name: parameter.value for parameter in parameters}
+        phase, tick = proposed.get('phase'), proposed.get('tick')
+        if phase is None and self.has_parameter('phase'):
+            phase = self.get_parameter('phase').value
+        if tick is None and self.has_parameter('tick'):
+            tick = self.get_parameter('tick').value
+        if phase is not None and tick is not None and phase >= tick:
+            return SetParametersResult(successful=False, reason=(
+                f'phase: {phase:g} s is not shorter than one tick ({tick:g} s)'))
         return SetParametersResult(successful=True)
 
     def _apply_parameters(self, parameters: list[Parameter]) -> None:
@@ -332,38 +301,21 @@ class PlantNode(Node):
             return
         self.server.set_analog_input(msg.demand_volts)
 
-    def _run(self) -> None:
-        try:
-            self._loop()
-        except Exception:  # noqa: BLE001 - reported to main through the guard condition
-            self._thread_error = traceback.format_exc()
-            self._failure_guard.trigger()
-
-    def _loop(self) -> None:
-        tick_ns = self._tick_ns
-        late_ns = LATE_FRACTION * tick_ns
-        last = time.monotonic_ns()
-        deadline = last + tick_ns
-        demand = self.server.speed_rpm()
-        while True:
-            remaining = deadline - time.monotonic_ns()
-            if remaining > 0 and self._stop.wait(remaining * 1e-9):
-                return
-            if self._stop.is_set():
-                return
-            now = time.monotonic_ns()
-            self._sample(now - last, demand)
-            demand = self.server.speed_rpm()
-            self._periods_ns.append(now - last)
-            lateness = now - deadline
-            skipped = max(0, (time.monotonic_ns() - deadline) // tick_ns)
-            for stats in (self.period_statistics, self.total_statistics):
-                stats.ticks += 1
-                stats.late += lateness > late_ns
-                stats.overruns += skipped
-                stats.max_lateness = max(stats.max_lateness, lateness * 1e-9)
-            last = now
-            deadline += (skipped + 1) * tick_ns
+    def _tick(self) -> None:
+        """Advance the plant by the time since the previous tick; record the tick's timing."""
+        now = time.monotonic_ns()
+        deadline = self.tick_loop.deadline_ns
+        last = self._last_tick_ns if self._last_tick_ns is not None else deadline - self._tick_ns
+        self._sample(now - last, self._demand)
+        self._demand = self.server.speed_rpm()
+        self._periods_ns.append(now - last)
+        lateness = now - deadline
+        late = lateness > LATE_FRACTION * self._tick_ns
+        for stats in (self.period_statistics, self.total_statistics):
+            stats.ticks += 1
+            stats.late += late
+            stats.max_lateness = max(stats.max_lateness, lateness * 1e-9)
+        self._last_tick_ns = now
 
     def _sample(self, elapsed_ns: int, demand_rpm: float) -> None:
         """Advance the plant by ``elapsed_ns`` with ``demand_rpm`` held; publish the sample."""
@@ -392,10 +344,15 @@ class PlantNode(Node):
         msg.flow_disturbance = truth.flow_disturbance
         self._truth_pub.publish(msg)
 
-    def _on_thread_failure(self) -> None:
-        self.get_logger().fatal(f'real-time thread failed:\n{self._thread_error}')
+    def _on_loop_error(self, exc: BaseException) -> None:
+        """Hand the tick loop's exception to the executor (called in the loop's thread)."""
+        self._loop_error = ''.join(traceback.format_exception(exc))
+        self._failure_guard.trigger()
+
+    def _on_loop_failure(self) -> None:
+        self.get_logger().fatal(f'tick loop failed:\n{self._loop_error}')
         if not self.failure.done():
-            self.failure.set_result(self._thread_error.strip().splitlines()[-1])
+            self.failure.set_result(self._loop_error.strip().splitlines()[-1])
 
     def diagnostic_status(self) -> DiagnosticStatus:
         """Summarise the current diagnostics period; late ticks and overruns warn."""
@@ -405,10 +362,12 @@ class PlantNode(Node):
         status.name = f'{self.get_name()}: EHA plant and SMT-BD1 emulator'
         status.hardware_id = 'sim'
         problems = []
-        if self._thread_error:
-            problems.append((DiagnosticStatus.ERROR, 'real-time thread failed, not running'))
-        if period.overruns:
-            problems.append((DiagnosticStatus.WARN, f'{period.overruns} deadlines missed'))
+        total_overruns = self.tick_loop.overruns
+        period_overruns = total_overruns - self._overruns_before_period
+        if self._loop_error:
+            problems.append((DiagnosticStatus.ERROR, 'tick loop failed, not running'))
+        if period_overruns:
+            problems.append((DiagnosticStatus.WARN, f'{period_overruns} deadlines missed'))
         if period.late:
             problems.append((DiagnosticStatus.WARN, (
                 f'{period.late} late ticks (up to {period.max_lateness * 1e3:.2f} ms)')))
@@ -432,7 +391,7 @@ class PlantNode(Node):
             'tick [ms]': f'{self.tick * 1e3:g}',
             'ticks (period/total)': f'{period.ticks}/{total.ticks}',
             'late_ticks (period/total)': f'{period.late}/{total.late}',
-            'overruns (period/total)': f'{period.overruns}/{total.overruns}',
+            'overruns (period/total)': f'{period_overruns}/{total_overruns}',
             'max_lateness [ms]': f'{period.max_lateness * 1e3:.3f}',
         }
         if periods.size:
@@ -449,23 +408,21 @@ class PlantNode(Node):
         self._diagnostics_pub.publish(diagnostics_array(self.get_clock(), status))
         self.period_statistics = TickStatistics()
         self._periods_ns = []
+        self._overruns_before_period = self.tick_loop.overruns
 
     def stop(self) -> None:
-        """Stop the real-time thread and close the pty (the amplifier sees a disconnect)."""
-        self._stop.set()
-        if self._thread.is_alive():
-            self._thread.join()
+        """Stop the tick loop and close the pty (the amplifier sees a disconnect)."""
+        self.tick_loop.stop()
         self.server.close()
 
     def destroy_node(self) -> None:
-        """Stop the thread, close the pty and destroy the node."""
+        """Stop the tick loop, close the pty and destroy the node."""
         self.stop()
         super().destroy_node()
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run the plant node; return 0, 1 when the real-time thread fails, 2 on a bad parameter."""
-    # The tick thread must get the interpreter soon after it wakes, not up to 5 ms later.
+    """Run the plant node; return 0, 1 when the tick loop fails, 2 on a bad parameter."""
     return run_node(
         'plant', argv, PlantNode, switch_interval=SWITCH_INTERVAL,
         failure=lambda node: future_failure(node.failure, 'stopping'))
