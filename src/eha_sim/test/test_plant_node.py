@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import math
 import os
-import random
 import stat
 import sys
 import threading
@@ -25,19 +24,27 @@ from rclpy.exceptions import ParameterException
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import qos_profile_sensor_data
 from rclpy.time import Time
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 from eha_amplifier.protocol import sequence_frames
 from eha_common.runtime import SWITCH_INTERVAL
+from eha_common.testing import graph_mismatches
+from eha_common.topics import (
+    COMMAND_TOPIC,
+    COUNT_QOS,
+    COUNT_TOPIC,
+    LATCHED_QOS,
+    RELIABLE_QOS,
+    SERIAL_PORT_TOPIC,
+    TRUTH_TOPIC,
+)
 from eha_msgs.msg import EncoderCount, MotorCommand, PlantTruth
 from eha_sim import plant_node
 from eha_sim.plant.model import PlantParameters
-from eha_sim.plant_node import COMMAND_QOS, SERIAL_PORT_QOS, PlantNode
+from eha_sim.plant_node import PlantNode
 
-DOMAIN_ID = random.Random(os.getpid()).randrange(201, 232)
 PARAMS = PlantParameters.from_yaml(plant_node.default_plant_config())
 RESOLUTION = 50e-9
 RPM_PER_COUNT = 4000 / 32767
@@ -63,11 +70,11 @@ class Harness:
         self.counts: list[EncoderCount] = []
         self.truths: list[PlantTruth] = []
         self.probe.create_subscription(
-            EncoderCount, plant_node.COUNT_TOPIC, self.counts.append, qos_profile_sensor_data)
+            EncoderCount, COUNT_TOPIC, self.counts.append, COUNT_QOS)
         self.probe.create_subscription(
-            PlantTruth, plant_node.TRUTH_TOPIC, self.truths.append, 10_000)
+            PlantTruth, TRUTH_TOPIC, self.truths.append, 10_000)
         self.commands = self.probe.create_publisher(
-            MotorCommand, plant_node.COMMAND_TOPIC, COMMAND_QOS)
+            MotorCommand, COMMAND_TOPIC, RELIABLE_QOS)
         self.executor = SingleThreadedExecutor(context=context)
         self.executor.add_node(self.node)
         self.executor.add_node(self.probe)
@@ -102,14 +109,6 @@ class Harness:
         self.node.destroy_node()
         self.probe.destroy_node()
         sys.setswitchinterval(self._switch_interval)
-
-
-@pytest.fixture
-def context() -> rclpy.Context:
-    context = rclpy.Context()
-    rclpy.init(context=context, domain_id=DOMAIN_ID)
-    yield context
-    rclpy.try_shutdown(context=context)
 
 
 @pytest.fixture
@@ -156,7 +155,7 @@ def test_counts_at_1khz_track_the_truth(harness: object) -> None:
     stamps = np.array([stamp_s(x) for x in truths])
     assert np.all(np.diff(stamps) > 0)
     # The 1 ms tick, not another period; how closely a loaded machine keeps it is
-    # realtime_benchmark's "plant tick" row (a clean-clone CI run saw a median of 1.11 ms).
+    # realtime_benchmark's "plant tick" row.
     assert np.median(np.diff(stamps)) == pytest.approx(1e-3, rel=0.5)
 
     counts = [x for x in list(h.counts) if start <= stamp_s(x) <= stamps[-1]]
@@ -179,7 +178,30 @@ def test_counts_at_1khz_track_the_truth(harness: object) -> None:
     values = {x.key: x.value for x in status.values}
     assert values['serial_port'] == h.node.server.path
     assert int(values['ticks (period/total)'].split('/')[1]) >= len(truths)
+    assert values['overruns (period/total)'].split('/')[1] == str(h.node.tick_loop.overruns)
     assert 'period p50/p99/max [ms]' in values
+
+
+def test_ticks_sit_on_the_grid_at_the_phase(harness: object) -> None:
+    h = harness(phase=2.5e-4)
+    start = time.monotonic_ns()
+    time.sleep(0.1)
+    loop = h.node.tick_loop
+    assert loop.deadline_ns > start
+    assert loop.deadline_ns % 1_000_000 == 250_000
+    # The plant's time is the monotonic time its ticks covered: none invented.
+    with h.node.plant_lock:
+        simulated = h.node.plant.time
+    assert 0.0 < simulated <= (time.monotonic_ns() - start) * 1e-9 + 0.1 + 2e-3
+
+
+def test_publishes_the_graph_topics_with_their_qos(harness: object) -> None:
+    assert graph_mismatches(harness().node) == []
+
+
+def test_a_phase_of_a_tick_or_more_is_refused(context: rclpy.Context) -> None:
+    with pytest.raises(ParameterException, match='phase: 0.001 s is not shorter than one tick'):
+        PlantNode(context=context, parameter_overrides=[Parameter('phase', value=1e-3)])
 
 
 def test_serial_port_is_latched(harness: object, context: rclpy.Context) -> None:
@@ -187,8 +209,7 @@ def test_serial_port_is_latched(harness: object, context: rclpy.Context) -> None
     time.sleep(0.3)
     received: list[String] = []
     late = Node('late_subscriber', context=context)
-    late.create_subscription(String, plant_node.SERIAL_PORT_TOPIC, received.append,
-                             SERIAL_PORT_QOS)
+    late.create_subscription(String, SERIAL_PORT_TOPIC, received.append, LATCHED_QOS)
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(late)
     deadline = time.monotonic() + 5.0

@@ -1,0 +1,3 @@
+"""Fixtures of the eha_common tests: an rclpy context per test (eha_common.testing)."""
+
+from eha_common.testing import context  # noqa: F401
