@@ -1,19 +1,10 @@
 r"""Recorder node: writes every topic of the graph into one crash-safe rosbag2 bag.
 
-Subscriptions are polled (:mod:`eha_common.intake`): every ``poll_period`` the node takes
-everything queued on every topic, in batches, instead of an executor callback per message
-(a callback costs several times the CPU of a take in a batch; five 1 kHz topics made the
-recorder fall behind on two shared cores, docs/performance.md). They are raw: the
-serialized CDR bytes go straight into BagRecorder, stamped with the middleware's reception
-time, without deserialisation. Each subscription uses the reliability and durability of
-the topic's publishers (docs/architecture.md) and a queue of ``SUBSCRIPTION_DEPTH``, so a
-flush (fsync) does not overflow it.
-
-Every ``flush_period`` the bag's pending chunk is flushed to disk, so a recorder killed
-with SIGKILL loses at most that much; ``eha_bag recover BAG`` completes such a bag.
-SIGINT and SIGTERM close the bag properly. ``/diagnostics`` reports, per topic, messages
-received, written, lost before reception (gaps in the publisher's sequence numbers, or a
-queue that overflowed) and failed writes.
+Every ``poll_period`` it takes what is queued on polled, raw subscriptions
+(:mod:`eha_common.intake`, each with its topic's reliability and durability from
+:data:`eha_common.topics.GRAPH_TOPICS`) and hands the CDR bytes to
+:class:`~eha_sim.bags.store.BagRecorder`; ``/diagnostics`` counts what was received,
+written and lost. Flushing, signals, metadata: docs/nodes.md.
 
 Example (``metadata_json`` quoted twice: ROS parses ``-p`` values as YAML)::
 
@@ -23,7 +14,6 @@ Example (``metadata_json`` quoted twice: ROS parses ``-p`` values as YAML)::
 
 from __future__ import annotations
 
-import importlib
 import json
 from dataclasses import dataclass
 from datetime import datetime
@@ -35,37 +25,26 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.exceptions import ParameterException
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from eha_common.intake import PolledSubscription, intake_node
 from eha_common.runtime import descriptor, diagnostics_array, run_node
-from eha_common.topics import DIAGNOSTICS_TOPIC
-from eha_sim.bags.store import GRAPH_TOPICS, BagRecorder
+from eha_common.topics import (
+    DIAGNOSTICS_TOPIC,
+    GRAPH_TOPICS,
+    RELIABLE_QOS,
+    find_topic,
+    message_class,
+    with_depth,
+)
+from eha_sim.bags.store import BagRecorder, bag_qos
 
 if TYPE_CHECKING:
     from collections.abc import Sequence
 
     from rclpy.parameter import Parameter
-    from rosbags.interfaces import Qos
 
 SUBSCRIPTION_DEPTH = 1000
 """Queue of every recorder subscription [messages]: seconds of the 1 kHz topics."""
-
-
-def message_class(msgtype: str) -> type:
-    """Return the rclpy message class of a ``pkg/msg/Name`` type."""
-    package, kind, name = msgtype.split('/')
-    return getattr(importlib.import_module(f'{package}.{kind}'), name)
-
-
-def qos_profile(qos: Qos, depth: int | None = None) -> QoSProfile:
-    """Return the rclpy profile of a rosbags QoS (history, depth, reliability, durability)."""
-    return QoSProfile(
-        history=HistoryPolicy[qos.history.name],
-        depth=qos.depth if depth is None else depth,
-        reliability=ReliabilityPolicy[qos.reliability.name],
-        durability=DurabilityPolicy[qos.durability.name],
-    )
 
 
 @dataclass
@@ -117,7 +96,7 @@ class RecorderNode(Node):
         metadata_json = self.declare_parameter('metadata_json', '{}', _descriptor(
             'run metadata as a JSON object (scenario, controller, parameters, seed)'
         )).value
-        topics = self.declare_parameter('topics', list(GRAPH_TOPICS), _descriptor(
+        topics = self.declare_parameter('topics', [x.name for x in GRAPH_TOPICS], _descriptor(
             'topics to record, each one of the graph topics of docs/architecture.md'
         )).value
         flush_period = self.declare_parameter('flush_period', 1.0, _descriptor(
@@ -141,17 +120,18 @@ class RecorderNode(Node):
         self._intake = intake_node(self)
         self._polled: dict[str, PolledSubscription[bytes]] = {}
         try:
-            for topic in topics:
-                spec = GRAPH_TOPICS[topic]
-                self.recorder.add_topic(topic, spec.msgtype, spec.qos)
-                self._polled[topic] = PolledSubscription(
-                    self._intake, message_class(spec.msgtype), topic,
-                    qos_profile(spec.qos, SUBSCRIPTION_DEPTH), raw=True)
+            for name in topics:
+                topic = find_topic(name)
+                self.recorder.add_topic(name, topic.msgtype, bag_qos(topic.qos))
+                self._polled[name] = PolledSubscription(
+                    self._intake, message_class(topic.msgtype), name,
+                    with_depth(topic.qos, SUBSCRIPTION_DEPTH), raw=True)
         except BaseException:
             self.recorder.close()
             self._intake.destroy_node()
             raise
-        self._diagnostics_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, 10)
+        self._diagnostics_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC,
+                                                      RELIABLE_QOS)
         self.create_timer(poll_period, self.poll)
         self.create_timer(flush_period / 2, self.recorder.flush_if_due)
         self.create_timer(diagnostics_period, self.publish_diagnostics)
@@ -173,11 +153,11 @@ class RecorderNode(Node):
                     return SetParametersResult(
                         successful=False, reason='metadata_json: must be a JSON object')
             if parameter.name == 'topics':
-                unknown = [x for x in parameter.value if x not in GRAPH_TOPICS]
+                unknown = [x for x in parameter.value if find_topic(x) is None]
                 if unknown:
                     return SetParametersResult(successful=False, reason=(
                         f'topics: {", ".join(unknown)} not graph topics (known: '
-                        f'{", ".join(GRAPH_TOPICS)})'))
+                        f'{", ".join(x.name for x in GRAPH_TOPICS)})'))
                 if len(set(parameter.value)) != len(parameter.value):
                     return SetParametersResult(
                         successful=False, reason='topics: a topic is listed twice')
@@ -247,4 +227,4 @@ def main(argv: Sequence[str] | None = None) -> int:
                     start_errors=(((ParameterException, ValueError), 2, 'invalid parameter'),))
 
 
-__all__ = ['RecorderNode', 'TopicCounters', 'main', 'message_class', 'qos_profile']
+__all__ = ['RecorderNode', 'TopicCounters', 'main']

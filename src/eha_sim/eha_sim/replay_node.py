@@ -1,19 +1,9 @@
 """Replay node: republishes a bag's topics at recorded timing, faster, or as fast as possible.
 
-Normal mode republishes the bag's serialized messages unchanged (raw publishing) on their
-topics, with the QoS recorded in the bag, for ``ros2 topic echo``, plots or other nodes;
-ROS remapping (``--ros-args -r /eha/sim/truth:=/replayed/truth``) renames topics.
-
-``reference_only`` mode replays a recorded run's reference into a live controller started
-with ``reference:=topic``: each recorded /eha/controller/state becomes an
-eha_msgs/Reference on /eha/reference with the recorded ``reference`` as position, stamped
-with the time it is published.
-
-A timer every millisecond publishes every message that is due: message ``k`` is due
-``(t_k - t_0) / rate`` after the start (``rate`` 1 = recorded timing, 0 = as fast as
-possible, at most ``FAST_BATCH`` messages per tick; a subscriber slower than that loses
-the oldest samples of its queue). ``start_delay`` leaves subscribers time to match before
-the first message. Without ``loop`` the node ends after the last one.
+Normal mode republishes the bag's serialized messages unchanged, with the QoS recorded in
+the bag; ``reference_only`` turns the recorded controller reference into
+``/eha/reference`` for a live controller with ``reference:=topic``. Timing and modes:
+docs/nodes.md.
 
 Usage: ``replay BAG [--rate R] [--loop] [--reference-only] [--topics T ...]`` or the same
 as ROS parameters (``--ros-args -p bag_path:=BAG -p rate:=2.0``).
@@ -30,19 +20,20 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.exceptions import ParameterException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy
 from rclpy.utilities import remove_ros_args
-from rosbags.interfaces import QosDurability
 
 from eha_common.runtime import descriptor, run_node
-from eha_common.topics import LOAD_FRAME_ID, REFERENCE_TOPIC
-from eha_msgs.msg import Reference
-from eha_sim.bags.store import (
-    GRAPH_TOPICS,
+from eha_common.topics import (
+    LOAD_FRAME_ID,
+    REFERENCE_TOPIC,
     RELIABLE_QOS,
-    open_bag,
-    recorded_references,
+    find_topic,
+    message_class,
+    with_depth,
 )
-from eha_sim.recorder_node import message_class, qos_profile
+from eha_msgs.msg import Reference
+from eha_sim.bags.store import node_qos, open_bag, recorded_references
 
 if TYPE_CHECKING:
     from collections.abc import Iterator, Sequence
@@ -109,7 +100,7 @@ class ReplayNode(Node):
             self._replay_publishers: dict[str, Publisher] = {}
             if self.reference_only:
                 self._replay_publishers[REFERENCE_TOPIC] = self.create_publisher(
-                    Reference, REFERENCE_TOPIC, qos_profile(RELIABLE_QOS, PUBLISHER_DEPTH))
+                    Reference, REFERENCE_TOPIC, with_depth(RELIABLE_QOS, PUBLISHER_DEPTH))
                 self._connections = []
             else:
                 if missing := sorted(set(self.topics) - set(bag_topics)):
@@ -137,14 +128,14 @@ class ReplayNode(Node):
     def _create_replay_publisher(self, connection: Connection) -> Publisher:
         """Create a publisher with the recorded QoS (else the graph's), deep unless latched."""
         if offered := connection.ext.offered_qos_profiles:
-            qos = offered[0]
-        elif spec := GRAPH_TOPICS.get(connection.topic):
-            qos = spec.qos
+            qos = node_qos(offered[0])
+        elif topic := find_topic(connection.topic):
+            qos = topic.qos
         else:
             qos = RELIABLE_QOS
-        depth = qos.depth if qos.durability == QosDurability.TRANSIENT_LOCAL else PUBLISHER_DEPTH
-        return self.create_publisher(
-            message_class(connection.msgtype), connection.topic, qos_profile(qos, depth))
+        if qos.durability != DurabilityPolicy.TRANSIENT_LOCAL:
+            qos = with_depth(qos, PUBLISHER_DEPTH)
+        return self.create_publisher(message_class(connection.msgtype), connection.topic, qos)
 
     def _check_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
         for parameter in parameters:

@@ -24,15 +24,17 @@ from rosbags.highlevel import AnyReader
 from std_msgs.msg import String
 
 import eha_sim
+from eha_common.topics import GRAPH_TOPICS, METADATA_TOPIC
 from eha_msgs.msg import ControllerState, EncoderReading, MotorCommand, Reference
 from eha_sim.bags import store as bagmod
 from eha_sim.bags.store import (
-    METADATA_TOPIC,
     BagRecorder,
     IncompleteBagError,
+    bag_qos,
     bag_summary,
     complete_records,
     eha_typestore,
+    node_qos,
     open_bag,
     read_topic,
     recover_bag,
@@ -46,6 +48,22 @@ METADATA = {
     'parameters': {'kp': 585.0, 'switched_gain': 3000.0, 'switched_gain_threshold': 5e-6},
     'seed': 42,
 }
+
+
+# (reliability, durability, depth) each graph topic's publisher offers (docs/architecture.md)
+OFFERED = {
+    '/eha/encoder/reading': ('best_effort', 'volatile', 10),
+    '/eha/sim/encoder_count': ('best_effort', 'volatile', 5),  # rclpy's sensor-data profile
+    '/eha/motor_command': ('reliable', 'volatile', 10),
+    '/eha/controller/state': ('reliable', 'volatile', 10),
+    '/eha/reference': ('reliable', 'volatile', 10),
+    '/eha/sim/truth': ('reliable', 'volatile', 10),
+    '/eha/sim/serial_port': ('reliable', 'transient_local', 1),
+    '/eha/amplifier/status': ('reliable', 'volatile', 10),
+    '/diagnostics': ('reliable', 'volatile', 10),
+    METADATA_TOPIC: ('reliable', 'transient_local', 1),
+}
+INFINITE = {'sec': 9223372036, 'nsec': 854775807}  # how rosbag2 writes an unset duration
 
 
 def _state(i: int) -> ControllerState:
@@ -371,3 +389,29 @@ def test_cli_info_export_plot_recover(tmp_path: Path, capsys: pytest.CaptureFixt
     assert eha_bag(['plot', str(killed), '--out', str(png)]) == 0
     assert 'position and reference, error, proportional gain' in capsys.readouterr().out
     assert png.read_bytes()[:8] == b'\x89PNG\r\n\x1a\n'
+
+
+def test_bags_record_the_qos_the_graph_offers(tmp_path: Path) -> None:
+    path = tmp_path / 'qos'
+    with BagRecorder(path, METADATA, start_time_ns=0) as recorder:
+        for topic in GRAPH_TOPICS:
+            if topic.name != METADATA_TOPIC:
+                recorder.add_topic(topic.name, topic.msgtype)
+    info = yaml.safe_load((path / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    recorded = {x['topic_metadata']['name']: x['topic_metadata']['offered_qos_profiles']
+                for x in info['topics_with_message_count']}
+    assert set(recorded) == set(OFFERED)
+    for name, (reliability, durability, depth) in OFFERED.items():
+        assert recorded[name] == [{
+            'history': 'keep_last', 'depth': depth, 'reliability': reliability,
+            'durability': durability, 'deadline': INFINITE, 'lifespan': INFINITE,
+            'liveliness': 'automatic', 'liveliness_lease_duration': INFINITE,
+            'avoid_ros_namespace_conventions': False,
+        }], name
+
+
+def test_a_recorded_qos_gives_back_the_publisher_profile() -> None:
+    for topic in GRAPH_TOPICS:
+        profile = node_qos(bag_qos(topic.qos))
+        for policy in ('history', 'depth', 'reliability', 'durability'):
+            assert getattr(profile, policy) == getattr(topic.qos, policy), (topic.name, policy)

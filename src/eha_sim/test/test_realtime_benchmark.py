@@ -11,6 +11,7 @@ import time
 
 import numpy as np
 
+from eha_common.testing import domain_id
 from eha_sim.realtime_benchmark import (
     PeriodStatistics,
     all_cpu_seconds,
@@ -91,7 +92,7 @@ def test_child_processes_are_found_by_node_name():
 
 
 def test_transport_floor_measures_every_message_of_the_pair(monkeypatch):
-    monkeypatch.setenv('ROS_DOMAIN_ID', str(200 + os.getpid() % 30))
+    monkeypatch.setenv('ROS_DOMAIN_ID', str(domain_id()))
     floor = measure_transport_floor(1.0)
     assert floor is not None
     assert 1000 <= floor.count <= 3100  # 1 kHz for 1 s plus up to 2 s of discovery

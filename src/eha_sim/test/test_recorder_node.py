@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import os
-import random
 import signal
 import subprocess
 import sys
@@ -18,32 +17,24 @@ from rclpy.exceptions import ParameterException
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import qos_profile_sensor_data
 
 import eha_sim
-from eha_common.topics import METADATA_TOPIC
+from eha_common.testing import domain_id, graph_mismatches, spin_until
+from eha_common.topics import (
+    GRAPH_TOPICS,
+    METADATA_TOPIC,
+    READING_TOPIC,
+    RELIABLE_QOS,
+    SENSOR_DATA_QOS,
+    STATE_TOPIC,
+)
 from eha_msgs.msg import ControllerState, EncoderReading
-from eha_sim.bags.store import GRAPH_TOPICS, bag_summary, open_bag, read_topic
+from eha_sim.bags.store import BAG_TOPICS, bag_summary, open_bag, read_topic, software_version
 from eha_sim.recorder_node import RecorderNode
 
-DOMAIN_ID = random.Random(os.getpid()).randrange(120, 200)
 METADATA = {'scenario': 'recorder_test', 'controller': 'proportional', 'seed': 3,
             'parameters': {'kp': 585.0}}
-TOPICS = ['/eha/encoder/reading', '/eha/controller/state', METADATA_TOPIC]
-
-
-@pytest.fixture
-def context() -> rclpy.Context:
-    context = rclpy.Context()
-    rclpy.init(context=context, domain_id=DOMAIN_ID)
-    yield context
-    rclpy.try_shutdown(context=context)
-
-
-def _spin_until(executor: SingleThreadedExecutor, done: object, timeout: float = 10.0) -> None:
-    deadline = time.monotonic() + timeout
-    while not done() and time.monotonic() < deadline:
-        executor.spin_once(timeout_sec=0.01)
+TOPICS = [READING_TOPIC, STATE_TOPIC, METADATA_TOPIC]
 
 
 def test_records_published_messages(context: rclpy.Context, tmp_path: Path) -> None:
@@ -55,21 +46,21 @@ def test_records_published_messages(context: rclpy.Context, tmp_path: Path) -> N
         Parameter('flush_period', value=0.1),
     ])
     source = Node('source', context=context)
-    readings = source.create_publisher(
-        EncoderReading, '/eha/encoder/reading', qos_profile_sensor_data)
-    states = source.create_publisher(ControllerState, '/eha/controller/state', 10)
+    readings = source.create_publisher(EncoderReading, READING_TOPIC, SENSOR_DATA_QOS)
+    states = source.create_publisher(ControllerState, STATE_TOPIC, RELIABLE_QOS)
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(recorder)
     executor.add_node(source)
-    _spin_until(executor, lambda: min(readings.get_subscription_count(),
-                                      states.get_subscription_count()))
+    assert spin_until(executor, lambda: min(readings.get_subscription_count(),
+                                            states.get_subscription_count()), 10.0)
+    assert graph_mismatches(recorder) == []
     for i in range(50):
         readings.publish(EncoderReading(position=i * 50e-9, raw_count=i, resolution=50e-9))
         states.publish(ControllerState(controller='proportional', reference=1e-5,
                                        position=i * 50e-9, gain=585.0))
         executor.spin_once(timeout_sec=0.002)
-    _spin_until(executor, lambda: all(
-        recorder.counters[x].received == 50 for x in TOPICS[:2]))
+    spin_until(executor, lambda: all(
+        recorder.counters[x].received == 50 for x in TOPICS[:2]), 10.0)
     status = recorder.diagnostic_status()
     assert status.level == DiagnosticStatus.OK
     assert {x.key: x.value for x in status.values}[
@@ -82,7 +73,7 @@ def test_records_published_messages(context: rclpy.Context, tmp_path: Path) -> N
     assert summary.complete
     assert {x.name: x.message_count for x in summary.topics} == {
         METADATA_TOPIC: 1, '/eha/encoder/reading': 50, '/eha/controller/state': 50}
-    assert summary.metadata == {**METADATA, 'software_version': eha_sim.bag.software_version()}
+    assert summary.metadata == {**METADATA, 'software_version': software_version()}
     assert [x.raw_count for _, x in read_topic(path, '/eha/encoder/reading')] == list(range(50))
     assert [x.position for _, x in read_topic(path, '/eha/controller/state')] == [
         i * 50e-9 for i in range(50)]
@@ -108,7 +99,7 @@ def test_rejects_bad_parameters(
 
 def test_sigterm_closes_the_bag(tmp_path: Path) -> None:
     path = tmp_path / 'run'
-    env = {**os.environ, 'ROS_DOMAIN_ID': str(DOMAIN_ID), 'PYTHONPATH': os.pathsep.join(
+    env = {**os.environ, 'ROS_DOMAIN_ID': str(domain_id()), 'PYTHONPATH': os.pathsep.join(
         [str(Path(eha_sim.__file__).parents[1]), os.environ.get('PYTHONPATH', '')])}
     child = subprocess.Popen([
         sys.executable, '-c', 'import sys; from eha_sim.recorder_node import main; '
@@ -129,4 +120,7 @@ def test_sigterm_closes_the_bag(tmp_path: Path) -> None:
     summary = bag_summary(path)
     assert summary.complete
     assert summary.metadata['seed'] == 5
-    assert {x.name for x in summary.topics} == set(GRAPH_TOPICS)
+    assert {x.name for x in summary.topics} == {x.name for x in GRAPH_TOPICS}
+    with open_bag(path) as reader:
+        offered = {x.topic: x.ext.offered_qos_profiles for x in reader.connections}
+    assert offered == {name: [spec.qos] for name, spec in BAG_TOPICS.items()}

@@ -2,9 +2,6 @@
 
 from __future__ import annotations
 
-import os
-import random
-import time
 from pathlib import Path
 
 import pytest
@@ -15,21 +12,13 @@ from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.serialization import serialize_message
 
+from eha_common.testing import spin_until
 from eha_msgs.msg import ControllerState, MotorCommand, Reference
 from eha_sim.bags.store import BagRecorder, open_bag
 from eha_sim.replay_node import ReplayNode, main
 
-DOMAIN_ID = random.Random(os.getpid() + 1).randrange(120, 200)
 N = 40
 REFERENCES = [(i // 10) * 2.5e-6 for i in range(N)]  # a staircase of 2.5 um steps
-
-
-@pytest.fixture
-def context() -> rclpy.Context:
-    context = rclpy.Context()
-    rclpy.init(context=context, domain_id=DOMAIN_ID)
-    yield context
-    rclpy.try_shutdown(context=context)
 
 
 @pytest.fixture
@@ -57,9 +46,7 @@ def _run(context: rclpy.Context, replay: ReplayNode, listener: Node, done: objec
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(listener)
     executor.add_node(replay)
-    deadline = time.monotonic() + 10.0
-    while not done() and time.monotonic() < deadline:
-        executor.spin_once(timeout_sec=0.01)
+    spin_until(executor, done, 10.0)
     executor.shutdown()
 
 

@@ -1,20 +1,10 @@
-"""Rosbag2 recording, crash recovery and reading of EHA experiment runs (ROS-free core).
+"""Rosbag2 recording, crash recovery and reading of EHA experiment runs (no rclpy node).
 
-Every run writes one rosbag2 bag (directory layout, ``metadata.yaml`` version 9, MCAP
-storage with ``ros2msg`` schemas and ``cdr`` messages, all written by ternaris/rosbags),
-so ``ros2 bag info``, rosbags' AnyReader and the ``mcap`` reader all open it.
-
-Crash safety: BagRecorder closes the pending MCAP chunk and flushes and fsyncs the file
-every ``flush_period`` of message time and of wall time, so a recorder killed with SIGKILL
-loses at most the last ``flush_period``. A killed recorder leaves an MCAP file without its
-summary and footer and no ``metadata.yaml``; ``recover_bag`` (the command
-``eha_bag recover BAG``) rewrites it into a complete bag from its complete chunks and the
-``recording.json`` sidecar written when the recording started.
-
-Run metadata (scenario, controller, parameters, seed, software version) goes into
-``metadata.yaml`` ``custom_data`` (one JSON string per key) and, as one JSON document, into
-the latched ``/eha/experiment/metadata`` std_msgs/String topic, the first message of the bag
-and part of its first flushed chunk.
+One rosbag2 bag per run (``metadata.yaml`` version 9, MCAP storage, written by
+ternaris/rosbags) that ``ros2 bag info``, rosbags' AnyReader and ``mcap`` all open;
+:class:`BagRecorder` flushes it every ``flush_period`` and :func:`recover_bag` completes
+the bag of a killed recorder. Topics and their offered QoS come from
+:data:`eha_common.topics.GRAPH_TOPICS`. Layout, crash safety, metadata: docs/nodes.md.
 """
 
 from __future__ import annotations
@@ -38,6 +28,13 @@ from ament_index_python.packages import PackageNotFoundError, get_package_share_
 from mcap.exceptions import EndOfFile
 from mcap.records import Channel, Message, Schema
 from mcap.stream_reader import StreamReader
+from rclpy.qos import (
+    DurabilityPolicy,
+    HistoryPolicy,
+    LivelinessPolicy,
+    QoSProfile,
+    ReliabilityPolicy,
+)
 from rosbags.highlevel import AnyReader
 from rosbags.interfaces import (
     Qos,
@@ -53,18 +50,7 @@ from rosbags.rosbag2.storage_mcap import McapWriter
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from rosbags.typesys.base import Nodetype
 
-from eha_common.topics import (
-    COMMAND_TOPIC,
-    COUNT_TOPIC,
-    DIAGNOSTICS_TOPIC,
-    METADATA_TOPIC,
-    READING_TOPIC,
-    REFERENCE_TOPIC,
-    SERIAL_PORT_TOPIC,
-    STATE_TOPIC,
-    STATUS_TOPIC,
-    TRUTH_TOPIC,
-)
+from eha_common.topics import GRAPH_TOPICS, METADATA_TOPIC, RELIABLE_QOS, STATE_TOPIC
 
 if TYPE_CHECKING:
     from collections.abc import Iterator, Mapping, Sequence
@@ -88,44 +74,51 @@ _INFINITE = QosTime(9223372036, 854775807)
 """How rosbag2 writes an unset (infinite) QoS duration."""
 
 
-def _qos(reliability: QosReliability, durability: QosDurability, depth: int) -> Qos:
+def _bag_time(duration_ns: int) -> QosTime:
+    return _INFINITE if duration_ns == 0 else QosTime(*divmod(duration_ns, 1_000_000_000))
+
+
+def bag_qos(qos: QoSProfile) -> Qos:
+    """Return the rosbags QoS a bag records for a publisher that offers ``qos``.
+
+    Unset durations (0) and the system-default liveliness are written as the middleware
+    resolves them: infinite and automatic.
+    """
+    liveliness = (QosLiveliness.AUTOMATIC if qos.liveliness == LivelinessPolicy.SYSTEM_DEFAULT
+                  else QosLiveliness[qos.liveliness.name])
     return Qos(
-        QosHistory.KEEP_LAST, depth, reliability, durability, _INFINITE, _INFINITE,
-        QosLiveliness.AUTOMATIC, _INFINITE, False,
+        QosHistory[qos.history.name], qos.depth, QosReliability[qos.reliability.name],
+        QosDurability[qos.durability.name], _bag_time(qos.deadline.nanoseconds),
+        _bag_time(qos.lifespan.nanoseconds), liveliness,
+        _bag_time(qos.liveliness_lease_duration.nanoseconds),
+        qos.avoid_ros_namespace_conventions,
     )
 
 
-SENSOR_DATA_QOS = _qos(QosReliability.BEST_EFFORT, QosDurability.VOLATILE, 10)
-"""Sensor-data QoS, depth 10 (the encoder reading)."""
-SENSOR_DATA_QOS_DEPTH_5 = _qos(QosReliability.BEST_EFFORT, QosDurability.VOLATILE, 5)
-"""rclpy's qos_profile_sensor_data (depth 5)."""
-RELIABLE_QOS = _qos(QosReliability.RELIABLE, QosDurability.VOLATILE, 10)
-"""Reliable, volatile, depth 10 (also the ROS default profile)."""
-LATCHED_QOS = _qos(QosReliability.RELIABLE, QosDurability.TRANSIENT_LOCAL, 1)
-"""Reliable, transient local, depth 1."""
+def node_qos(qos: Qos, depth: int | None = None) -> QoSProfile:
+    """Return the rclpy profile of a recorded QoS (history, reliability, durability, depth)."""
+    return QoSProfile(
+        history=HistoryPolicy[qos.history.name],
+        depth=qos.depth if depth is None else depth,
+        reliability=ReliabilityPolicy[qos.reliability.name],
+        durability=DurabilityPolicy[qos.durability.name],
+    )
 
 
 class TopicSpec(NamedTuple):
-    """Type and publisher QoS of a graph topic."""
+    """Type and offered QoS of a recorded topic."""
 
     msgtype: str
     qos: Qos
 
 
-GRAPH_TOPICS: dict[str, TopicSpec] = {
-    READING_TOPIC: TopicSpec('eha_msgs/msg/EncoderReading', SENSOR_DATA_QOS),
-    COUNT_TOPIC: TopicSpec('eha_msgs/msg/EncoderCount', SENSOR_DATA_QOS_DEPTH_5),
-    COMMAND_TOPIC: TopicSpec('eha_msgs/msg/MotorCommand', RELIABLE_QOS),
-    STATE_TOPIC: TopicSpec('eha_msgs/msg/ControllerState', RELIABLE_QOS),
-    REFERENCE_TOPIC: TopicSpec('eha_msgs/msg/Reference', RELIABLE_QOS),
-    TRUTH_TOPIC: TopicSpec('eha_msgs/msg/PlantTruth', RELIABLE_QOS),
-    SERIAL_PORT_TOPIC: TopicSpec('std_msgs/msg/String', LATCHED_QOS),
-    STATUS_TOPIC: TopicSpec('eha_msgs/msg/AmplifierStatus', RELIABLE_QOS),
-    DIAGNOSTICS_TOPIC: TopicSpec('diagnostic_msgs/msg/DiagnosticArray', RELIABLE_QOS),
-    METADATA_TOPIC: TopicSpec('std_msgs/msg/String', LATCHED_QOS),
+BAG_TOPICS: dict[str, TopicSpec] = {
+    topic.name: TopicSpec(topic.msgtype, bag_qos(topic.qos)) for topic in GRAPH_TOPICS
 }
-"""Every topic of the graph (docs/architecture.md) with its type and publisher QoS."""
+"""Every graph topic by name, with its type and the offered QoS its bags record."""
 
+DEFAULT_QOS = bag_qos(RELIABLE_QOS)
+"""Offered QoS recorded for a topic that is not a graph topic."""
 
 
 class IncompleteBagError(Exception):
@@ -369,7 +362,7 @@ class BagRecorder:
         Args:
             topic: Topic name.
             msgtype: Type as ``pkg/msg/Name``, known to the typestore.
-            qos: Offered QoS stored in the bag; default that of GRAPH_TOPICS, else reliable.
+            qos: Offered QoS stored in the bag; default that of BAG_TOPICS, else DEFAULT_QOS.
 
         Raises:
             ValueError: Unknown type, or the topic was added with another type.
@@ -384,8 +377,8 @@ class BagRecorder:
             msg = f'msgtype: {msgtype!r} is not a known type (eha_msgs or ROS 2 Jazzy)'
             raise ValueError(msg)
         if qos is None:
-            spec = GRAPH_TOPICS.get(topic)
-            qos = spec.qos if spec is not None else RELIABLE_QOS
+            spec = BAG_TOPICS.get(topic)
+            qos = spec.qos if spec is not None else DEFAULT_QOS
         connection = self._writer.add_connection(
             topic, msgtype, typestore=self.typestore, offered_qos_profiles=[qos]
         )
@@ -860,11 +853,8 @@ def bag_summary(path: Path | str) -> BagSummary:
 
 
 __all__ = [
-    'GRAPH_TOPICS',
-    'LATCHED_QOS',
-    'METADATA_TOPIC',
-    'RELIABLE_QOS',
-    'SENSOR_DATA_QOS',
+    'BAG_TOPICS',
+    'DEFAULT_QOS',
     'SIDECAR_NAME',
     'BagRecorder',
     'BagSummary',
@@ -872,11 +862,13 @@ __all__ = [
     'RecoveryReport',
     'TopicSpec',
     'TopicSummary',
+    'bag_qos',
     'bag_summary',
     'complete_length',
     'complete_records',
     'eha_typestore',
     'leaf_fields',
+    'node_qos',
     'open_bag',
     'read_topic',
     'recorded_references',
