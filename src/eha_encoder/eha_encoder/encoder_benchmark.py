@@ -1,12 +1,9 @@
 """Benchmark of ISC3N position reads through the register emulator.
 
-Times ``ISC3NDriver.read_position`` (nine emulated port accesses per read)
-while the emulated load moves at constant speed, then the encoder node's whole
-sample step, ``EncoderNode.sample`` with ``backend:=sim``: read, plausibility
-check, EncoderReading and publish, to a subscriber in the same process. The
-node's reading topic is remapped to ``/eha/benchmark/encoder/reading`` so that a
-running controller cannot receive the benchmark's positions. The last printed
-line is machine-readable.
+Times ``ISC3NDriver.read_position`` (nine emulated port accesses per read) on a load
+moving at constant speed, then the encoder node's whole sample step (``backend:=sim``:
+sampler, EncoderReading, publish to a subscriber in the same process) on a topic of its
+own, ``/eha/benchmark/encoder/reading``. The last printed line is machine-readable.
 """
 
 from __future__ import annotations
@@ -23,9 +20,10 @@ from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
 from rclpy.time import Time
 
+from eha_common.topics import READING_TOPIC, SENSOR_DATA_QOS
 from eha_msgs.msg import EncoderCount, EncoderReading
 
-from .encoder_node import READING_QOS, READING_TOPIC, EncoderNode
+from .encoder_node import EncoderNode
 from .isc3n import COUNTER_MASK, DEFAULT_METRES_PER_COUNT, ISC3NDriver, ISC3NEmulator
 
 if TYPE_CHECKING:
@@ -118,7 +116,8 @@ def run_node(samples: int, speed: float = 0.1, sample_period: float = 1e-3) -> T
             parameter_overrides=[Parameter('backend', value='sim')],
         )
         listener = rclpy.create_node('encoder_benchmark_listener', context=context)
-        listener.create_subscription(EncoderReading, BENCHMARK_TOPIC, lambda _: None, READING_QOS)
+        listener.create_subscription(EncoderReading, BENCHMARK_TOPIC, lambda _: None,
+                                     SENSOR_DATA_QOS)
         deadline = time.monotonic() + 5.0
         while node.count_subscribers(BENCHMARK_TOPIC) < 1:
             if time.monotonic() > deadline:

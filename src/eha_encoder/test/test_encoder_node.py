@@ -1,21 +1,19 @@
 """In-process tests of the encoder node (rclpy, one Context and ROS domain per test)."""
 
 import errno
-import itertools
 import math
-import os
-import time
 
 import pytest
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-from rclpy.context import Context
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
-from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.time import Time
 
+from eha_common.testing import graph_mismatches, spin_for, spin_until
+from eha_common.topics import COUNT_QOS, COUNT_TOPIC, DIAGNOSTICS_TOPIC, READING_TOPIC
 from eha_encoder.encoder_node import EncoderNode, main
 from eha_encoder.isc3n import ISC3NStartError, PortAccessError
 from eha_msgs.msg import EncoderCount, EncoderReading
@@ -24,17 +22,6 @@ RESOLUTION = 50e-9  # thesis section 3.2: 50 nm scale
 MODULUS = 2**32  # the ISC3N's 32-bit counter
 PUMP_LIMITED_SPEED = 4000 * 2 * math.pi / 60 * 1.6925e-7 / 5.05e-4  # 4000 rpm * D_p / A [m/s]
 MS = 1_000_000  # [ns]
-_DOMAIN_BASE = 20 + os.getpid() % 150
-_domains = itertools.count()
-
-
-@pytest.fixture
-def context():
-    ctx = Context()
-    # A domain of its own per test and process, so concurrent test runs cannot cross-talk.
-    rclpy.init(context=ctx, domain_id=_DOMAIN_BASE + next(_domains) % 60)
-    yield ctx
-    rclpy.try_shutdown(context=ctx)
 
 
 class Harness:
@@ -49,17 +36,15 @@ class Harness:
             parameter_overrides=[Parameter(k, value=v) for k, v in parameters.items()],
         )
         self.peer = rclpy.create_node('encoder_test_peer', context=context)
-        self.count_pub = self.peer.create_publisher(
-            EncoderCount, '/eha/sim/encoder_count', qos_profile_sensor_data
-        )
+        self.count_pub = self.peer.create_publisher(EncoderCount, COUNT_TOPIC, COUNT_QOS)
         self.readings = []
         self.diagnostics = []
         reading_qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT)
         self.peer.create_subscription(
-            EncoderReading, '/eha/encoder/reading', self.readings.append, reading_qos
+            EncoderReading, READING_TOPIC, self.readings.append, reading_qos
         )
         self.peer.create_subscription(
-            DiagnosticArray, '/diagnostics', self.diagnostics.append, 10
+            DiagnosticArray, DIAGNOSTICS_TOPIC, self.diagnostics.append, 10
         )
         self.executor = SingleThreadedExecutor(context=context)
         self.executor.add_node(self.node)
@@ -71,17 +56,16 @@ class Harness:
         needs_counts = self.node.emulator is not None
         return (
             self.count_pub.get_subscription_count() >= needs_counts
-            and self.peer.count_publishers('/eha/encoder/reading') >= 1
-            and self.peer.count_publishers('/diagnostics') >= 1
+            and self.peer.count_publishers(READING_TOPIC) >= 1
+            and self.peer.count_publishers(DIAGNOSTICS_TOPIC) >= 1
         )
 
     def spin(self, seconds, until=None):
-        deadline = time.monotonic() + seconds
-        while time.monotonic() < deadline:
-            self.executor.spin_once(timeout_sec=0.001)
-            if until is not None and until():
-                return True
-        return False
+        """Spin for ``seconds``, or until ``until()`` is true; return whether it became so."""
+        if until is None:
+            spin_for(self.executor, seconds)
+            return False
+        return spin_until(self.executor, until, seconds)
 
     @staticmethod
     def count_msg(count, stamp_ns):
@@ -163,6 +147,14 @@ def test_readings_follow_the_counts_across_wrap_around(harness_factory, first_po
     stamps = [Time.from_msg(r.header.stamp).nanoseconds for r in harness.readings]
     assert stamps == sorted(stamps)
     assert harness.next_status().level == DiagnosticStatus.OK
+
+
+@pytest.mark.parametrize('backend', ['sim', 'isc3n'])
+def test_publishes_the_graph_topics_with_their_qos(harness_factory, tmp_path, backend):
+    port = tmp_path / 'port'
+    port.write_bytes(bytes(0x400))
+    harness = harness_factory(backend=backend, port_device=str(port))
+    assert graph_mismatches(harness.node) == []
 
 
 def test_channel_and_resolution_parameters(harness_factory):

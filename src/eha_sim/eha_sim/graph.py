@@ -52,34 +52,30 @@ from ament_index_python.packages import (
     get_package_share_directory,
 )
 from rclpy.node import Node
-from rclpy.qos import (
-    DurabilityPolicy,
-    HistoryPolicy,
-    QoSProfile,
-    ReliabilityPolicy,
-    qos_profile_sensor_data,
-)
 from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import String
 
-from eha_common.topics import COMMAND_TOPIC, READING_TOPIC, SERIAL_PORT_TOPIC, STATUS_TOPIC
+from eha_common.topics import (
+    COMMAND_TOPIC,
+    LATCHED_QOS,
+    READING_TOPIC,
+    RELIABLE_QOS,
+    SENSOR_DATA_QOS,
+    SERIAL_PORT_TOPIC,
+    STATUS_TOPIC,
+)
 from eha_msgs.msg import AmplifierStatus, EncoderReading, MotorCommand
 
 if TYPE_CHECKING:
     from collections.abc import Callable, Sequence
     from types import FrameType
 
+    from rclpy.qos import QoSProfile
+
 CONTROLLERS = ('fuzzy', 'proportional', 'switched_gain', 'nonlinear_pi')
 """Controller executables of eha_controller the graph can run (thesis chapters 4 and 5)."""
 
 
-_RELIABLE = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE
-)
-_LATCHED = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
-    durability=DurabilityPolicy.TRANSIENT_LOCAL,
-)
 _POLL = 0.05
 """Seconds between two checks of the children while waiting."""
 START_PRIORITIES = {'plant': 70, 'amplifier': 70, 'recorder': 60}
@@ -411,23 +407,23 @@ def _start(graph: Graph, nodes: list[GraphNode], paths: dict[str, Path],
                 return False
             say(f'recorder writing {options.record}')
         elif node.name == 'plant':
-            port = graph.wait_for_message('the pty path', String, SERIAL_PORT_TOPIC, _LATCHED)
+            port = graph.wait_for_message('the pty path', String, SERIAL_PORT_TOPIC, LATCHED_QOS)
             if port is None:
                 return False
             say(f'plant serves the SMT-BD1 on {port.data}')
         elif node.name == 'encoder':
             if graph.wait_for_message('a reading', EncoderReading, READING_TOPIC,
-                                      qos_profile_sensor_data) is None:
+                                      SENSOR_DATA_QOS) is None:
                 return False
             say('encoder publishing readings')
         elif node.name == 'amplifier':
             status = graph.wait_for_message('state active', AmplifierStatus, STATUS_TOPIC,
-                                            _RELIABLE, lambda msg: msg.state == 'active')
+                                            RELIABLE_QOS, lambda msg: msg.state == 'active')
             if status is None:
                 return False
             say(f'amplifier active on {status.port}')
         elif graph.wait_for_message('a command', MotorCommand, COMMAND_TOPIC,
-                                    _RELIABLE) is None:
+                                    RELIABLE_QOS) is None:
             return False
         else:
             say(f'controller {options.controller} commanding the motor')

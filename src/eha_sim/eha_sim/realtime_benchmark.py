@@ -80,6 +80,7 @@ from eha_common.topics import (
     COUNT_TOPIC,
     DIAGNOSTICS_TOPIC,
     READING_TOPIC,
+    SENSOR_DATA_QOS,
     STATE_TOPIC,
     STATUS_TOPIC,
     TRUTH_TOPIC,
@@ -318,11 +319,9 @@ def run_transport_pair(role: str, duration: float) -> None:
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     node = Node(f'realtime_benchmark_transport_{role}')
     clock = node.get_clock()
-    qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
-                     reliability=ReliabilityPolicy.BEST_EFFORT)
     end = time.monotonic() + duration
     if role == 'publisher':
-        publisher = node.create_publisher(EncoderReading, TRANSPORT_TOPIC, qos)
+        publisher = node.create_publisher(EncoderReading, TRANSPORT_TOPIC, SENSOR_DATA_QOS)
         msg = EncoderReading()
         deadline = time.monotonic_ns()
         while time.monotonic() < end:
@@ -332,7 +331,8 @@ def run_transport_pair(role: str, duration: float) -> None:
             publisher.publish(msg)
     else:
         intake = intake_node(node)
-        readings = PolledSubscription(intake, EncoderReading, TRANSPORT_TOPIC, qos)
+        readings = PolledSubscription(intake, EncoderReading, TRANSPORT_TOPIC,
+                                      SENSOR_DATA_QOS)
         to_thread, reception = [], []
         while time.monotonic() < end:
             if readings.wait(0.01):
