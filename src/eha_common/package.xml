@@ -13,6 +13,9 @@
 
   <exec_depend>python3-pytest</exec_depend>
 
+  <test_depend>eha_msgs</test_depend>
+  <test_depend>std_msgs</test_depend>
+
   <export>
     <build_type>ament_python</build_type>
   </export>

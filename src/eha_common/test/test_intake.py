@@ -1,34 +1,27 @@
 """Polled subscriptions (eha_common.intake) over a real middleware, one domain per test."""
 
-import itertools
-import os
 import threading
 import time
 
 import pytest
 import rclpy
-from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
 from eha_common.intake import PolledSubscription, intake_node
+from eha_common.testing import spin_until
 from eha_msgs.msg import EncoderCount
 
-_DOMAIN_BASE = 90 + os.getpid() % 100
-_domains = itertools.count()
 RELIABLE = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
 
 
 @pytest.fixture
-def nodes():
-    context = Context()
-    rclpy.init(context=context, domain_id=_DOMAIN_BASE + next(_domains) % 30)
+def nodes(context):
     owner = rclpy.create_node('intake_owner', context=context)
     intake = intake_node(owner)
     yield owner, intake
     intake.destroy_node()
     owner.destroy_node()
-    rclpy.try_shutdown(context=context)
 
 
 def _matched(publisher, timeout=5.0):
@@ -136,9 +129,7 @@ def test_the_owners_executor_does_not_take_polled_messages(nodes):
     executor = SingleThreadedExecutor(context=owner.context)
     executor.add_node(owner)
     _send(pub, [1, 2])
-    deadline = time.monotonic() + 2.0
-    while len(callbacks) < 2 and time.monotonic() < deadline:
-        executor.spin_once(timeout_sec=0.01)
+    spin_until(executor, lambda: len(callbacks) >= 2, 2.0)
     executor.shutdown()
     assert [m.count for m in callbacks] == [1, 2]
     assert [m.count for m, _ in counts.take_all()] == [1, 2]

@@ -16,13 +16,14 @@ from eha_common.runtime import (
     loop_failure,
     run_node,
 )
+from eha_common.testing import domain_id
 
 ARGV = ['probe']
 
 
 @pytest.fixture(autouse=True)
 def domain(monkeypatch):
-    monkeypatch.setenv('ROS_DOMAIN_ID', str(180 + os.getpid() % 50))
+    monkeypatch.setenv('ROS_DOMAIN_ID', str(domain_id()))
 
 
 class Probe(Node):
