@@ -1,44 +1,9 @@
-r"""Infranor SMT-BD1 servo amplifier emulator (serial side) and a pseudo-terminal server.
+"""Infranor SMT-BD1 servo amplifier emulator (serial side) and a pseudo-terminal server.
 
-:class:`SMTBD1Emulator` takes exactly the bytes the real amplifier gets and answers
-as the thesis's driver expects (section 3.1, appendices A and B), in virtual time
-with the wire time of 9600 bit/s 8N1 (10 bits a byte) in both directions.
-:class:`PtyServer` serves it on a pseudo terminal in real time so that pyserial,
-and :class:`eha_amplifier.link.SerialLink`, can open it like a serial port.
-
-The thesis lists the commands but not their meaning. This emulator's reading:
-
-=============  ============================================================
-command        effect here
-=============  ============================================================
-``MS``         opens mode selection (no argument)
-``DI``         in a mode selection: selects the digital (serial ``CV``) speed
-               reference, manual mode; outside one: accepted without effect
-``AN``         likewise for the analog +-10 V speed input, automatic mode
-``MA``         applies the selected reference and enables the drive; without a
-               selection since power-up or ``MS0`` it has no effect
-``CVxxxx``     speed word ``xxxx``, four hex digits (two's complement,
-               4000/32767 rpm per count); sets the speed only while the drive
-               is enabled in manual mode, accepted without effect otherwise
-``AR``         amplifier stop: drive disabled, speed 0, mode kept; ``MA``
-               enables it again
-``MS0``        disconnect: drive disabled, no mode, selection cleared
-``SS``         status request: accepted without effect
-others         ``AD ID ME NP PM CL AF FC BP KP KI FI KE KV IN IM TL VL RC ZN
-               ZP ZW VE HW ER`` (with or without an argument) and ``MS`` with
-               another number (``MS1``): accepted without effect (unknown)
-=============  ============================================================
-
-Replies: an accepted command (and an empty line) is answered ``:`` alone; an
-unknown mnemonic or a malformed command (lower case, a ``CV`` without exactly
-four hex digits, bytes outside ``A-Z0-9``, more than :data:`MAX_LINE` characters)
-is answered ``?\r\n:`` (:data:`REJECT_REPLY`), a choice of this emulator.
-LF is ignored (files sent with CRLF line ends). XOFF (0x13) holds the
-emulator's transmitter after the byte in progress, XON (0x11) resumes it;
-neither belongs to a command. A command takes effect, and its reply starts, a
-processing time after its CR has fully arrived (default 1 ms: with the
-driver's 1 kHz sampling a 7-byte frame, 1 ms and the prompt make 11 ms a
-cycle, the "approximately 90 Hz" of section 3.1).
+:class:`SMTBD1Emulator` takes exactly the bytes the real amplifier gets and answers as the
+thesis's driver expects (section 3.1, appendices A and B), in virtual time at 9600 bit/s
+8N1; :class:`PtyServer` serves it on a pseudo terminal in real time for pyserial. What
+each command does here, replies and timing: docs/nodes.md.
 """
 
 from __future__ import annotations

@@ -1,21 +1,8 @@
 """Polled subscriptions for the 1 kHz topics: taken in batches or at a deadline, not by callback.
 
-An executor delivers every message with a thread wake-up and callback dispatch. On this
-project's machines that costs about 50 to 120 us of CPU per message (rclpy's
-SingleThreadedExecutor about 300 us), against about 10 us for a take in a batch
-(docs/performance.md), and at 1 kHz per topic the graph's consumers (recorder, benchmark,
-encoder, controller) would spend most of two cores on it. A :class:`PolledSubscription`
-is read by its owner when the owner needs the data: the recorder takes everything queued
-every few milliseconds, the encoder takes the newest count at its sampling deadline, the
-controller waits for the sample of its tick on a wait set in its tick thread.
-
-Polled subscriptions live on a hidden node of their own (``_<owner>_intake``, not shown by
-``ros2 node list``; same process and DDS participant), which no executor spins, so the
-owner's executor never takes their messages.
-
-Lost messages are counted from the publisher's sequence numbers (rmw message info) while
-the topic has one publisher, as all the 1 kHz topics of the graph have; with several
-publishers (``/diagnostics``) the numbers interleave and nothing is counted.
+A :class:`PolledSubscription` lives on a hidden node no executor spins (:func:`intake_node`)
+and is read by its owner when it needs the data; it counts messages lost from the
+publisher's sequence numbers. Why and how: docs/nodes.md.
 """
 
 from __future__ import annotations

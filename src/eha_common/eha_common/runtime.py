@@ -1,19 +1,8 @@
 """Node runtime: the ``main`` every EHA node runs, and its parameter descriptors.
 
-:func:`run_node` is the life of a node process: ``rclpy.init`` without rclpy's signal
-handlers, the node built (a bad parameter logs ``invalid parameter: ...`` and exits 2),
-an executor spun until SIGINT/SIGTERM, the node's ``done`` or its ``failure``, then the
-node's ``finish`` (its safe stop) and ``destroy_node``. Exit codes: 0 on a signal or when
-done, 1 on a failure or an unexpected exception (logged with its traceback), 2 on a bad
-parameter; a start-up error may map to another code.
-
-Signals. Until the spin loop runs, SIGINT and SIGTERM raise KeyboardInterrupt; from then
-on they only ask the loop to stop: rclpy's EventsExecutor runs its callbacks in native
-code, where a handler that raises would raise inside a callback, so the loop spins
-``spin_once(timeout_sec=SPIN_TIMEOUT)`` and checks the request in between. The first
-signal ignores any further one, and the safe stop runs with both ignored, so a second
-Ctrl-C cannot cut it short. An exception after a signal (the KeyboardInterrupt surfacing
-inside rclpy's native code as another exception) is a requested stop: exit 0.
+:func:`run_node` is the life of a node process: rclpy without its signal handlers, the node
+built, an executor spun until a signal, ``done`` or a ``failure``, then the node's safe
+stop. Exit codes and signal handling: docs/nodes.md.
 """
 
 from __future__ import annotations

@@ -1,33 +1,8 @@
 """Gurley ISC3N encoder card: register protocol, port I/O and register emulator.
 
-This module ports the thesis's Simulink S-function ``isc3n.c``/``isc3n.h``
-(appendix A) to Python. Register map, as the driver uses it (offsets from the
-card's I/O base address):
-
-===========  =====  ========================================================
-offset       dir    meaning
-===========  =====  ========================================================
-``base+0``   r/w    data low byte of the selected 16-bit word (read: count,
-                    write: preset)
-``base+1``   r/w    data high byte of the selected 16-bit word
-``base+2``   w      channel and word select: ``0x59``/``0x58`` channel 0,
-                    ``0x5B``/``0x5A`` channel 1, ``0x5D``/``0x5C`` channel 2;
-                    the odd code selects the most significant word (MSW,
-                    ``Port1``), the even code the least significant word
-                    (LSW, ``Port2``)
-``base+3``   r/w    mode register A: ``0x00`` continuous count, ``0x10``
-                    reference initialisation
-``base+4``   r/w    mode register B: ``0x00`` continuous count, ``0x2A``
-                    reference initialisation
-``base+5``   w      trigger (reference) latch reset, the driver writes ``0x00``
-===========  =====  ========================================================
-
-The read-back of ``base+3``/``base+4`` comes from the driver's commented-out
-troubleshooting code, which prints both registers after ``diSetMode``. The thesis
-does not describe the meaning of the individual mode bits, what the card does
-differently in reference initialisation, where the reference bit is read, the
-power-up state, or whether a word is latched when it is selected. Where this
-module has to decide, its docstrings say so.
+The port of the thesis's Simulink S-function ``isc3n.c``/``isc3n.h`` (appendix A) to
+Python: the driver, ``/dev/port`` access and an emulator of the card's registers. The
+register map and what the thesis leaves open: docs/nodes.md.
 """
 
 from __future__ import annotations

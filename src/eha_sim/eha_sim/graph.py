@@ -1,33 +1,12 @@
 r"""Start the simulated graph without ``ros2 launch``: plant, encoder, amplifier, controller.
 
-The same graph as ``launch/sim.launch.py``, as subprocesses of the installed executables
-(``<prefix>/lib/<package>/<executable>``), each named as in the launch file and reading
-its parameters from ``share/eha_sim/config/sim.yaml``::
+::
 
     graph [--controller fuzzy|proportional|switched_gain|nonlinear_pi] [--record BAG]
           [--duration S] [--ros-args ...]
 
-Everything from ``--ros-args`` on is passed to every node after ``sim.yaml``, so it
-overrides the file; ``-p <node>:<name>:=<value>`` targets one node (e.g.
-``-p plant:seed:=3``). ``--record BAG`` also runs the ``recorder`` of eha_sim into ``BAG``
-(skipped with a message while it is not installed).
-
-Where the process may (root, ``CAP_SYS_NICE``, ``RLIMIT_RTPRIO``), plant, amplifier and
-recorder start in SCHED_FIFO (:data:`START_PRIORITIES`; ``--no-realtime``: not), below the
-encoder's and controller's own loop threads; ``ros2 launch`` starts them SCHED_OTHER
-unless given a ``prefix`` such as ``chrt -f 70``.
-
-Start-up goes in stages, each waiting for the previous one to work: (recorder,) plant
-until its pty path is on ``/eha/sim/serial_port``, encoder until a reading arrives,
-amplifier until ``/eha/amplifier/status`` says ``active``, controller until its first
-motor command. ``--duration`` counts from there. Stopping (``--duration`` elapsed,
-SIGINT, SIGTERM, or a node that exits by itself) goes in reverse order, one node at a
-time, with the signal that stopped the graph (SIGINT otherwise): the controller first so
-that it sends its zero command, then the amplifier, which sends ``CV0000`` and the stop
-file while the plant still serves the pty. A node that does not exit within
-``--stop-timeout`` is killed. The children run in their own process group, so a terminal's
-Ctrl-C reaches this process only, and die with it (Linux parent-death signal). The exit
-status is 0 only when every node started and exited with 0.
+The nodes of ``launch/sim.launch.py`` as subprocesses, with ``config/sim.yaml`` and the
+``--ros-args`` after it, started and stopped in stages (docs/nodes.md).
 """
 
 from __future__ import annotations

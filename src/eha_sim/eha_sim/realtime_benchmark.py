@@ -5,47 +5,9 @@ r"""Real-time benchmark of the live graph: does the controller run as a 1 kHz lo
     realtime_benchmark [--duration S] [--controller fuzzy] [--baseline during|before]
                        [--settle S] [--domain-id N] [--output DIR] [--ros-args ...]
 
-Runs the whole simulated graph with the recorder (``python -m eha_sim.graph --record``,
-arguments from ``--ros-args`` on passed through, e.g. ``-p controller:scheduler:=timer``)
-in a ROS domain of its own, and, in the same run, a bare rclpy node with a 1 kHz timer on
-a SingleThreadedExecutor as the baseline (``during``: started with the measurement, same
-duration, DDS discovery off; ``before``: alone before the graph starts). The measurement
-starts ``--settle`` seconds after the graph says it runs and lasts ``--duration`` seconds;
-then the graph is stopped and its bag is read.
-
-What is measured, and how (stamps of the node clocks of one host):
-
-- everything at 1 kHz is read from the recorder's bag afterwards: the benchmark does not
-  subscribe to those topics, so it adds no load to their publishers (a delivery costs the
-  graph tens of microseconds of CPU, docs/performance.md), and a message the recorder
-  missed is counted as dropped;
-- tick period: differences of consecutive ``/eha/controller/state`` header stamps, which
-  the controller takes at the start of each tick. p50/p99/p99.9/max of the period,
-  periods over 1.5 ms and over 2 ms, and the jitter p99,
-  the 99th percentile of ``|period - 1 ms|``; the baseline's from its timer callbacks'
-  ``time.monotonic_ns``; the same figures for the encoder readings and for the plant
-  node's tick (stamps of ``/eha/sim/truth`` and ``/eha/sim/encoder_count``);
-- sample to command: for each encoder reading, the first tick that used it (state
-  ``position_stamp``): that tick's stamp minus the reading's stamp (taken at the read);
-- samples missed: readings stamped in the window that no tick used;
-- amplifier command to wire: ``/eha/amplifier/status`` ``command_to_wire_latency``
-  (the amplifier's mean per report), weighted by the frames of each report, and its worst
-  report;
-- recorder drops: per topic the larger of the recorder's own count (``/diagnostics``: gaps
-  in the publisher's sequence numbers plus failed writes) and, for plant truth and encoder
-  count, which carry the same stamps, the messages one has in the bag and the other not;
-- CPU per process: ``utime + stime`` of ``/proc/<pid>/stat`` over the window, in % of one
-  CPU, with each process's scheduling (its highest-priority thread);
-- transport floor (``--transport-floor``, before the graph starts): a bare rclpy publisher
-  and subscriber at 1 kHz in SCHED_FIFO 80, the subscriber waiting on a wait set as the
-  controller's tick does: the latency from the publisher's stamp to the subscriber's
-  thread and to the middleware's reception stamp, the part of the sample-to-command
-  latency that is the transport's.
-
-The last line is machine-readable::
-
-    period_p99_us=.. period_max_us=.. over_1500us=.. latency_p99_us=.. missed=.. dropped=..
-    baseline_p99_us=..
+Runs the graph with the recorder beside a bare 1 kHz rclpy timer and reads the 1 kHz
+streams from the bag afterwards; what it measures and how: docs/performance.md. The last
+line is machine-readable.
 """
 
 from __future__ import annotations

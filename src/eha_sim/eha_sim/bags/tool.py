@@ -5,10 +5,6 @@ Commands:
   eha_bag recover BAG                    make a killed recording a complete bag again
   eha_bag export BAG --topic T --csv OUT one CSV row per message, one column per flat field
   eha_bag plot BAG --out PNG             position, reference, error and Kp against time
-
-A recorder killed with SIGKILL leaves a bag without metadata.yaml; ``eha_bag recover BAG``
-is the one command that makes it readable by every tool again (at most the last
-``flush_period``, default 1 s, of messages is lost).
 """
 
 from __future__ import annotations
