@@ -1,3 +1,8 @@
+"""Tests of the SMT-BD1 emulator: replies, prompt timing, drive modes, the pty server.
+
+References: appendix B's command files and the 9600 bit/s 8N1 wire time (section 3.1).
+"""
+
 import time
 
 import pytest

@@ -1,3 +1,9 @@
+"""Tests of the SMT-BD1 link (CommandScheduler, SerialLink) against the emulator on a pty.
+
+References: appendix B's command files, 9600 bit/s 8N1 wire time and the ``:`` prompt of
+section 3.1.
+"""
+
 import threading
 import time
 
