@@ -119,7 +119,7 @@ class PlantNode(Node):
         plant: The simulated plant (use under :attr:`plant_lock`).
         plant_lock: Serialises the tick loop and run-time changes.
         server: The pty server of the SMT-BD1 emulator; ``server.path`` is the port.
-        link: ``digital`` or ``analog`` (see the module docstring).
+        link: ``digital`` or ``analog`` (docs/nodes.md).
         tick: Nominal tick [s].
         tick_loop: The loop that runs the ticks.
         failure: Done, with the reason, when the tick loop failed.

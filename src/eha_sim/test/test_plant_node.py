@@ -20,6 +20,7 @@ import numpy as np
 import pytest
 import rclpy
 import serial
+from diagnostic_msgs.msg import DiagnosticStatus
 from rclpy.exceptions import ParameterException
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
@@ -324,3 +325,22 @@ def test_shutdown_closes_the_pty(harness: object) -> None:
         with pytest.raises(serial.SerialException):
             port.write(b'SS\r')
             port.read(1)
+
+
+def test_a_failing_tick_ends_the_loop_and_fails_the_node(harness: object) -> None:
+    h = harness()
+
+    def broken(dt: float, demand_rpm: float) -> int:
+        raise FloatingPointError('plant diverged')
+
+    with h.node.plant_lock:
+        h.node.plant.advance = broken
+    deadline = time.monotonic() + 5.0
+    while not h.node.failure.done():
+        assert time.monotonic() < deadline, 'the failure did not reach the node'
+        time.sleep(0.01)
+    assert h.node.failure.result() == 'FloatingPointError: plant diverged'
+    assert h.node.tick_loop.error is not None
+    status = h.node.diagnostic_status()
+    assert status.level == DiagnosticStatus.ERROR
+    assert 'tick loop failed' in status.message
