@@ -1,4 +1,4 @@
-"""Gurley ISC3N optical encoder card for the EHA: driver, port I/O and emulator."""
+"""Gurley ISC3N optical encoder card for the EHA: driver, port I/O, emulator, sampling policy."""
 
 from .isc3n import (
     DevPortIO,
@@ -14,9 +14,11 @@ from .isc3n import (
     PortIO,
     is_implausible_jump,
 )
+from .sampler import EncoderSampler, Level, Sample, SampleCounters
 
 __all__ = [
     'DevPortIO',
+    'EncoderSampler',
     'ISC3NDriver',
     'ISC3NEmulator',
     'ISC3NError',
@@ -25,7 +27,10 @@ __all__ = [
     'ISC3NProtocolError',
     'ISC3NReadError',
     'ISC3NStartError',
+    'Level',
     'PortAccessError',
     'PortIO',
+    'Sample',
+    'SampleCounters',
     'is_implausible_jump',
 ]
