@@ -1,9 +1,9 @@
 """Benchmark of ISC3N position reads through the register emulator.
 
 Times ``ISC3NDriver.read_position`` (nine emulated port accesses per read) on a load
-moving at constant speed, then the encoder node's whole sample step (``backend:=sim``:
-sampler, EncoderReading, publish to a subscriber in the same process) on a topic of its
-own, ``/eha/benchmark/encoder/reading``. The last printed line is machine-readable.
+moving at constant speed, then the encoder node's whole sample step (``backend:=sim``,
+no sampling thread: sampler, EncoderReading, publish to a subscriber in the same process)
+on a topic of its own, ``/eha/benchmark/encoder/reading``. The last line is machine-readable.
 """
 
 from __future__ import annotations
@@ -113,7 +113,9 @@ def run_node(samples: int, speed: float = 0.1, sample_period: float = 1e-3) -> T
             context=context,
             cli_args=['--ros-args', '-r', f'{READING_TOPIC}:={BENCHMARK_TOPIC}'],
             use_global_arguments=False,
-            parameter_overrides=[Parameter('backend', value='sim')],
+            # No sampling thread beside the timed calls: the timer fires only when spun.
+            parameter_overrides=[Parameter('backend', value='sim'),
+                                 Parameter('scheduler', value='timer')],
         )
         listener = rclpy.create_node('encoder_benchmark_listener', context=context)
         listener.create_subscription(EncoderReading, BENCHMARK_TOPIC, lambda _: None,

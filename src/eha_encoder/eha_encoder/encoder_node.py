@@ -272,8 +272,9 @@ class EncoderNode(Node):
         self.get_logger().fatal(f'sampling thread failed: {type(exc).__name__}: {exc}')
 
     def _sample(self) -> EncoderReading | None:
+        now_ns = time.monotonic_ns()  # before the clock call, which may yield the GIL
         stamp = self.get_clock().now()
-        sample = self.sampler.sample(time.monotonic_ns())
+        sample = self.sampler.sample(now_ns)
         if sample is None:
             return None
         reading = EncoderReading()
