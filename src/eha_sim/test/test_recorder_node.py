@@ -82,7 +82,7 @@ def test_records_published_messages(context: rclpy.Context, tmp_path: Path) -> N
     assert summary.complete
     assert {x.name: x.message_count for x in summary.topics} == {
         METADATA_TOPIC: 1, '/eha/encoder/reading': 50, '/eha/controller/state': 50}
-    assert summary.metadata == {**METADATA, 'software_version': eha_sim.bag.software_version()}
+    assert summary.metadata == {**METADATA, 'software_version': eha_sim.bags.store.software_version()}
     assert [x.raw_count for _, x in read_topic(path, '/eha/encoder/reading')] == list(range(50))
     assert [x.position for _, x in read_topic(path, '/eha/controller/state')] == [
         i * 50e-9 for i in range(50)]

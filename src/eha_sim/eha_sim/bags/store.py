@@ -179,7 +179,7 @@ def _close_chunk_and_sync(writer: Writer) -> None:
     ):
         msg = (
             'rosbags internals changed: Writer.storage is no McapWriter with close_chunk() '
-            'and bio; update eha_sim.bag._close_chunk_and_sync for this rosbags version'
+            'and bio; update eha_sim.bags.store._close_chunk_and_sync for this rosbags version'
         )
         raise RuntimeError(msg)
     storage.close_chunk()
