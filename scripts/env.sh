@@ -1,6 +1,7 @@
 # Source this file (bash) for a shell with the built workspace:  source scripts/env.sh
 # It activates .venv (which holds ROS 2 Jazzy's core wheels unless a stock /opt/ros/jazzy was
-# sourced before), makes .venv a ROS prefix and sources install/setup.bash when it exists.
+# sourced before), makes .venv a ROS prefix and sources install/setup.bash when it exists
+# (and .venv/ros2cli/install, composition_interfaces of `scripts/setup --ros2cli`).
 _eha_root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 if [ ! -x "$_eha_root/.venv/bin/python" ]; then
   echo "eha: no .venv yet; run scripts/setup first" >&2
@@ -18,6 +19,11 @@ fi
 export RMW_IMPLEMENTATION="${RMW_IMPLEMENTATION:-rmw_fastrtps_cpp}"
 # The graph runs on one machine (the actuator's PC); keep discovery on this host by default.
 export ROS_AUTOMATIC_DISCOVERY_RANGE="${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}"
+if [ -f "$VIRTUAL_ENV/ros2cli/install/local_setup.bash" ]; then
+  # composition_interfaces, built by `scripts/setup --ros2cli` for launch_ros.
+  # shellcheck disable=SC1091
+  source "$VIRTUAL_ENV/ros2cli/install/local_setup.bash"
+fi
 if [ -f "$_eha_root/install/setup.bash" ]; then
   # shellcheck disable=SC1091
   source "$_eha_root/install/setup.bash"
