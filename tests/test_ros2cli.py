@@ -176,6 +176,9 @@ def test_ros2_launch_sim(env: dict[str, str], tmp_path: Path) -> None:
             time.sleep(1)
         assert launch.process.poll() is None, launch.output()
         started.pop()
+        # kill -INT to ros2 launch, which sends SIGINT on to each node. A terminal's Ctrl-C
+        # (SIGINT to the group) reaches each node twice, from the terminal and from launch:
+        # seen once to end the controller with exit code -2 after its stop.
         status = launch.stop(group=False)
     output = launch.output()
     assert status == 0, f'ros2 launch exited {status}:\n{output}'
