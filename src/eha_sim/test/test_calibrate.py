@@ -14,13 +14,14 @@ from eha_sim.campaign.calibrate import (
     table_cost,
     write_best,
 )
-from eha_sim.campaign.fidelity import judge, simulate_runs
-from eha_sim.campaign.report import (
+from eha_sim.campaign.fidelity import (
     FidelityCell,
     OrderingCheck,
     fidelity_cells,
+    judge,
     load_thesis_results,
     ordering_checks,
+    simulate_runs,
 )
 from eha_sim.campaign.scenarios import load_scenarios
 from eha_sim.plant.model import PlantParameters, default_parameters

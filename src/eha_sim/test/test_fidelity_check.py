@@ -2,9 +2,9 @@ from dataclasses import replace
 
 import pytest
 
-from eha_sim.campaign.fidelity import simulate_runs
+from eha_sim.campaign.fidelity import load_thesis_results, simulate_runs
 from eha_sim.campaign.fidelity_check import check, format_check, main
-from eha_sim.campaign.report import RunMetrics, load_thesis_results
+from eha_sim.campaign.measurement import RunMetrics
 from eha_sim.campaign.scenarios import load_scenarios
 from eha_sim.plant.model import default_parameters
 

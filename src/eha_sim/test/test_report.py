@@ -14,19 +14,15 @@ import pytest
 
 from eha_sim.batch.runner import simulate, write_bag
 from eha_sim.campaign.analysis import step_metrics
-from eha_sim.campaign.report import (
-    RunMetrics,
-    analyse_bag,
-    analyse_campaign,
-    analyse_record,
+from eha_sim.campaign.fidelity import (
     fidelity_cells,
     fidelity_summary,
-    fmt,
     load_thesis_results,
     ordering_checks,
-    results_document,
-    write_report,
 )
+from eha_sim.campaign.measurement import RunMetrics, analyse_bag, analyse_campaign, analyse_record
+from eha_sim.campaign.report import fmt, write_report
+from eha_sim.campaign.results import results_document
 from eha_sim.campaign.scenarios import load_scenarios
 
 STEP_DURATION = 4.0

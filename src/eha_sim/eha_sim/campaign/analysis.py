@@ -1,34 +1,8 @@
-"""The thesis's performance metrics (chapter 6), exactly as it defines them.
+"""The thesis's performance metrics (chapter 6) on time, position and reference arrays (SI).
 
-- Settling time: the time on the run's clock (t = 0 at the start of the record, the step
-  ``delay`` later: 1 s in every chapter 6 test) at which the measured position enters
-  +-50 nm of its steady-state value for good (section 6.1: "the time it took for the
-  position measurement to reach +-50 nm of its steady state value"). The thesis does not
-  say where its clock starts; its numbers say the record's start: it notes "approximately
-  two second time period between when the actuator reaches 95% of its steady state value
-  and when it finally reaches steady state" (at Table 6.7), and 95 % comes 0.3-0.5 s
-  after a 1-5 cm step (0.3 s rise time at Kp 585, appendix D Fig. 8; Fig. 6.2), so Tables
-  6.1 and 6.2's 3.1-4.1 s are 1 s + 0.4 s + about 2 s; counted from the step, 95 % to
-  settled would be about 3 s. The last entry, not the first: the switched-gain controller
-  overshoots (about 2 um at 1 cm, Fig. 6.4) and comes back.
-- Percent overshoot: ``(peak - final reference) / step * 100`` with ``peak`` the furthest
-  excursion in the step's direction after the step; negative when the load never reaches the
-  reference (an undershoot, as in the thesis's proportional rows).
-  Across runs (the fidelity goal and the fit), a run that never settles within its record
-  counts as settling at the record's end (:func:`settle_mean`), a lower bound.
-- Steady-state error: ``|reference - mean(position)|`` over the last ``window`` seconds of
-  the run (default 1 s; the window is stated in every report).
-- Discrete error: a value rounded to the encoder's 50 nm increment, "any mean error that is
-  less than 25 nm from the nearest increment of 50 nm is rounded up to that increment".
-- Sine tests: the error at the sine's peaks (Tables 6.7, 6.8, 6.13, 6.14: "errors
-  evaluated at the sinusoidal peaks"), read as reference peak minus response peak per
-  half-cycle (see :func:`sine_peak_error`), averaged over the peaks in the run.
-- Table 6.12's "mean relative error": the error of the step itself (see
-  :func:`relative_step_error`); scenarios ask for it with ``metrics.relative: true``.
-- Ordering of two controllers' means (the fidelity goal's "PC/SGC ordering kept"):
-  :func:`order` and :func:`ordering_kept`, one rule for the report and the fit.
-
-Every function takes time, measured position and reference as numpy arrays in SI units.
+Settling time, overshoot, steady-state and discrete error, the sine peak error, Table 6.12's
+relative error, means over runs and the PC/SGC ordering; docs/campaign.md defines each as
+the thesis counts it.
 """
 
 from __future__ import annotations
@@ -44,6 +18,8 @@ ENCODER_INCREMENT = 50e-9
 """Encoder resolution [m] and the thesis's settling band and discretisation step."""
 ORDERING_TIE = 0.05
 """Two values within this fraction of the larger are a tie (consistent with either order)."""
+DEFAULT_WINDOW = 1.0
+"""Steady-state window [s] of a step scenario without ``metrics.window``."""
 
 
 @dataclass(frozen=True)
@@ -62,7 +38,7 @@ def _check(t: np.ndarray, x: np.ndarray) -> None:
         raise ValueError(msg)
 
 
-def steady_state_value(t: np.ndarray, x: np.ndarray, window: float = 1.0) -> float:
+def steady_state_value(t: np.ndarray, x: np.ndarray, window: float = DEFAULT_WINDOW) -> float:
     """Mean of ``x`` over the last ``window`` seconds."""
     _check(t, x)
     if not 0 < window <= t[-1] - t[0]:
@@ -77,7 +53,7 @@ def step_metrics(
     step_time: float,
     start_position: float,
     amplitude: float,
-    window: float = 1.0,
+    window: float = DEFAULT_WINDOW,
     band: float = ENCODER_INCREMENT,
 ) -> StepMetrics:
     """Settling time, percent overshoot and steady-state error of a step response.
@@ -91,8 +67,8 @@ def step_metrics(
         window: Steady-state window at the end of the run [s].
         band: Settling band around the steady-state value [m].
 
-    ``settle_s`` is a time stamp of ``t`` (the run's clock, see the module docstring): the
-    first sample after the last one outside the band; ``step_time`` when none is outside.
+    ``settle_s`` is a time stamp of ``t`` (the run's clock, t = 0 at the record's start):
+    the first sample after the last one outside the band; ``step_time`` when none is outside.
     """
     _check(t, x)
     if amplitude == 0:
@@ -118,6 +94,17 @@ def step_metrics(
     return StepMetrics(settle, overshoot, abs(final_reference - steady), window)
 
 
+def sine_peak_times(frequency: float, start_time: float, end: float,
+                    settle_cycles: int = 1) -> np.ndarray:
+    """Return the times [s] up to ``end`` of the sine's peaks after ``settle_cycles`` cycles.
+
+    The first is a maximum for a positive amplitude; maxima and minima alternate.
+    """
+    period = 1.0 / frequency
+    first = start_time + settle_cycles * period + period / 4
+    return np.arange(first, end + 1e-12, period / 2)
+
+
 def sine_peak_error(
     t: np.ndarray,
     x: np.ndarray,
@@ -131,19 +118,14 @@ def sine_peak_error(
     For every peak (maximum and minimum) of ``bias + amplitude * sin(2 pi f (t - start))``
     after the first ``settle_cycles`` cycles, the error is the distance between the
     reference's extreme value and the measured position's extreme value within the same
-    half-cycle (a quarter period either side of the reference peak). This reads the thesis's
-    "errors evaluated at the sinusoidal peaks" as the peak (amplitude) error of the
-    response, which is what Figs. 6.13-6.15 show near the peaks; a 0.2 Hz sine through the
-    linear closed loop at Kp 585 gives 123 um for a 1 cm amplitude (thesis: 97 um), while
-    the error at the reference's peak instant would be 243 um.
+    half-cycle (a quarter period either side of the reference peak); see docs/campaign.md.
     """
     _check(t, x)
     if frequency <= 0:
         msg = f'frequency: {frequency} Hz must be positive'
         raise ValueError(msg)
     period = 1.0 / frequency
-    first = start_time + settle_cycles * period + period / 4
-    peaks = np.arange(first, t[-1] - period / 4 + 1e-12, period / 2)
+    peaks = sine_peak_times(frequency, start_time, t[-1] - period / 4, settle_cycles)
     if peaks.size == 0:
         msg = 'the run holds no complete sine peak after the settling cycles; make it longer'
         raise ValueError(msg)
@@ -162,7 +144,7 @@ def relative_step_error(
     x: np.ndarray,
     step_time: float,
     amplitude: float,
-    window: float = 1.0,
+    window: float = DEFAULT_WINDOW,
 ) -> float:
     """Error of the step itself: ``|(x_after - x_before) - amplitude|`` [m].
 
@@ -229,7 +211,7 @@ def run_metrics(
     """
     kind = metrics['kind']
     if kind == 'step':
-        window = float(metrics.get('window', 1.0))
+        window = float(metrics.get('window', DEFAULT_WINDOW))
         m = step_metrics(t, position, reference.delay, reference.start_position,
                          reference.amplitude, window=window, band=band)
         out = {'settle_s': m.settle_s, 'overshoot_pct': m.overshoot_pct, 'error': m.error}

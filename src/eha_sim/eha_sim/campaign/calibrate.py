@@ -35,16 +35,17 @@ from pathlib import Path
 import numpy as np
 
 from eha_sim.campaign import arguments
-from eha_sim.campaign.fidelity import judge, simulate_runs
-from eha_sim.campaign.identification import BodeSummary, IdentificationSettings, identify_magnitude
-from eha_sim.campaign.pool import process_pool
-from eha_sim.campaign.report import (
+from eha_sim.campaign.fidelity import (
     GOAL_ABSOLUTE_NM,
     FidelityCell,
     OrderingCheck,
     absolute_goal_distance_nm,
+    judge,
     load_thesis_results,
+    simulate_runs,
 )
+from eha_sim.campaign.identification import BodeSummary, IdentificationSettings, identify_magnitude
+from eha_sim.campaign.pool import process_pool
 from eha_sim.campaign.scenarios import load_scenarios
 from eha_sim.plant.model import (
     CALIBRATED_CONFIG,

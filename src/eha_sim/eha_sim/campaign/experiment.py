@@ -30,14 +30,13 @@ from typing import Any
 from eha_sim.batch.runner import simulate, write_bag
 from eha_sim.campaign import arguments
 from eha_sim.campaign.pool import default_jobs
-from eha_sim.campaign.scenarios import Scenario, load_scenarios, variant_name
+from eha_sim.campaign.scenarios import THESIS_TABLES, Scenario, load_scenarios, variant_name
 from eha_sim.plant.model import PlantParameters
 
 REPRESENTATIVE = ('step_1cm', 'step_10um', 'step_1um', 'sine_100um_0.2hz', 'spring_step_1cm')
 """Scenarios of the README's main job: large, micro and nano steps, a sine and a load."""
 REPRESENTATIVE_LIVE = 'step_1um'
 """The main job's scenario that also runs through the live graph (one run, fuzzy)."""
-THESIS_TABLE_SCENARIOS = tuple(f'6.{i}' for i in range(1, 15))
 
 
 @dataclass(frozen=True)
@@ -230,7 +229,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f'experiment: {exc}', file=sys.stderr)
         return 2
     if args.full:
-        names = [n for n, s in scenarios.items() if s.table in THESIS_TABLE_SCENARIOS]
+        names = [n for n, s in scenarios.items() if s.table in THESIS_TABLES]
         runs = 10
     elif args.scenario:
         names, runs = args.scenario, args.runs

@@ -21,21 +21,23 @@ from __future__ import annotations
 import argparse
 import math
 import sys
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from eha_sim.campaign import arguments
-from eha_sim.campaign.fidelity import judge, simulate_runs
+from eha_sim.campaign.fidelity import FidelityCell, judge, load_thesis_results, simulate_runs
+from eha_sim.campaign.measurement import RunMetrics
 from eha_sim.campaign.pool import default_jobs, process_pool
-from eha_sim.campaign.report import FidelityCell, RunMetrics, fmt, load_thesis_results
+from eha_sim.campaign.report import fmt
 from eha_sim.plant.model import PlantParameters, default_parameters
 
 THESIS_REPEATS = 10
 """Runs per cell in the thesis (thesis_results.yaml: "mean and standard deviation over 10
 repeated runs"): the size of one block."""
-Log = Callable[[str], None]
+
+
 @dataclass(frozen=True)
 class CellCheck:
     """One goal cell: the all-runs verdict, its standard error, and the blocks that met it."""

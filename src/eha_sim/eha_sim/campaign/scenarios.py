@@ -1,4 +1,8 @@
-"""Scenarios: the tests of a campaign, read from YAML (default: the thesis's chapter 6 matrix)."""
+"""Scenarios: the tests of a campaign, read from YAML (default: the thesis's chapter 6 matrix).
+
+A run's bag carries its scenario's definition in its metadata; :func:`run_scenario` rebuilds
+the :class:`Scenario` from it.
+"""
 
 from __future__ import annotations
 
@@ -14,7 +18,9 @@ from eha_sim.batch.runner import CONTROLLERS, LINKS
 from eha_sim.plant.model import PlantParameters, config_path
 
 METRIC_KINDS = ('step', 'sine', 'drift', 'disturbance')
-"""How a scenario's runs are measured (``eha_sim.campaign.analysis``)."""
+"""How a scenario's runs are measured (``eha_sim.campaign.measurement``)."""
+THESIS_TABLES = tuple(f'6.{i}' for i in range(1, 15))
+"""The thesis's chapter 6 tables, in its order."""
 
 
 def default_scenarios_path() -> Path:
@@ -142,6 +148,19 @@ def load_scenarios(path: str | Path | None = None) -> dict[str, Scenario]:
             msg = f'{path}: scenario {name!r}: {exc}'
             raise ValueError(msg) from exc
     return out
+
+
+def run_scenario(metadata: Mapping[str, Any]) -> Scenario:
+    """Rebuild a run's scenario from its metadata (checked as the batch runner checks it)."""
+    definition = metadata['scenario_definition']
+    return Scenario(
+        name=metadata['scenario'], title=metadata.get('title', ''),
+        controllers=(metadata['controller'],), table=metadata.get('table'),
+        start_position=definition['start_position'], reference=definition['reference'],
+        duration=definition['duration'], metrics=definition['metrics'],
+        load=definition.get('load', {}), link=metadata.get('link', 'digital'),
+        disturbances=tuple(definition.get('disturbances', ())),
+    )
 
 
 def variant_name(controller: str, parameters: dict[str, Any]) -> str:
