@@ -1,10 +1,9 @@
 """Benchmark: how much faster than real time the batch simulator runs.
 
-Runs the issue's case, a 10 s fuzzy-controller 1 cm step (Table 6.1's scenario), several
-times and reports the best and median wall time. In the same run it measures two baselines
-on the same machine state: the open-loop run (plant, encoder and serial link without a
-controller) and the proportional controller, so a slow machine shows as slow baselines.
-The last line is ``realtime_factor=<simulated s per wall s>`` (from the median run).
+Runs a 10 s fuzzy-controller 1 cm step (Table 6.1's scenario) several times beside two
+baselines on the same machine state, the open-loop run and the proportional controller, and
+reports best and median wall times; the last line is ``realtime_factor=<simulated s per
+wall s>`` (from the median run).
 """
 
 from __future__ import annotations
@@ -14,17 +13,19 @@ import statistics
 import sys
 
 from eha_sim.batch.runner import simulate
-from eha_sim.campaign.scenarios import load_scenarios
+from eha_sim.campaign import arguments
+from eha_sim.campaign.scenarios import Scenario, load_scenarios
 
 
-def _wall_times(scenario, controller: str, repeats: int) -> list[float]:
+def _wall_times(scenario: Scenario, controller: str, repeats: int) -> list[float]:
     return [simulate(scenario, controller, seed=k + 1).wall_time for k in range(repeats)]
 
 
 def main(argv: list[str] | None = None) -> int:
     """Run the benchmark and print its figures."""
     parser = argparse.ArgumentParser(prog='batch_benchmark', description=__doc__.splitlines()[0])
-    parser.add_argument('--repeats', type=int, default=7, help='runs per case (default 7)')
+    parser.add_argument('--repeats', type=arguments.count, default=7,
+                        help='runs per case (default 7)')
     parser.add_argument('--scenario', default='step_1cm', help='scenario (default step_1cm)')
     args = parser.parse_args(argv)
     scenarios = load_scenarios()

@@ -1,25 +1,9 @@
-"""Calibrate the plant on the thesis's proportional and switched-gain results (issue 8).
+"""Calibrate the plant on the thesis's proportional and switched-gain results.
 
-``ros2 run eha_sim calibrate`` runs the thesis-table scenarios (Tables 6.1-6.14) with the
-proportional and switched-gain controllers over a few seeds for each candidate parameter
-set, measures the runs and judges their means against ``config/thesis_results.yaml`` as the
-report and ``fidelity_check`` do (:func:`eha_sim.campaign.fidelity_check.judge`), scores them, adds
-appendix E's open-loop identification (swept sines at 0.1, 0.35 and 1.0 V RMS: -40 dB and
-~8 Hz at 0.1 V, -37 dB and ~55 Hz from 0.35 V up), and minimises the score with scipy's
-bounded Nelder-Mead (or, ``--method differential-evolution``, a seeded evolutionary search whose
-first population scatters around the start) over the uncertain parameters (friction, its
-memory and pre-sliding, leakage, low-speed motor behaviour, pump dips). The fuzzy
-controller's results are never used: they are the held-out check of whether the fit
-generalises. The fitted set is written to ``config/plant_calibrated.yaml``, which the
-simulator loads by default, with the cost and every parameter printed.
-
-Cost per cell: ``log(ours / thesis)^2`` (a factor of 2 costs 0.48), and for thesis values
-under 100 nm ``(|ours - thesis| / 50 nm)^2`` when that is smaller (the issue's goal), at
-most 4 (what a cell without a value costs; a run that never settles counts as settling at
-its record's end); plus 1
-for every table whose proportional/switched-gain ordering of a metric is not kept (as the
-report judges it: a tie within 5 % on either side is kept); plus per
-identified magnitude ``((gain - paper) / 3 dB)^2 + log(bandwidth / paper)^2``.
+Per candidate parameter set: the thesis-table scenarios with PC and SGC over a few seeds,
+judged as the report judges them, and appendix E's swept sines; the cost (docs/campaign.md)
+is minimised over the uncertain plant parameters and the best set written to
+``config/plant_calibrated.yaml``. The fuzzy results are never used.
 """
 
 from __future__ import annotations
@@ -109,7 +93,7 @@ DE_MEMBERS_PER_PARAMETER = 4
 
 
 def cell_cost(ours: float, thesis: float, metric: str) -> float:
-    """Score one cell (0 when equal, at most :data:`MISSING_COST`; see the module docstring).
+    """Score one cell (0 when equal, at most :data:`MISSING_COST`; see docs/campaign.md).
 
     ``metric`` and the units are the report's: ``error_nm``, ``error_um``, ``settle_s``,
     ``overshoot_pct``.
@@ -161,7 +145,7 @@ def _with(params: PlantParameters, x: np.ndarray) -> PlantParameters:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Fit the plant and write config/plant_calibrated.yaml; see the module docstring."""
+    """Fit the plant and write config/plant_calibrated.yaml."""
     from scipy.optimize import differential_evolution, minimize
 
     parser = argparse.ArgumentParser(prog='calibrate', description=__doc__.splitlines()[0])

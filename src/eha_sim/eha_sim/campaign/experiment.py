@@ -1,17 +1,8 @@
 """Experiment campaigns: scenarios run N times per controller, one bag per run, a report.
 
-``ros2 run eha_sim experiment`` (or ``install/eha_sim/lib/eha_sim/experiment``)::
-
-    experiment                              # the representative campaign (README main job)
-    experiment --full                       # 14 tables x 3 controllers x 10 runs
-    experiment --scenario step_1cm --controller fuzzy --runs 10
-    experiment --live step_1um              # that scenario through the live ROS graph
-    experiment --report-only runs/2026-12-12T17-00-00
-
-Runs go to ``runs/<timestamp>/bags/<scenario>/<controller>[_<param>]/run<k>``; the report
-(Markdown, PNG figures, ``results.json``) to ``runs/<timestamp>/report``. Batch runs use both
-cores; live runs go one at a time through the real node graph (plant, encoder, amplifier,
-controller and recorder processes).
+Batch runs go to ``<out>/bags/<scenario>/<variant>/runNN`` in parallel processes, live runs
+one at a time through the node graph to ``<out>/live/bags``, the report to ``<out>/report``
+(:func:`~eha_sim.campaign.report.write_report`). Usage: docs/campaign.md.
 """
 
 from __future__ import annotations
@@ -194,7 +185,7 @@ def run_campaign(
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Run a campaign and write its report; see the module docstring."""
+    """Run a campaign and write its report."""
     parser = argparse.ArgumentParser(prog='experiment', description=__doc__.splitlines()[0])
     parser.add_argument('--scenarios', help='scenarios YAML (default: the thesis matrix)')
     parser.add_argument('--scenario', action='append', help='scenario to run (repeatable)')

@@ -1,19 +1,9 @@
 """Held-out fidelity check: the thesis-table cells over many runs on seeds the fit never saw.
 
-``ros2 run eha_sim fidelity_check --runs 100 --first-seed 1001`` runs every thesis-table
-scenario (Tables 6.1-6.14) with the proportional and switched-gain controllers ``--runs``
-times, measures each run in memory as the report measures a bag
-(:func:`~eha_sim.campaign.report.analyse_record`, no bags written) and judges the means by the
-report's own rule (:func:`~eha_sim.campaign.report.fidelity_cells`,
-:func:`~eha_sim.campaign.report.ordering_checks`).
-
-Why: a campaign's 10 runs, like the thesis's 10, give means that scatter from one seed set
-to the next, and ``experiment --full`` runs seeds 1-10, which the fit chose on. This check
-prints the mean of all runs with its standard error (what the simulator predicts), and in
-how many consecutive blocks of 10 runs (independent repeats of the thesis's experiment)
-each cell meets the goal. Exit status 0 when every cell and ordering of the all-runs means
-meets the goal, 1 when one misses, 2 for bad arguments. The fuzzy controller is not run:
-its thesis results are withheld.
+Tables 6.1-6.14's scenarios run ``--runs`` times with PC and SGC, measured in memory, and the
+all-runs means and every block of 10 runs (one repeat of the thesis's experiment) judged by
+the report's rule (docs/campaign.md). Exit status 0 when every cell and ordering of the
+all-runs means meets the goal, 1 when one misses, 2 for bad arguments.
 """
 
 from __future__ import annotations
@@ -131,7 +121,7 @@ def format_check(result: FidelityCheck) -> list[str]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Run the check and print it; see the module docstring."""
+    """Run the check and print it."""
     parser = argparse.ArgumentParser(prog='fidelity_check', description=__doc__.splitlines()[0])
     parser.add_argument('--runs', type=arguments.count, default=100,
                         help='runs per cell (default 100: 10 blocks of the thesis\'s 10)')

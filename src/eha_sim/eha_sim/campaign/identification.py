@@ -1,35 +1,8 @@
 """Appendix E's open-loop identification reproduced on the simulated plant.
 
-Thesis appendix E (Sampson et al., Bath PTMC 2005) sections 4-7 and section 2.5:
-
-- Experiment (section 4): open loop, the load on its horizontal rails from mid-stroke, a
-  constant-magnitude discretely swept sine, 1 Hz to 500 Hz in 1 Hz steps, two full cycles
-  per frequency, RMS magnitudes 0.10 to 1.00 V in 0.05 V steps. That is 19 magnitudes; the
-  paper says "a total of 18". The input is written every 1 ms through a 12-bit DAQ over
-  +-10 V (4.88 mV steps, held for the tick: a zero-order hold) into the amplifier's analog
-  input, so the plant runs in input mode ``analog`` (EMI noise on) by default. Position is
-  read at the same ticks through an encoder of ``encoder_resolution`` (default 1 um, the
-  paper's encoder; the EHA of chapter 3 has the 50 nm ISC3N) and differentiated to velocity
-  by the backward difference ``v[n] = (x[n] - x[n-1]) / T``, whose resolution is then
-  1 um / 1 ms = 1 mm/s as the paper says. Each magnitude starts from rest at mid-stroke.
-- DC gain (section 5, Fig. 6): constant voltage from rest at mid-stroke, the steady
-  velocity (least-squares slope of the encoder position after ``dc_settle``) over the
-  voltage. Each run is short enough to stay inside the stroke.
-- ETFE (section 6, Fig. 10): Ljung's empirical transfer function estimate smoothed with a
-  lag window of size ``M = 100`` at 512 frequencies ``pi k / 512``, k = 1..512 (0.98 Hz to
-  500 Hz), as System Identification Toolbox ``etfe(data, 100, 512)`` does. Implemented here
-  in its lag-window (Blackman-Tukey) form: the biased sample covariances ``R_yu(tau)`` and
-  ``R_u(tau)`` of the mean-removed signals (``scipy.signal.correlate``), multiplied by
-  Ljung's "Hamming" lag window ``(1 + cos(pi tau / M)) / 2`` for ``|tau| <= M`` (Ljung 1999
-  Table 6.1; ``scipy.signal.get_window('hann', 2 M + 1)``), Fourier transformed (numpy FFT
-  of length 1024); ``G = Phi_yu / Phi_u``. This equals etfe's frequency-domain smoothing of
-  ``Y conj(U)`` and ``|U|^2`` by the window's transform, up to the circular wrap-around
-  of the FFT grid. The window's resolution is about 10 Hz, so narrow peaks come out lower.
-- Summary: per magnitude the low-frequency gain (mean dB over 1-5 Hz), the -3 dB
-  bandwidth (first crossing of 3 dB below it), and the resonant peak; beside them the same
-  figures of appendix E Table 1's identified model of that magnitude (Fig. 11) and the
-  paper's statements (-37 dB and ~55 Hz underdamped from 0.35 V to 1.0 V, overdamped with
-  ~8 Hz and -40 dB at 0.1 V).
+The swept-sine and constant-voltage experiments of appendix E sections 4-5 run on the plant
+as the paper ran them on the rig, the ETFE of each sweep (section 6) and its Bode figures
+beside Table 1's identified models; the method and its reading are in docs/campaign.md.
 """
 
 from __future__ import annotations
@@ -292,7 +265,7 @@ def etfe(u: np.ndarray, y: np.ndarray, sample_time: float, lag_window: int = 100
          points: int = 512) -> tuple[np.ndarray, np.ndarray]:
     """Return frequencies (Hz) and the lag-window smoothed ETFE ``Phi_yu / Phi_u``.
 
-    Frequencies ``k / (2 points T)``, k = 1..points; see the module docstring for the method.
+    Frequencies ``k / (2 points T)``, k = 1..points; the method: docs/campaign.md.
     """
     u = np.asarray(u, dtype=float)
     y = np.asarray(y, dtype=float)
