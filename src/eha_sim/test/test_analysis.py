@@ -11,6 +11,7 @@ from eha_sim.campaign.analysis import (
     run_metrics,
     settle_mean,
     sine_peak_error,
+    sine_peak_times,
     step_metrics,
 )
 
@@ -73,6 +74,16 @@ def test_sine_peak_error_of_a_lagged_sine_is_the_amplitude_loss():
     assert error == pytest.approx(amplitude * (1 - math.cos(phi)), rel=1e-3)
     # ~123 um: the linear loop's share of the thesis's 97 um (Table 6.7).
     assert 110e-6 < error < 130e-6
+
+
+def test_sine_peak_times_skip_the_first_cycle_and_alternate_every_half_period():
+    # 0.2 Hz from 1 s: the first cycle ends at 6 s, its next maximum is a quarter period
+    # (1.25 s) later, then a minimum or maximum every 2.5 s up to the end.
+    peaks = sine_peak_times(0.2, 1.0, 14.75)
+    assert peaks == pytest.approx([7.25, 9.75, 12.25, 14.75])
+    sine = np.sin(2 * np.pi * 0.2 * (peaks - 1.0))
+    assert sine == pytest.approx([1.0, -1.0, 1.0, -1.0])
+    assert sine_peak_times(0.2, 1.0, 7.0).size == 0
 
 
 def test_relative_step_error_ignores_the_offset_already_there():

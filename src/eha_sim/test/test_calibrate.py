@@ -5,13 +5,15 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from eha_sim.campaign.calibrate import (
+from eha_sim.campaign.calibrate import main
+from eha_sim.campaign.calibration import (
     DE_MEMBERS_PER_PARAMETER,
     FREE_PARAMETERS,
-    _population,
     cell_cost,
-    main,
+    initial_population,
+    initial_simplex,
     table_cost,
+    with_free_parameters,
     write_best,
 )
 from eha_sim.campaign.fidelity import (
@@ -94,14 +96,32 @@ def test_differential_evolution_starts_from_a_seeded_scatter_around_the_start():
     x0 = np.array([(low + high) / 2 for low, high in bounds])
     x0[0] = bounds[0][1]  # on a bound: the scatter is clipped into the box
     members = DE_MEMBERS_PER_PARAMETER * len(bounds)
-    population = _population(x0, bounds, 0.1, members)
+    population = initial_population(x0, bounds, 0.1, members)
     assert population.shape == (members, len(bounds))
     np.testing.assert_array_equal(population[0], x0)
     low, high = np.array(bounds).T
     assert np.all((population >= low) & (population <= high))
     spread = np.std(population[1:, 1:], axis=0) / (high - low)[1:]
     assert np.all((spread > 0.05) & (spread < 0.2))
-    np.testing.assert_array_equal(_population(x0, bounds, 0.1, members), population)
+    np.testing.assert_array_equal(initial_population(x0, bounds, 0.1, members), population)
+
+
+def test_a_candidate_stays_in_its_bounds_and_slides_below_its_breakaway():
+    names = [p.name for p in FREE_PARAMETERS]
+    x = np.array([math.log(p.high) + 1.0 for p in FREE_PARAMETERS])  # past every bound
+    x[names.index('static_friction')] = math.log(5.0)
+    params = with_free_parameters(PlantParameters(), x)
+    # Each at its upper bound, but the 40 N Coulomb friction cannot exceed the 5 N breakaway.
+    expected = {p.name: p.high for p in FREE_PARAMETERS} | {'static_friction': 5.0,
+                                                            'coulomb_friction': 5.0}
+    assert {n: getattr(params, n) for n in names} == pytest.approx(expected)
+
+
+def test_nelder_mead_starts_one_step_along_each_parameter_inside_the_box():
+    bounds = [(0.0, 1.0), (0.0, 1.0)]
+    simplex = initial_simplex(np.array([0.5, 0.9]), bounds, 0.25)
+    # The second parameter cannot step up past its bound: it steps down instead.
+    np.testing.assert_allclose(simplex, [[0.5, 0.9], [0.75, 0.9], [0.5, 0.65]])
 
 
 def test_a_run_that_never_settles_counts_at_its_record_end():

@@ -1,9 +1,17 @@
-"""Tests of the experiment command's argument checks (the campaign itself: test_report)."""
+"""Tests of the experiment command's argument checks and its live runs' command lines.
+
+The campaign's bags and report: test_report.
+"""
+
+import json
 
 import pytest
+import yaml
 
 from eha_sim.campaign.experiment import main
 from eha_sim.campaign.pool import default_jobs, process_pool
+from eha_sim.campaign.runs import live_command, plan
+from eha_sim.campaign.scenarios import load_scenarios, run_scenario
 
 
 @pytest.mark.parametrize(('argv', 'message'), [
@@ -28,3 +36,32 @@ def test_process_pool_is_this_process_for_one_job_else_a_pool():
         assert pool is None
     with process_pool(2) as pool:
         assert pool.submit(abs, -3).result() == 3
+
+
+def test_a_live_run_hands_its_scenario_to_the_graph_and_the_recorder(tmp_path):
+    scenarios = load_scenarios()
+    original = scenarios['step_1um']
+    (task,) = plan(scenarios, ['step_1um'], ['fuzzy'], 1, tmp_path, live={'step_1um'})
+    command = live_command(task, original, None)
+    assert command[1:5] == ['-m', 'eha_sim.graph', '--controller', 'fuzzy']
+    assert command[command.index('--record') + 1] == str(task.bag)
+    ros_args = command[command.index('--ros-args') + 1:]
+    assert ros_args[::2] == ['-p'] * (len(ros_args) // 2)
+    params = dict(arg.split(':=', 1) for arg in ros_args[1::2])
+    assert params['controller:reference'] == original.reference['kind']
+    assert float(params['plant:initial_position']) == original.start_position
+    # ROS reads a -p value as YAML: the recorder gets the JSON string, the bag its metadata,
+    # and the report rebuilds the very scenario from it.
+    metadata = json.loads(yaml.safe_load(params['recorder:metadata_json']))
+    assert (metadata['mode'], metadata['seed'], metadata['controller']) == ('live', 1, 'fuzzy')
+    rebuilt = run_scenario(metadata)
+    assert (rebuilt.reference, rebuilt.duration, rebuilt.metrics, rebuilt.start_position,
+            rebuilt.table) == (original.reference, original.duration, original.metrics,
+                               original.start_position, original.table)
+
+
+def test_a_controller_filter_never_leaves_out_the_open_loop_runs(tmp_path):
+    scenarios = load_scenarios()
+    tasks = plan(scenarios, ['drift_digital', 'step_1cm'], ['fuzzy'], 1, tmp_path)
+    assert sorted((t.scenario, t.controller) for t in tasks) == [
+        ('drift_digital', 'open_loop'), ('step_1cm', 'fuzzy')]

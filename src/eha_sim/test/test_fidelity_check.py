@@ -3,7 +3,8 @@ from dataclasses import replace
 import pytest
 
 from eha_sim.campaign.fidelity import load_thesis_results, simulate_runs
-from eha_sim.campaign.fidelity_check import check, format_check, main
+from eha_sim.campaign.fidelity_check import main
+from eha_sim.campaign.held_out import check, format_check
 from eha_sim.campaign.measurement import RunMetrics
 from eha_sim.campaign.scenarios import load_scenarios
 from eha_sim.plant.model import default_parameters

@@ -1,4 +1,4 @@
-"""Tests of the campaign report: a tiny simulated campaign, the fidelity rules, the formatting."""
+"""Tests of the campaign report: a tiny simulated campaign's bags read, measured, reported."""
 
 from __future__ import annotations
 
@@ -7,23 +7,17 @@ import math
 import re
 import shutil
 from dataclasses import replace
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 from eha_sim.batch.runner import simulate, write_bag
 from eha_sim.campaign.analysis import step_metrics
-from eha_sim.campaign.fidelity import (
-    fidelity_cells,
-    fidelity_summary,
-    load_thesis_results,
-    ordering_checks,
-)
+from eha_sim.campaign.fidelity import fidelity_summary, load_thesis_results
 from eha_sim.campaign.measurement import RunMetrics, analyse_bag, analyse_campaign, analyse_record
 from eha_sim.campaign.report import fmt, write_report
-from eha_sim.campaign.results import results_document
-from eha_sim.campaign.scenarios import load_scenarios
+from eha_sim.campaign.scenarios import load_scenarios, run_scenario
+from eha_sim.campaign.traces import find_bags
 
 STEP_DURATION = 4.0
 BLOW = {'kind': 'force_pulse', 'start': 2.0, 'duration': 0.01, 'force': 40.0}
@@ -86,6 +80,22 @@ def test_results_json_is_keyed_like_thesis_results(campaign: dict) -> None:
     assert runs['bags/step_1cm/proportional/run02', 'batch']['seed'] == 2
     assert runs['live/bags/step_1cm/proportional/run01', 'live']['values']
     assert results['fidelity']['summary'] == fidelity_summary(results, thesis)
+
+
+def test_bags_are_found_and_carry_their_scenario(campaign: dict) -> None:
+    out = campaign['out']
+    bags = [str(b.relative_to(out)) for b in find_bags(out)]
+    assert bags == sorted(bags) and len(bags) == 7
+    assert 'live/bags/step_1cm/proportional/run01' in bags
+    assert 'bags/step_1cm/proportional/run03' in bags  # the killed one, to be skipped
+    record = campaign['records']['hammer']
+    scenario = run_scenario(record.metadata)
+    assert (scenario.name, scenario.controllers, scenario.disturbances) == (
+        'paper_hammer', ('switched_gain',), (BLOW,))
+    assert scenario.duration == 3.5
+    original = load_scenarios()['paper_hammer']
+    assert (scenario.reference, scenario.metrics, scenario.start_position) == (
+        original.reference, original.metrics, original.start_position)
 
 
 def test_two_processes_analyse_a_campaign_as_one_does(campaign: dict) -> None:
@@ -181,140 +191,6 @@ def test_markdown_tables_fidelity_and_skipped_bag(campaign: dict) -> None:
     assert f'eha_bag recover {campaign["killed"]}' in text
     skipped = [r for r in campaign['results']['runs'] if 'skipped' in r]
     assert [r['bag'] for r in skipped] == ['bags/step_1cm/proportional/run03']
-
-
-def _run(scenario: str, table: str, controller: str, error_nm: float, seed: int) -> RunMetrics:
-    return RunMetrics(bag=Path(f'bags/{scenario}/{controller}/run{seed:02d}'),
-                      scenario=scenario, variant=controller, controller=controller,
-                      mode='batch', seed=seed, table=table, kind='step',
-                      definition={'metrics': {'kind': 'step', 'window': 2.0}},
-                      values={'error_nm': error_nm})
-
-
-def test_aggregation_discretises_and_maps_names() -> None:
-    thesis = load_thesis_results()
-    runs = [_run('step_1cm', '6.1', 'switched_gain', 90.0, 1),
-            _run('step_1cm', '6.1', 'switched_gain', 176.0, 2),
-            _run('spring_step_1cm', '6.9', 'proportional', 4680.0, 1)]
-    tables = results_document(runs, thesis)['tables']
-    switched = tables['6.1']['switched']
-    assert switched['error_nm'] == pytest.approx([133.0, 86.0 / math.sqrt(2)])
-    # Thesis Table 6.1: 133 +- 53.7 nm is discretised to 150 +- 50 nm.
-    assert switched['discrete_nm'] == [150.0, 50.0]
-    spring = tables['6.9']['proportional']
-    assert spring['error_um'] == pytest.approx([4.68, 0.0])
-    assert spring['discrete_um'] == pytest.approx([4.7, 0.0])
-    assert list(tables) == ['6.1', '6.9']
-
-
-def _results(cells: dict[str, dict[str, dict[str, list]]]) -> dict:
-    return {'tables': cells}
-
-
-def test_fidelity_cells_hand_computed() -> None:
-    thesis = {'tables': {
-        '6.1': {'proportional': {'error_nm': [400, 418], 'settle_s': [3.4, 0.969],
-                                 'overshoot_pct': [-0.00265, 0.00315]},
-                'switched': {'error_nm': [133, 53.7], 'settle_s': [3.26, 0.76],
-                             'overshoot_pct': [1.75, 0.361]}},
-        '6.3': {'proportional': {'error_nm': [50, 0]}, 'switched': {'error_nm': [83.3, 57.7]}},
-        '6.6': {'proportional': {'error_nm': [30, 0]}},
-        '6.8': {'units': 'um', 'proportional': {'error_um': [2.3, 0.18]}},
-    }}
-    ours = _results({
-        '6.1': {'proportional': {'runs': 10, 'error_nm': [750, 1], 'settle_s': [None, None],
-                                 'non_finite': {'settle_s': 10},
-                                 'settle_s_counting_unsettled': 10.0,
-                                 'overshoot_pct': [0.003, 0]},
-                'switched': {'error_nm': [140, 1], 'settle_s': [1.5, 0],
-                             'overshoot_pct': [4.0, 0]},
-                'fuzzy': {'error_nm': [10, 1]}},
-        '6.3': {'proportional': {'error_nm': [160, 1]}, 'switched': {'error_nm': [140, 1]}},
-        '6.6': {'proportional': {'error_nm': [75, 1]}},
-        '6.8': {'proportional': {'error_um': [1.2, 0.1]}},
-    })
-    cells = {(c.table, c.controller, c.metric): c for c in fidelity_cells(ours, thesis)}
-    assert len(cells) == 10  # fuzzy is not part of the goal
-    pc = cells['6.1', 'proportional', 'error_nm']
-    assert (pc.ratio, pc.meets_goal) == (pytest.approx(1.875), True)
-    # 83.3 vs 140: 56.7 nm off, but within a factor of 2 (1.68).
-    sgc = cells['6.3', 'switched', 'error_nm']
-    assert (sgc.ratio, sgc.meets_goal) == (pytest.approx(140 / 83.3), True)
-    # 50 vs 160: 110 nm off and a factor of 3.2.
-    assert not cells['6.3', 'proportional', 'error_nm'].meets_goal
-    # 30 vs 75: a factor of 2.5 but only 45 nm off, and the thesis's value is under 100 nm.
-    small = cells['6.6', 'proportional', 'error_nm']
-    assert (small.ratio, small.meets_goal) == (pytest.approx(2.5), True)
-    assert cells['6.8', 'proportional', 'error_um'].meets_goal  # ratio 0.52
-    assert not cells['6.1', 'proportional', 'overshoot_pct'].meets_goal  # sign differs
-    assert 'sign' in cells['6.1', 'proportional', 'overshoot_pct'].reason
-    assert not cells['6.1', 'switched', 'overshoot_pct'].meets_goal  # 4.0 / 1.75 = 2.29
-    assert not cells['6.1', 'switched', 'settle_s'].meets_goal  # 1.5 / 3.26 = 0.46
-    unsettled = cells['6.1', 'proportional', 'settle_s']
-    assert unsettled.ours == 10.0 and not unsettled.meets_goal  # 10 / 3.4 = 2.9
-    assert '10 of 10 runs never settled' in unsettled.reason
-    listed = fidelity_cells(ours, thesis)
-    first_met = [c.meets_goal for c in listed].index(True)
-    assert not any(c.meets_goal for c in listed[:first_met])
-    assert all(c.meets_goal for c in listed[first_met:])
-    checks = ordering_checks(ours, thesis)
-    assert fidelity_summary(ours, thesis) == (
-        f'fidelity: 5/10 cells meet the goal, {sum(c.kept for c in checks)}/{len(checks)} '
-        'orderings kept')
-
-
-def test_results_count_runs_that_never_settled_at_the_record_end() -> None:
-    # 0.5 s after a 1 cm step the load is still microns out: neither run settles.
-    short = replace(load_scenarios()['step_1cm'], duration=1.5)
-    runs = [analyse_record(simulate(short, 'proportional', seed)) for seed in (1, 2)]
-    entry = results_document(runs, load_thesis_results())['tables']['6.1']['proportional']
-    assert entry['settle_s'] == [None, None]
-    assert entry['non_finite'] == {'settle_s': 2}
-    assert entry['settle_s_counting_unsettled'] == 1.5
-
-
-def test_fidelity_counts_runs_that_never_settled_at_the_record_end() -> None:
-    thesis = {'tables': {'6.3': {'proportional': {'settle_s': [2.06, 0.169]},
-                                 'switched': {'settle_s': [2.68, 0.301]}}}}
-    # Half the SGC runs settled at 2.5 s, half never within the 10 s record: 6.25 s at least.
-    ours = _results({'6.3': {
-        'proportional': {'runs': 10, 'settle_s': [2.1, 0.1]},
-        'switched': {'runs': 10, 'settle_s': [2.5, 0.1], 'non_finite': {'settle_s': 5},
-                     'settle_s_counting_unsettled': 6.25}}})
-    cells = {(c.table, c.controller, c.metric): c for c in fidelity_cells(ours, thesis)}
-    sgc = cells['6.3', 'switched', 'settle_s']
-    assert (sgc.ours, sgc.meets_goal) == (6.25, False)  # the settled runs alone: 0.93
-    assert '5 of 10 runs never settled' in sgc.reason
-    assert cells['6.3', 'proportional', 'settle_s'].meets_goal
-    (check,) = ordering_checks(ours, thesis)
-    assert (check.ours_switched, check.kept) == (6.25, True)  # PC < SGC as in the thesis
-
-
-def test_ordering_checks_ties_and_signs() -> None:
-    thesis = {'tables': {
-        '6.1': {'proportional': {'error_nm': [400, 1], 'overshoot_pct': [-0.00265, 1]},
-                'switched': {'error_nm': [133, 1], 'overshoot_pct': [0.0176, 1]}},
-        '6.3': {'proportional': {'error_nm': [1650, 1]}, 'switched': {'error_nm': [83.3, 1]}},
-        '6.10': {'proportional': {'error_um': [18.1, 1]}, 'switched': {'error_um': [18.23, 1]}},
-        '6.12': {'proportional': {'error_um': [5.58, 1]}, 'switched': {'error_um': [3.98, 1]}},
-    }}
-    ours = _results({
-        '6.1': {'proportional': {'error_nm': [750, 1], 'overshoot_pct': [-0.01, 1]},
-                'switched': {'error_nm': [140, 1], 'overshoot_pct': [0.02, 1]}},
-        '6.3': {'proportional': {'error_nm': [100, 1]}, 'switched': {'error_nm': [140, 1]}},
-        '6.10': {'proportional': {'error_um': [5.0, 1]}, 'switched': {'error_um': [30.0, 1]}},
-        '6.12': {'proportional': {'error_um': [4.0, 1]}, 'switched': {'error_um': [4.1, 1]}},
-    })
-    checks = {(c.table, c.metric): c for c in ordering_checks(ours, thesis)}
-    assert checks['6.1', 'error_nm'].kept
-    assert checks['6.1', 'overshoot_pct'].kept  # signed: undershoot below overshoot
-    assert not checks['6.3', 'error_nm'].kept  # thesis PC > SGC, ours PC < SGC
-    assert checks['6.10', 'error_um'].thesis_order == '~'  # 18.1 vs 18.23: within 5 %
-    assert checks['6.10', 'error_um'].kept
-    assert checks['6.12', 'error_um'].ours_order == '~'  # 4.0 vs 4.1
-    assert checks['6.12', 'error_um'].kept
-    assert [c.table for c in ordering_checks(ours, thesis)][:2] == ['6.1', '6.1']
-    assert [c.table for c in ordering_checks(ours, thesis)][-1] == '6.12'
 
 
 def test_fmt_three_significant_figures_as_the_thesis_prints() -> None:
