@@ -19,12 +19,12 @@ from eha_sim.campaign.identification import (
     dc_gain,
     etfe,
     identify_magnitude,
-    main,
     model_gain_db,
     run_open_loop,
     swept_sine,
     table1_band,
 )
+from eha_sim.campaign.identify import main
 from eha_sim.plant.linear import LinearParameters, theoretical_velocity_tf
 from eha_sim.plant.model import PlantParameters
 
