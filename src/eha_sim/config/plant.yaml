@@ -1,7 +1,8 @@
-# Nonlinear EHA plant parameters (eha_sim.plant.PlantParameters), SI units. These are the
-# defaults; test_plant.py checks that this file and the dataclass agree. "Thesis" means
+# Nonlinear EHA plant parameters (eha_sim.plant.model.PlantParameters), SI units. These are
+# the defaults; test_plant.py checks that this file and the dataclass agree. "Thesis" means
 # shared/reference/eha-thesis.md; "guess" marks an engineering estimate that the thesis
-# does not give (to be calibrated against thesis-results.yaml).
+# does not give. The model: docs/plant-model.md; the fitted set: plant_calibrated.yaml
+# (written by calibrate, its choices in README.md).
 
 # Hydraulics and load, Table 2.1 (starred values there come from Chinniah's Kalman filter).
 area: 5.05e-4                 # A (m^2), Table 2.1
@@ -22,10 +23,8 @@ initial_pressure: 2.0e+6      # both chambers at reset (Pa), guess. Appendix E T
                               # one chamber held at make-up pressure (209 rad/s), so the mean
                               # pressure sits above the make-up level; 2 MPa keeps both
                               # chambers above it up to the 1000 N of appendix D Eq. 15.
-                              # It decays towards the drain with L (time constant ~145 s),
-                              # faster in the smaller chamber: at 1-2 cm p1 - p2 drifts by
-                              # 8-10 kPa/s from 2 MPa, half of what one speed word (0.122
-                              # rpm) of pump flow builds, so the fit moves this value too.
+                              # It drains through L (time constant ~145 s), so p1 - p2
+                              # drifts off mid-stroke (docs/plant-model.md)
 relief_pressure: 1.0e+7       # crossover relief valve on |p1 - p2| (Pa), section 2.2 names
                               # the valve, guess: setting 10 MPa (5 kN)
 
@@ -36,23 +35,21 @@ gv_denominator_s2: 5.78e-5    # a2 (s^2), appendix E Eq. 1
 gv_denominator_s: 1.061e-2    # a1 (s), appendix E Eq. 1; appendix D Eq. 2 prints 1.016e-2,
                               # but 1.061e-2 reproduces appendix E Eq. 4's s^2+183.6s+1.73e4
 max_motor_speed_rpm: 4000.0   # section 3.1: Mavilor MA-30, +-4000 rpm (= +-10 V)
-motor_deadband: 0.0           # input deadband (V), low-speed option, off (to calibrate)
-motor_low_speed_voltage: 0.0  # speed-loop gain roll-off below this input (V), off (to calibrate)
-motor_static_friction: 0.0    # motor+pump breakaway (V of demand step), off (to calibrate
+motor_deadband: 0.0           # input deadband (V), low-speed option, off here (fitted)
+motor_low_speed_voltage: 0.0  # speed-loop gain roll-off below this input (V), off here (fitted)
+motor_static_friction: 0.0    # motor+pump breakaway (V of demand step), off here (fitted
                               # against appendix E Table 1 below 0.35 V)
-motor_coulomb_friction: 0.0   # motor+pump sliding friction (V), off (to calibrate)
+motor_coulomb_friction: 0.0   # motor+pump sliding friction (V), off here (fitted)
 motor_pressure_breakaway: 0.0 # motor+pump breakaway rise per Pa of |p1 - p2| (V/Pa): a stopped
-                              # pump's pressure-loaded gear faces, off (to calibrate)
+                              # pump's pressure-loaded gear faces, off here (fitted)
 
 # Gear pump discrete delivery, section 6.2 "dips".
 pump_tooth_count: 12          # tooth openings per revolution, guess (small gear pump)
 pump_flow_ripple: 0.0         # kinematic flow ripple amplitude (fraction), guess: off, the
                               # thesis reports only the dips
 tooth_dip_compliance: 2.834e-15  # m^3 lost per Pa of p_out - p_in per opening, from
-                              # section 6.2's 0.5 um slip per tooth at 90 N: the outlet
-                              # chamber loses c dP and the rod gives back half of it, so
-                              # c = 2 A^2 0.5e-6 m / 90 N (a tooth space of ~4.4e-8 m^3 of
-                              # aerated oil at ~16 MPa bulk modulus)
+                              # section 6.2's 0.5 um slip per tooth at 90 N:
+                              # c = 2 A^2 0.5e-6 m / 90 N (docs/plant-model.md)
 
 # Load friction (rails and seals): breakaway, Stribeck decay, Coulomb, viscous B above.
 coulomb_friction: 5.0         # F_c (N), guess: appendix E Table 1's extra damping at
@@ -60,40 +57,25 @@ coulomb_friction: 5.0         # F_c (N), guess: appendix E Table 1's extra dampi
 static_friction: 8.0          # F_s (N), guess: stick-slip of ~1 um (appendix D Fig. 12) and
                               # the ~1 um analog-noise wander of Fig. 6.1
 stribeck_velocity: 1.0e-3     # v_s (m/s), guess
-friction_memory_time: 0.0     # tau_f (s) of the frictional memory, off here (calibrated):
-                              # the breakaway rises with dwell time (contact ageing within
-                              # tau_f at rest) and a long move wipes it (within the slip
-                              # distance v_s tau_f), so a load stopping after a long move
-                              # slides closer than one starting from rest (Tables 6.1-6.4)
-reversal_contact_state: 0.0   # lambda_r, off here (calibrated): a load breaking away
-                              # against its last sliding direction meets fresh junctions,
-                              # its contact state raised to at least lambda_r, so the
-                              # return after an overshoot grips like a short move from rest
-                              # (Table 6.1: the SGC settles once after its 1.8 um overshoot)
+# Frictional memory, directional memory, slip weakening and pre-sliding go beyond the
+# thesis (docs/plant-model.md); all off here, fitted in plant_calibrated.yaml.
+friction_memory_time: 0.0     # tau_f (s): the breakaway rises with dwell time (ageing within
+                              # tau_f at rest), a long move wipes it (within v_s tau_f)
+reversal_contact_state: 0.0   # lambda_r: the contact state a load breaking away against its
+                              # last sliding direction takes at least (fresh junctions)
 initial_contact_state: 1.0    # lambda at the start of a run (with tau_f > 0): 1 = long at
                               # rest, aged; lower = moved into place shortly before (the
                               # thesis waits 1 s before each step for the start's transients)
-slip_weakening_force: 0.0     # dF (N), off here (calibrated): a slide from rest loses dF of
-                              # its holding friction within D_w of slip and gets it back when
-                              # it sticks, so a slowing micro-slide (an SGC return) stops
-                              # while the lagging pump still turns (Tables 6.1-6.4: the SGC
-                              # returns end short of the target and stay)
+slip_weakening_force: 0.0     # dF (N): a slide from rest loses dF of its holding friction
+                              # within D_w of slip and has it back when it sticks
 slip_weakening_distance: 1.0e-6  # D_w (m), guess (with tau_f > 0 and dF > 0)
-presliding_stiffness: 0.0     # k_p (N/m) of the contacts below breakaway, off here
-                              # (calibrated): a held load creeps by F / k_p as the pump
-                              # pressurises it and springs back as leakage relaxes that
-                              # force (Table 6.5: PC's 1 um step moves 250 nm at 2 speed
-                              # words, every run alike; Tables 6.1-6.4: PC's final error
-                              # exceeds its peak shortfall by 70-170 nm)
+presliding_stiffness: 0.0     # k_p (N/m) of the contacts below breakaway: a held load
+                              # creeps by F / k_p; 0 = held rigidly
 quadratic_friction: 0.0       # N s^2/m^2 for a v|v| term (Fig. 2.10 parabola), off: B is
                               # Chinniah's linear fit of that curve
 pressure_friction: 0.0        # seal friction per N of hydraulic force (fraction), off
 static_friction_spread_run: 0.1    # relative std of F_s drawn per run, guess
 static_friction_spread_event: 0.1  # relative std of F_s drawn per sticking event, guess
-                                   # (calibrated). A lower draw while the pump holds the
-                                   # load near the old breakaway frees it at once and the
-                                   # stored oil throws it on by microns: PC overshoots the
-                                   # thesis's PC rows never show
 
 # External load, section 6.2 coil spring (Force = 9.88 X_mm - 11.4 N while compressed).
 spring_attached: false        # inertial load (section 6.1) by default

@@ -1,1 +1,1 @@
-"""EHA simulation: nonlinear plant, linear model, SMT-BD1 emulator and batch runs."""
+"""EHA simulator: plant model, batch runner, campaigns, bags, and the simulated graph's nodes."""

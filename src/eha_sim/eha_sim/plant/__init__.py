@@ -1,1 +1,1 @@
-"""The EHA plant: the nonlinear model, its friction laws and its linearisation."""
+"""The EHA plant: the nonlinear model, its friction step and the linear model of appendix D."""

@@ -1,18 +1,8 @@
-"""Stick-slip friction for the fixed-step plant integrator (thesis Fig. 2.10, appendix D 7).
+"""Stick-slip friction for the plant's fixed-step integrator (thesis Fig. 2.10, appendix D 7).
 
-Friction is set-valued at zero velocity: while the body rests, any friction force up to
-the breakaway force holds it exactly still. The integrator treats it implicitly, in the
-manner of Moreau's time stepping: a step of length ``h`` solves
-
-    m (v+ - v) / h = F - d v+ - f,    f = sign(v+) F_k   if v+ != 0,
-                                       |f| <= F_s         if v+ == 0,
-
-for the new velocity ``v+``, where ``drive = m v / h + F`` collects the old momentum and
-all forces that do not depend on ``v+`` and ``den = m / h + d`` the inertia and the
-viscous terms. The solution rests (``v+ = 0``) whenever ``|drive| <= F_s``, so the body
-truly holds at any step size and there is no stick band to tune (unlike Karnopp's model).
-The kinetic level ``F_k`` is evaluated at the old speed (Stribeck curve), which keeps the
-step explicit in ``F_k`` and stable because ``F_k`` never exceeds the breakaway force.
+One implicit (Moreau) step for the new velocity, so a body at rest holds against any force up
+to its breakaway at every step size; the Stribeck curve; the pre-sliding contact spring.
+Derivation: ``docs/plant-model.md``.
 """
 
 from __future__ import annotations

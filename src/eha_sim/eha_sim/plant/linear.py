@@ -1,25 +1,9 @@
 """Linear model of the EHA (thesis section 2.3, appendix D sections 3-7, appendix E).
 
-The model is the block diagram of appendix D Fig. 4: outer-loop proportional controller
-``Kp`` (V/m), motor/pump subsystem ``G_V`` (rad/s per V, appendix D Eq. 2), pump
-displacement ``Dp`` and hydraulic transfer function ``G_H`` (m per m^3/s of net flow,
-appendix D Eq. 7). Flow disturbances ``Q_dis`` enter at the pump flow, force disturbances
-``F_dis`` at the load.
-
-Findings recorded against the thesis:
-
-- Eq. 2.1/2.2 of the thesis print the hydraulic denominator as ``s^2 + 2 zeta_h omega_nh^2``;
-  appendix D Eq. 7/9/17 give the correct ``s^2 + 2 zeta_h omega_nh s + omega_nh^2``, used here.
-- Appendix D Eq. 10 prints ``Dp kappa_h`` in the steady-state error; the number it uses
-  (6.863e-6) is ``Dp kappa_v``, which is also what the final value theorem gives (Eq. 2.7).
-- Gain and phase margins (appendix D 7.3 states 26 dB / 88 deg at Kp 585 and 10 dB / 76 deg
-  at Kp 3585) are reproduced by ``Kp Dp G_V G_H`` without delay: 25.9 dB / 88.1 deg and
-  10.2 dB / 74.7 deg with ``c1 = 1.061e-2``; appendix D's own ``c1 = 1.016e-2`` gives
-  25.8 dB / 88.3 deg and 10.1 dB / 75.5 deg, so the paper's 76 deg most likely came from its
-  Eq. 2. The 0.04 s delay of appendix E is not in the paper's margins: with it the loop at
-  Kp 585 has 12.6 dB / 69.8 deg and the loop at Kp 3585 is unstable.
-- Appendix E Eq. 3 is reproduced to its printed digits; the gain of Eq. 4 comes out as
-  1.4147e5 where 141400 is printed (0.05 %, the last digit truncated rather than rounded).
+The block diagram of appendix D Fig. 4: proportional controller ``Kp``, motor/pump ``G_V``,
+pump displacement ``Dp`` and hydraulic ``G_H``, with flow and force disturbances; its
+transfer functions, steady-state errors, margins and step responses. Where it departs from
+the thesis's printings: ``docs/plant-model.md``.
 """
 
 from __future__ import annotations
@@ -44,14 +28,9 @@ class LinearParameters:
     """Parameters of the linear EHA model, Table 2.1 (SI units).
 
     ``G_V(s) = (gv_numerator_s s + motor_gain) / (gv_denominator_s2 s^2 + gv_denominator_s s
-    + 1)``. The thesis prints two values of the ``s`` coefficient ``c1``: 1.061e-2 (appendix E
-    Eq. 1) and 1.016e-2 (appendix D Eq. 2). The default is 1.061e-2 because it reproduces the
-    factored denominator of appendix E Eq. 4, ``s^2 + 183.6 s + 1.73e4`` (roots -91.78 +/-
-    94.22j, i.e. ``s^2 + 183.56 s + 17301``), whereas 1.016e-2 gives roots -87.89 +/- 97.86j,
-    i.e. ``s^2 + 175.78 s + 17301``. The two printings differ by two transposed digits and
-    appendix E's computed factorisation shows which is the one used. Appendix D's value is kept as
-    ``APPENDIX_D_GV_DENOMINATOR_S`` (it matches that paper's 76 deg phase margin slightly
-    better, see the module docstring).
+    + 1)``. ``gv_denominator_s`` defaults to appendix E Eq. 1's 1.061e-2, which reproduces
+    appendix E Eq. 4's factored denominator; appendix D Eq. 2 prints 1.016e-2, kept as
+    ``APPENDIX_D_GV_DENOMINATOR_S`` (``docs/plant-model.md``).
     """
 
     area: float = 5.05e-4
