@@ -3,7 +3,7 @@
 <package format="3">
   <name>eha_amplifier</name>
   <version>0.1.0</version>
-  <description>Driver of the Infranor SMT-BD1 servo amplifier over RS232 (CV speed commands).</description>
+  <description>Driver of the Infranor SMT-BD1 servo amplifier over RS232 (volts to CV speed commands) and its emulator.</description>
   <maintainer email="eha@example.org">eha developers</maintainer>
   <license>Apache-2.0</license>
 

@@ -3,7 +3,7 @@
 <package format="3">
   <name>eha_common</name>
   <version>0.1.0</version>
-  <description>Node support every EHA node uses: process runtime, polled subscriptions, real-time helpers, topic names and QoS.</description>
+  <description>Node support every EHA node uses: process runtime, polled subscriptions, real-time helpers, topic names and QoS, node-test fixtures.</description>
   <maintainer email="eha@example.org">eha developers</maintainer>
   <license>Apache-2.0</license>
 

@@ -3,7 +3,7 @@
 <package format="3">
   <name>eha_sim</name>
   <version>0.1.0</version>
-  <description>Simulator of the EHA plant, encoder card and SMT-BD1 amplifier; batch runner and benchmarks.</description>
+  <description>Simulator of the EHA: the nonlinear plant and linear model, batch runner, the thesis's campaigns and report, bags, and the nodes of the simulated graph.</description>
   <maintainer email="eha@example.org">eha developers</maintainer>
   <license>Apache-2.0</license>
 
