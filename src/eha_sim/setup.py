@@ -21,7 +21,7 @@ setup(
     zip_safe=True,
     maintainer='eha developers',
     maintainer_email='eha@example.org',
-    description='Simulator of the EHA: plant model, batch runner, campaigns, bags, simulated graph.',
+    description='Simulator of the EHA: plant, batch runner, campaigns, bags, simulated graph.',
     license='Apache-2.0',
     tests_require=['pytest'],
     entry_points={
