@@ -140,7 +140,7 @@ class PlantNode(Node):
         self.add_on_set_parameters_callback(self._check_parameters)
         config_path = self.declare_parameter(
             'plant_config', str(default_plant_config()), _descriptor(
-                'plant parameter YAML (eha_sim.plant.PlantParameters fields); the '
+                'plant parameter YAML (eha_sim.plant.model.PlantParameters fields); the '
                 'parameters below override its values')).value
         config = _load_config(config_path)  # checked by _check_parameters: cannot fail
         seed = self.declare_parameter('seed', 0, _descriptor(
