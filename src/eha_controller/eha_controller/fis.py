@@ -1,14 +1,20 @@
-"""Read and write Sugeno systems as MATLAB ``.fis`` text files and as YAML.
+"""Read and write Sugeno and Mamdani systems as MATLAB ``.fis`` text files and as YAML.
 
 The ``.fis`` format is the MATLAB Fuzzy Logic Toolbox text format: ``[System]``,
-``[Input<n>]``, ``[Output<n>]`` and ``[Rules]`` sections of ``key=value`` lines, membership
-functions written ``MF1='large':'gaussmf',[sigma c]`` and rules written
+``[Input<n>]``, ``[Output<n>]`` and ``[Rules]`` sections of ``key=value`` lines (blank
+lines, indentation, spaces around ``=`` and ``:`` and ``#``/``%`` comment lines allowed),
+membership functions written ``MF1='large':'gaussmf',[sigma c]`` and rules written
 ``1 2, 1 (1) : 1`` (input set indices, output function indices, weight, connection 1 = AND,
-2 = OR; index 0 = not used, negative = NOT). ``ImpMethod`` and ``AggMethod`` do not enter
-Sugeno inference; they are accepted on reading and written as ``prod``/``sum``.
+2 = OR; index 0 = not used, negative = NOT), their numbers integers or integer-valued
+decimals such as ``1.000``, as MATLAB's ``readfis`` reads them. ``ImpMethod`` and
+``AggMethod`` do not enter Sugeno inference; for Sugeno systems they are accepted on reading
+and written as ``prod``/``sum``. Methods other than MATLAB's built-in ones (custom function
+names, Octave's ``einstein_product``...) and Octave's hedges (rule indices such as ``1.3``)
+are refused with the file, line and text.
 
 The YAML form holds the same model with names instead of indices; it can also express rules
 with several terms on one input (the thesis floodlight example), which ``.fis`` cannot.
+A rule's negated Mamdani consequents are listed under ``then_not``.
 """
 
 from __future__ import annotations
@@ -21,7 +27,15 @@ from typing import Any, TypeVar
 import yaml
 
 from .fuzzy import (
+    AGG_METHODS,
+    AND_METHODS,
+    DEFUZZ_METHODS,
+    IMP_METHODS,
+    MAMDANI_DEFUZZ_METHODS,
+    OR_METHODS,
+    FuzzySystem,
     InputVariable,
+    MamdaniSystem,
     MembershipFunction,
     OutputFunction,
     OutputVariable,
@@ -42,9 +56,10 @@ _MF = re.compile(
     r'\s*\[(?P<params>[^\]]*)\]$'
 )
 _RULE = re.compile(
-    r'^(?P<antecedent>[-\d\s]+?)\s*,\s*(?P<consequent>[-\d\s]+?)\s*'
-    r'\(\s*(?P<weight>[^)]*?)\s*\)\s*:\s*(?P<connection>\d+)$'
+    r'^(?P<antecedent>[-+\d.\s]+?)\s*,\s*(?P<consequent>[-+\d.\s]+?)\s*'
+    r'\(\s*(?P<weight>[^)]*?)\s*\)\s*:\s*(?P<connection>[\d.]+)$'
 )
+_COMMENT = ('%', '#')
 
 
 class FisFormatError(ValueError):
@@ -79,7 +94,7 @@ def _sections(text: str, source: str) -> Iterator[_Section]:
     current: _Section | None = None
     for number, raw in enumerate(text.splitlines(), start=1):
         line = raw.strip()
-        if not line or line.startswith('%'):
+        if not line or line.startswith(_COMMENT):
             continue
         header = _SECTION.match(line)
         if header:
@@ -116,12 +131,23 @@ def _string(section: _Section, key: str, source: str) -> str:
     return value[1:-1]
 
 
+def _as_integer(text: str) -> int:
+    """Read an integer written as ``2`` or ``2.000``; ValueError otherwise."""
+    value = float(text)
+    if not value.is_integer():
+        raise ValueError(text)
+    return int(value)
+
+
 def _integer(section: _Section, key: str, source: str) -> int:
     value, line = _get(section, key, source)
     try:
-        return int(value)
+        count = _as_integer(value)
     except ValueError:
         raise _fail(source, line, f'{key} must be an integer, got {value!r}') from None
+    if count < 0:
+        raise _fail(source, line, f'{key} must not be negative, got {value!r}')
+    return count
 
 
 def _numbers(text: str, source: str, line: int, what: str) -> tuple[float, ...]:
@@ -162,24 +188,31 @@ def _variable_mfs(
 
 
 def _rule(
-    text: str, line: int, source: str, input_sizes: list[int], output_sizes: list[int]
+    text: str, line: int, source: str, input_sizes: list[int], output_sizes: list[int],
+    mamdani: bool,
 ) -> Rule:
     match = _RULE.match(text)
     if not match:
         raise _fail(source, line, f"cannot parse rule {text!r}, expected like '1 2, 1 (1) : 1'")
     try:
-        antecedent = [int(v) for v in match['antecedent'].split()]
-        consequent = [int(v) for v in match['consequent'].split()]
+        antecedent = [_as_integer(v) for v in match['antecedent'].split()]
+        consequent = [_as_integer(v) for v in match['consequent'].split()]
+        connection_number = _as_integer(match['connection'])
+    except ValueError as error:
+        raise _fail(source, line, f'rule {text!r}: index {error} is not an integer (MATLAB '
+                    'rules hold set indices; hedges are not supported)') from None
+    try:
         weight = float(match['weight'])
     except ValueError:
-        raise _fail(source, line, f'rule {text!r}: indices must be integers') from None
+        raise _fail(source, line, f'rule {text!r}: weight {match["weight"]!r} is not a '
+                    'number') from None
     if len(antecedent) != len(input_sizes):
         raise _fail(source, line, f'rule has {len(antecedent)} input indices for '
                     f'{len(input_sizes)} inputs')
     if len(consequent) != len(output_sizes):
         raise _fail(source, line, f'rule has {len(consequent)} output indices for '
                     f'{len(output_sizes)} outputs')
-    if any(index < 0 for index in consequent):
+    if not mamdani and any(index < 0 for index in consequent):
         raise _fail(source, line, 'negated outputs are not defined for Sugeno systems')
     for kind, indices, sizes in (('Input', antecedent, input_sizes),
                                  ('Output', consequent, output_sizes)):
@@ -187,21 +220,47 @@ def _rule(
             if abs(index) > size:
                 raise _fail(source, line, f'rule refers to membership function {abs(index)} '
                             f'of [{kind}{k}], which has {size}')
-    connection = {'1': 'and', '2': 'or'}.get(match['connection'])
+    connection = {1: 'and', 2: 'or'}.get(connection_number)
     if connection is None:
         raise _fail(source, line, f'connection must be 1 (AND) or 2 (OR), got '
                     f'{match["connection"]}')
+    if not any(antecedent):
+        raise _fail(source, line, f'rule {text!r} has no premise (every input index is 0)')
     terms = tuple(
         Term(i, abs(index) - 1, index < 0) for i, index in enumerate(antecedent) if index != 0
     )
+    negated = tuple(k for k, index in enumerate(consequent) if index < 0)
     return _checked(
         source, line,
-        lambda: Rule(terms, tuple(i - 1 if i else None for i in consequent), weight, connection),
+        lambda: Rule(terms, tuple(abs(i) - 1 if i else None for i in consequent), weight,
+                     connection, negated),
     )
 
 
-def parse_fis(text: str, source: str = '<fis>') -> SugenoSystem:
-    """Parse MATLAB ``.fis`` text into a :class:`SugenoSystem`."""
+_SUGENO_METHODS = {
+    'AndMethod': AND_METHODS, 'OrMethod': OR_METHODS, 'DefuzzMethod': DEFUZZ_METHODS,
+}
+_MAMDANI_METHODS = {
+    'AndMethod': AND_METHODS, 'OrMethod': OR_METHODS, 'ImpMethod': IMP_METHODS,
+    'AggMethod': AGG_METHODS, 'DefuzzMethod': MAMDANI_DEFUZZ_METHODS,
+}
+
+
+def _methods(system: _Section, source: str, allowed: dict[str, tuple[str, ...]]
+             ) -> dict[str, str]:
+    methods = {}
+    for key, names in allowed.items():
+        name = _string(system, key, source)
+        if name.lower() not in names:
+            raise _fail(source, system.values[key][1],
+                        f'{key}={name!r} is not supported, expected one of {list(names)} '
+                        "(MATLAB's built-in methods; custom functions cannot be evaluated)")
+        methods[key] = name.lower()
+    return methods
+
+
+def parse_fis(text: str, source: str = '<fis>') -> FuzzySystem:
+    """Parse MATLAB ``.fis`` text into a :class:`SugenoSystem` or :class:`MamdaniSystem`."""
     sections: dict[str, _Section] = {}
     for section in _sections(text, source):
         if section.name in sections:
@@ -210,10 +269,11 @@ def parse_fis(text: str, source: str = '<fis>') -> SugenoSystem:
     if 'System' not in sections:
         raise _fail(source, 1, 'missing [System] section')
     system = sections['System']
-    kind = _string(system, 'Type', source)
-    if kind.lower() != 'sugeno':
+    kind = _string(system, 'Type', source).lower()
+    if kind not in ('sugeno', 'mamdani'):
         raise _fail(source, system.values['Type'][1],
-                    f"only Type='sugeno' systems are supported, got {kind!r}")
+                    f"Type must be 'mamdani' or 'sugeno', got {kind!r}")
+    mamdani = kind == 'mamdani'
     n_inputs = _integer(system, 'NumInputs', source)
     n_outputs = _integer(system, 'NumOutputs', source)
     n_rules = _integer(system, 'NumRules', source)
@@ -228,6 +288,7 @@ def parse_fis(text: str, source: str = '<fis>') -> SugenoSystem:
             _variable_mfs(s, source, MembershipFunction),
         )))
     outputs = []
+    output_type = MembershipFunction if mamdani else OutputFunction
     for i in range(1, n_outputs + 1):
         if f'Output{i}' not in sections:
             raise _fail(source, system.values['NumOutputs'][1],
@@ -235,7 +296,7 @@ def parse_fis(text: str, source: str = '<fis>') -> SugenoSystem:
         sec = sections[f'Output{i}']
         outputs.append(_checked(source, sec.line, lambda s=sec: OutputVariable(
             _string(s, 'Name', source), _vector(s, 'Range', source, 2),
-            _variable_mfs(s, source, OutputFunction),
+            _variable_mfs(s, source, output_type),
         )))
     extra = sorted(set(sections) - {'System', 'Rules'}
                    - {f'Input{i}' for i in range(1, n_inputs + 1)}
@@ -247,14 +308,18 @@ def parse_fis(text: str, source: str = '<fis>') -> SugenoSystem:
         raise _fail(source, system.values['NumRules'][1],
                     f'NumRules={n_rules} but {len(rule_lines)} rule lines follow')
     sizes = [len(v.mfs) for v in inputs], [len(v.mfs) for v in outputs]
-    rules = tuple(_rule(t, n, source, *sizes) for t, n in rule_lines)
-    methods = {
-        key: _string(system, key, source).lower()
-        for key in ('AndMethod', 'OrMethod', 'DefuzzMethod')
-    }
+    rules = tuple(_rule(t, n, source, *sizes, mamdani) for t, n in rule_lines)
+    name = _string(system, 'Name', source)
+    if mamdani:
+        m = _methods(system, source, _MAMDANI_METHODS)
+        return _checked(source, system.line, lambda: MamdaniSystem(
+            name, tuple(inputs), tuple(outputs), rules, m['AndMethod'], m['OrMethod'],
+            m['ImpMethod'], m['AggMethod'], m['DefuzzMethod'],
+        ))
+    m = _methods(system, source, _SUGENO_METHODS)
     return _checked(source, system.line, lambda: SugenoSystem(
-        _string(system, 'Name', source), tuple(inputs), tuple(outputs), rules,
-        methods['AndMethod'], methods['OrMethod'], methods['DefuzzMethod'],
+        name, tuple(inputs), tuple(outputs), rules, m['AndMethod'], m['OrMethod'],
+        m['DefuzzMethod'],
     ))
 
 
@@ -273,23 +338,25 @@ def _quoted(name: str, what: str) -> str:
     return f"'{name}'"
 
 
-def format_fis(system: SugenoSystem) -> str:
-    """Return MATLAB ``.fis`` text for ``system``.
+def format_fis(system: FuzzySystem) -> str:
+    """Return MATLAB ``.fis`` text for ``system`` (integers written as integers).
 
     Raises ValueError for rules with more than one term on the same input.
     """
+    mamdani = isinstance(system, MamdaniSystem)
+    imp, agg = (system.imp_method, system.agg_method) if mamdani else ('prod', 'sum')
     lines = [
         '[System]',
         f'Name={_quoted(system.name, "system name")}',
-        "Type='sugeno'",
+        f"Type='{system.kind}'",
         'Version=2.0',
         f'NumInputs={len(system.inputs)}',
         f'NumOutputs={len(system.outputs)}',
         f'NumRules={len(system.rules)}',
         f"AndMethod='{system.and_method}'",
         f"OrMethod='{system.or_method}'",
-        "ImpMethod='prod'",
-        "AggMethod='sum'",
+        f"ImpMethod='{imp}'",
+        f"AggMethod='{agg}'",
         f"DefuzzMethod='{system.defuzz_method}'",
     ]
     for kind, variables in (('Input', system.inputs), ('Output', system.outputs)):
@@ -311,7 +378,10 @@ def format_fis(system: SugenoSystem) -> str:
                     f'{system.inputs[term.input].name!r}; .fis holds one per input'
                 )
             indices[term.input] = -(term.mf + 1) if term.negated else term.mf + 1
-        consequent = ' '.join(str(0 if i is None else i + 1) for i in rule.consequent)
+        consequent = ' '.join(
+            str(0 if i is None else -(i + 1) if k in rule.negated_outputs else i + 1)
+            for k, i in enumerate(rule.consequent)
+        )
         connection = 1 if rule.connection == 'and' else 2
         lines.append(f'{" ".join(map(str, indices))}, {consequent} '
                      f'({_number(rule.weight)}) : {connection}')
@@ -365,21 +435,23 @@ def _index(names: list[str], name: Any, where: str, what: str) -> int:
     return names.index(name)
 
 
-def parse_yaml(text: str, source: str = '<yaml>') -> SugenoSystem:
-    """Parse the YAML form (see :func:`format_yaml`) into a :class:`SugenoSystem`."""
+def parse_yaml(text: str, source: str = '<yaml>') -> FuzzySystem:
+    """Parse the YAML form (see :func:`format_yaml`) into a Sugeno or Mamdani system."""
     try:
         data = yaml.safe_load(text)
     except yaml.YAMLError as error:
         raise FisFormatError(f'{source}: invalid YAML: {error}') from None
     kind = str(_yaml_key(data, 'type', source))
-    if kind != 'sugeno':
-        raise FisFormatError(f"{source}: only type 'sugeno' is supported, got {kind!r}")
+    if kind not in ('sugeno', 'mamdani'):
+        raise FisFormatError(f"{source}: type must be 'mamdani' or 'sugeno', got {kind!r}")
+    mamdani = kind == 'mamdani'
     inputs = [
         _yaml_variable(v, f'{source}: inputs[{i}]', InputVariable, MembershipFunction)
         for i, v in enumerate(_yaml_list(_yaml_key(data, 'inputs', source), 'inputs'))
     ]
     outputs = [
-        _yaml_variable(v, f'{source}: outputs[{i}]', OutputVariable, OutputFunction)
+        _yaml_variable(v, f'{source}: outputs[{i}]', OutputVariable,
+                       MembershipFunction if mamdani else OutputFunction)
         for i, v in enumerate(_yaml_list(_yaml_key(data, 'outputs', source), 'outputs'))
     ]
     input_names = [v.name for v in inputs]
@@ -403,10 +475,21 @@ def parse_yaml(text: str, source: str = '<yaml>') -> SugenoSystem:
             if out.name in then else None
             for out in outputs
         )
+        negated = tuple(
+            _index(output_names, name, where, 'output')
+            for name in _yaml_list(rule.get('then_not', []), f'{where}.then_not')
+        )
         weight = _yaml_float(rule.get('weight', 1.0), f'{where}.weight')
         connection = str(rule.get('connection', 'and'))
         rules.append(_checked(where, None, lambda t=tuple(terms), c=consequent, w=weight,
-                              k=connection: Rule(t, c, w, k)))
+                              k=connection, n=negated: Rule(t, c, w, k, n)))
+    if mamdani:
+        return _checked(source, None, lambda: MamdaniSystem(
+            str(_yaml_key(data, 'name', source)), tuple(inputs), tuple(outputs), tuple(rules),
+            str(data.get('and_method', 'min')), str(data.get('or_method', 'max')),
+            str(data.get('imp_method', 'min')), str(data.get('agg_method', 'max')),
+            str(data.get('defuzz_method', 'centroid')),
+        ))
     return _checked(source, None, lambda: SugenoSystem(
         str(_yaml_key(data, 'name', source)), tuple(inputs), tuple(outputs), tuple(rules),
         str(data.get('and_method', 'min')), str(data.get('or_method', 'max')),
@@ -414,7 +497,7 @@ def parse_yaml(text: str, source: str = '<yaml>') -> SugenoSystem:
     ))
 
 
-def format_yaml(system: SugenoSystem) -> str:
+def format_yaml(system: FuzzySystem) -> str:
     """Return the YAML form of ``system``."""
 
     def variable(var: InputVariable | OutputVariable) -> dict[str, Any]:
@@ -441,22 +524,29 @@ def format_yaml(system: SugenoSystem) -> str:
             for out, index in zip(system.outputs, rule.consequent, strict=True)
             if index is not None
         }
-        rules.append({'if': terms, 'then': then, 'weight': rule.weight,
-                      'connection': rule.connection})
-    data = {
+        entry = {'if': terms, 'then': then, 'weight': rule.weight,
+                 'connection': rule.connection}
+        if rule.negated_outputs:
+            entry['then_not'] = [system.outputs[k].name for k in rule.negated_outputs]
+        rules.append(entry)
+    data: dict[str, Any] = {
         'name': system.name,
-        'type': 'sugeno',
+        'type': system.kind,
         'and_method': system.and_method,
         'or_method': system.or_method,
+    }
+    if isinstance(system, MamdaniSystem):
+        data.update(imp_method=system.imp_method, agg_method=system.agg_method)
+    data.update({
         'defuzz_method': system.defuzz_method,
         'inputs': [variable(v) for v in system.inputs],
         'outputs': [variable(v) for v in system.outputs],
         'rules': rules,
-    }
+    })
     return yaml.safe_dump(data, sort_keys=False, default_flow_style=None)
 
 
-def load_system(path: str | Path) -> SugenoSystem:
+def load_system(path: str | Path) -> FuzzySystem:
     """Read a ``.fis`` or ``.yaml``/``.yml`` file."""
     path = Path(path)
     text = path.read_text(encoding='utf-8')
@@ -467,7 +557,7 @@ def load_system(path: str | Path) -> SugenoSystem:
     raise ValueError(f'{path}: unknown fuzzy system file type, expected .fis, .yaml or .yml')
 
 
-def save_system(system: SugenoSystem, path: str | Path) -> None:
+def save_system(system: FuzzySystem, path: str | Path) -> None:
     """Write ``system`` as ``.fis`` or YAML according to the file suffix."""
     path = Path(path)
     if path.suffix == '.fis':
