@@ -15,7 +15,8 @@ controller:
     switched_gain_threshold: 5.0e-6  # [m] (section 4.2)
     ki: 500.0                        # nonlinear_pi integral gain [V/(m s)] (appendix D 7.2)
     integrator_threshold: 5.0e-6     # nonlinear_pi integrates only below this |error| [m]
-    fis_path: ''                     # fuzzy: Sugeno system (.fis/.yaml); '': config/eha_fuzzy.fis
+    fis_file: ''                     # fuzzy: Sugeno/Mamdani system (.fis/.yaml); '': config/eha_fuzzy.fis
+    fis_output: gain                 # fuzzy: the system's output is the gain [V/m] or the control [V]
     # Reference: hold | step | sine | topic (/eha/reference, eha_msgs/Reference).
     reference: hold
     reference_amplitude: 0.0         # step or sine amplitude [m]

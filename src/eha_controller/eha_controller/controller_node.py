@@ -27,7 +27,7 @@ Executables: ``controller`` (law from parameter ``controller``, default ``fuzzy`
 default. An explicit ``controller:=...`` wins over the executable's default.
 
 Law parameters (``kp``, ``switched_gain``, ``switched_gain_threshold``,
-``motor_speed_threshold``, ``ki``, ``integrator_threshold``, ``fis_path``) carry the ranges of
+``motor_speed_threshold``, ``ki``, ``integrator_threshold``, ``fis_file``) carry the ranges of
 :func:`~eha_controller.laws.parameter_specs`; all are declared whatever the law, each with
 the start-up law's default where that law has it. Defaults follow the law: when
 ``controller`` changes, a parameter of the new law that still holds the previous law's
@@ -508,7 +508,7 @@ class ControllerNode(Node):
             except (ValueError, OSError) as exc:
                 text = str(exc)
                 # Every parameter check names its parameter; what does not is the FIS file.
-                raise ValueError(text if text.startswith(law_keys) else f'fis_path: {text}') \
+                raise ValueError(text if text.startswith(law_keys) else f'fis_file: {text}') \
                     from None
         encoding = values['negative_encoding']
         encodings = [member.value for member in NegativeEncoding]

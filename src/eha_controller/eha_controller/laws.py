@@ -7,7 +7,9 @@ scale). The laws:
 - ``proportional``: ``Kp = kp`` (585 V/m, section 4.1);
 - ``switched_gain``: ``kp`` while ``|e| >= switched_gain_threshold``, ``kp + switched_gain``
   inside it (585 and 3585 V/m around 5 um, section 4.2);
-- ``fuzzy``: ``Kp`` from a one-input Sugeno system evaluated at ``|e|`` (sections 5.7, 5.8);
+- ``fuzzy``: ``Kp`` from a fuzzy system (Sugeno or Mamdani, ``.fis`` or YAML) evaluated at
+  ``|e|`` (sections 5.7, 5.8), or any one- or two-input system giving the gain or, with
+  ``fis_output='control'``, the demand itself (:class:`FuzzyLaw`);
 - ``nonlinear_pi``: ``kp * e`` plus an integrator that integrates only while
   ``|e| < integrator_threshold`` (appendix D 7.2).
 
@@ -27,7 +29,7 @@ from typing import Any, NamedTuple, Protocol
 from eha_amplifier.protocol import RPM_PER_VOLT, VOLTS_LIMIT
 
 from .fis import config_path, load_system
-from .fuzzy import SugenoSystem
+from .fuzzy import FuzzySystem
 
 KP_MAX = 5000.0
 """Upper bound on any proportional gain [V/m]. The linear EHA model (appendix E, Eq. 4) has
@@ -148,17 +150,28 @@ class SwitchedGainParameters:
             )
 
 
+FIS_OUTPUTS = ('gain', 'control')
+"""Meanings of a fuzzy law's system output: the gain [V/m] or the demand [V]."""
+
+
 @dataclass(frozen=True)
 class FuzzyParameters:
     """Parameters of the ``fuzzy`` law."""
 
-    fis_path: str = _param(
-        '', 'Sugeno system file (.fis or .yaml); empty: the shipped config/eha_fuzzy.fis'
+    fis_file: str = _param(
+        '', 'fuzzy system file (.fis or .yaml, Sugeno or Mamdani, one or two inputs); '
+        'empty: the shipped config/eha_fuzzy.fis'
+    )
+    fis_output: str = _param(
+        'gain', "what the system's output is: 'gain' (V/m, times the error) or 'control' (V)"
     )
     motor_speed_threshold: float = _motor_speed_threshold(1.0)
 
     def __post_init__(self) -> None:
         _validate(self)
+        if self.fis_output not in FIS_OUTPUTS:
+            raise ValueError(f'fis_output must be one of {list(FIS_OUTPUTS)}, got '
+                             f'{self.fis_output!r}')
 
 
 @dataclass(frozen=True)
@@ -287,42 +300,94 @@ class SwitchedGainLaw(_GainLaw):
 
 
 @functools.lru_cache(maxsize=8)
-def _load_system_cached(path: str, modified_ns: int) -> SugenoSystem:
+def _load_system_cached(path: str, modified_ns: int) -> FuzzySystem:
     """Parse a FIS file once per (path, modification time): batch runs build many laws."""
     del modified_ns  # part of the cache key only
     return load_system(path)
 
 
 class FuzzyLaw(_GainLaw):
-    """``fuzzy``: gain from a one-input, one-output Sugeno system of ``|e|`` (5.7, 5.8)."""
+    """``fuzzy``: the demand from a fuzzy system of the error (sections 5.7, 5.8).
+
+    Any one-output Sugeno or Mamdani system with one or two inputs:
+
+    - input 1 is the error [m]: ``|e|`` when the input's range has no negative values (the
+      thesis's system), the signed ``e`` when it has;
+    - input 2, if present, is the error rate ``de/dt`` [m/s], the backward difference of the
+      error over the step's ``dt`` (0 at the first step, after :meth:`reset` and when
+      ``dt`` is 0);
+    - ``fis_output='gain'`` (default): the output is the gain ``Kp`` [V/m] and the demand is
+      ``Kp * e``; ``'control'``: the output is the demand itself [V] (``gain`` reports
+      ``u / e``, 0 at ``e = 0``).
+
+    The motor-speed threshold and the +-10 V clamp apply in both modes.
+    """
 
     name = 'fuzzy'
 
     def __init__(
-        self, params: FuzzyParameters | None = None, system: SugenoSystem | None = None
+        self, params: FuzzyParameters | None = None, system: FuzzySystem | None = None
     ) -> None:
-        """Use ``system`` if given, else load ``params.fis_path`` (default: shipped FIS)."""
+        """Use ``system`` if given, else load ``params.fis_file`` (default: shipped FIS)."""
         self.params = params or FuzzyParameters()
         super().__init__(self.params.motor_speed_threshold)
         if system is None:
-            path = Path(self.params.fis_path) if self.params.fis_path else config_path()
+            path = Path(self.params.fis_file) if self.params.fis_file else config_path()
             try:
                 modified = path.stat().st_mtime_ns
             except OSError as exc:
-                raise ValueError(f'fis_path: cannot read {path}: {exc.strerror}') from None
+                raise ValueError(f'fis_file: cannot read {path}: {exc.strerror}') from None
             system = _load_system_cached(str(path), modified)
-        if len(system.inputs) != 1 or len(system.outputs) != 1:
+        if len(system.inputs) not in (1, 2) or len(system.outputs) != 1:
             raise ValueError(
-                f'fis_path: the fuzzy law needs a one-input, one-output system, '
+                f'fis_file: the fuzzy law needs a one- or two-input, one-output system, '
                 f'{system.name!r} has {len(system.inputs)} inputs and '
                 f'{len(system.outputs)} outputs'
             )
         self.system = system
-        self._kp = system.scalar()
+        self._control = self.params.fis_output == 'control'
+        self._two_inputs = len(system.inputs) == 2
+        self._signed = system.inputs[0].range[0] < 0.0
+        self._f = system.evaluator()
+        self._previous: float | None = None
+        self._memoryless = not (self._two_inputs or self._control)
+
+    def _value(self, error: float, rate: float) -> float:
+        x = error if self._signed else abs(error)
+        return self._f(x, rate) if self._two_inputs else self._f(x)
 
     def gain(self, error: float) -> float:
-        """Return ``Kp(|error|)``."""
-        return self._kp(abs(error))
+        """Return the gain at ``error`` (at zero error rate): ``Kp`` or ``u / e``."""
+        if self._memoryless:
+            return self._f(error if self._signed else abs(error))
+        value = self._value(error, 0.0)
+        if not self._control:
+            return value
+        return value / error if error != 0.0 else 0.0
+
+    def update(self, error: float, dt: float) -> ControlOutput:
+        """Return the demand for ``error`` [m] after ``dt`` [s]."""
+        if self._memoryless:
+            return super().update(error, dt)
+        if not (-_INF < error < _INF and 0.0 <= dt < _INF):
+            _check_step(error, dt)
+        previous = self._previous
+        rate = 0.0 if previous is None or dt == 0.0 else (error - previous) / dt
+        self._previous = error
+        value = self._value(error, rate)
+        if self._control:
+            volts = value
+            gain = value / error if error != 0.0 else 0.0
+        else:
+            gain = value
+            volts = value * error
+        volts, raised = apply_motor_speed_threshold(volts, error, self._threshold)
+        volts, clamped = clamp_volts(volts)
+        return _new_output(ControlOutput, (volts, gain, clamped, raised, 0.0))
+
+    def reset(self) -> None:
+        """Forget the previous error (the error rate restarts at 0)."""
+        self._previous = None
 
 
 class NonlinearPILaw:

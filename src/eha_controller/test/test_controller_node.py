@@ -369,9 +369,9 @@ def test_bad_parameter_values_are_refused_with_the_reason(harness_factory):
     assert not result.successful  # read-only
     # Parameters of another law are checked when controller selects it.
     result = h.controller.set_parameters_atomically(
-        [Parameter('controller', value='fuzzy'), Parameter('fis_path', value='/no/such.fis')])
+        [Parameter('controller', value='fuzzy'), Parameter('fis_file', value='/no/such.fis')])
     assert not result.successful
-    assert result.reason.startswith('fis_path: ')
+    assert result.reason.startswith('fis_file: ')
     result = h.controller.set_parameters_atomically([
         Parameter('reference', value='sine'), Parameter('reference_amplitude', value=1e-3),
         Parameter('reference_frequency', value=0.0)])

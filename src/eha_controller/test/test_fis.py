@@ -128,7 +128,8 @@ def replace_line(text, old, new):
 @pytest.mark.parametrize(('old', 'new', 'message', 'fragment'), [
     ("MF1='low':'trimf',[-5 0 5]", "MF1='low':'trimf',[-5 0 5", 'cannot parse line', "MF1='low'"),
     ("MF1='low':'trimf',[-5 0 5]", "MF1='low':'trimf',[5 0 -5]", 'a <= b <= c', "MF1='low'"),
-    ("MF1='low':'trimf',[-5 0 5]", "MF1='low':'sigmf',[1 0]", 'unknown type', "MF1='low'"),
+    ("MF1='low':'trimf',[-5 0 5]", "MF1='low':'rampmf',[1 0]", 'unknown type', "MF1='low'"),
+    ("MF1='low':'trimf',[-5 0 5]", "MF1='low':'sigmf',[1 0 2]", 'sigmf takes 2', "MF1='low'"),
     ("MF1='low':'trimf',[-5 0 5]", "MF1='low':'trimf',[-5 a 5]", 'not a list of numbers',
      "MF1='low'"),
     ("MF2='high':'trapmf',[2 8 10 12]", "MF3='high':'trapmf',[2 8 10 12]", 'expected MF2',
@@ -141,11 +142,17 @@ def replace_line(text, old, new):
     ('Range=[0 10]', 'Range=[10 0]', 'range must be finite', '[Input1]'),
     ('Range=[0 10]', 'Range=[0 10 20]', 'Range needs 2 numbers', 'Range=[0 10 20]'),
     ('NumMFs=1', 'NumMFs=2\n', 'declares NumMFs=2', '[Output2]'),
-    ("Type='sugeno'", "Type='mamdani'", "only Type='sugeno'", 'Type='),
+    ("Type='sugeno'", "Type='tsukamoto'", "Type must be 'mamdani' or 'sugeno'", 'Type='),
+    ("Type='sugeno'", "Type='mamdani'", "'flat': unknown type 'constant'", "'flat'"),
+    ('-2 0, 1 0 (0.5) : 1', '-2.3 0, 1 0 (0.5) : 1', 'index -2.3 is not an integer', '-2.3'),
+    ('-2 0, 1 0 (0.5) : 1', '0 0, 1 0 (0.5) : 1', 'has no premise', '0 0, 1 0'),
+    ('-2 0, 1 0 (0.5) : 1', '-2 0, -1 0 (0.5) : 1', 'negated outputs are not defined', '-1 0'),
+    ("OrMethod='probor'", "OrMethod='einstein_sum'", "OrMethod='einstein_sum' is not supp",
+     'OrMethod'),
     ('NumRules=3', 'NumRules=4', 'NumRules=4 but 3 rule lines', 'NumRules'),
     ('NumInputs=2', 'NumInputs=3', r'\[Input3\] is missing', 'NumInputs'),
     ('[Input2]', '[Input9]', r'\[Input2\] is missing', 'NumInputs'),
-    ("AndMethod='prod'", "AndMethod='max'", 'and_method must be', '[System]'),
+    ("AndMethod='prod'", "AndMethod='max'", "AndMethod='max' is not supported", 'AndMethod'),
     ("Name='plant'", 'Name=plant', 'quoted string', 'Name=plant'),
     ('[Rules]', '[Rules]\n[Rules]', r'duplicate section \[Rules\]', '[Rules]'),
 ])
@@ -170,7 +177,7 @@ def test_text_before_first_section():
     (lambda d: d['inputs'][0]['mfs'][0].update(type='bell'), 'unknown type'),
     (lambda d: d['rules'][0]['if'][0].update(mf='huge'), r"rules\[0\]: unknown set 'huge'"),
     (lambda d: d['rules'][0]['then'].update(w='one'), "unknown output 'w'"),
-    (lambda d: d.update(type='mamdani'), "only type 'sugeno'"),
+    (lambda d: d.update(type='hybrid'), "type must be 'mamdani' or 'sugeno'"),
 ])
 def test_malformed_yaml_names_the_key(mutate, message):
     import yaml

@@ -93,11 +93,12 @@ def test_membership_functions_match_scikit_fuzzy(mf):
 @pytest.mark.parametrize(('kind', 'params', 'message'), [
     ('gaussmf', (0.0, 1.0), 'sigma'),
     ('gaussmf', (1.0,), 'takes 2'),
-    ('gauss2mf', (0.1, 0.0, -0.1, 1.0), 'sigma1 and sigma2'),
+    ('gauss2mf', (0.1, 0.0, 0.0, 1.0), 'sigma1 and sigma2'),
     ('trimf', (0.0, 2.0, 1.0), 'a <= b <= c'),
     ('trapmf', (0.0, 1.0, 0.5, 2.0), 'a <= b <= c <= d'),
     ('gbellmf', (0.0, 2.0, 0.0), 'gbellmf'),
-    ('sigmf', (1.0, 0.0), 'unknown type'),
+    ('rampmf', (1.0, 0.0), 'unknown type'),
+    ('gbellmf', (1.0, 0.0, 0.0), 'gbellmf'),
     ('gaussmf', (math.nan, 0.0), 'finite'),
 ])
 def test_membership_function_validation(kind, params, message):

@@ -163,7 +163,8 @@ def test_kp_max_keeps_gain_margin_on_the_linear_model():
     ('switched_gain', {'switched_gain': 4500.0}, 'kp \\+ switched_gain'),
     ('nonlinear_pi', {'ki': -500.0}, 'ki'),
     ('nonlinear_pi', {'integrator_threshold': 0.01}, 'integrator_threshold'),
-    ('fuzzy', {'fis_path': 3}, 'fis_path must be a string'),
+    ('fuzzy', {'fis_file': 3}, 'fis_file must be a string'),
+    ('fuzzy', {'fis_output': 'volts'}, 'fis_output must be one of'),
     ('fuzzy', {'gain': 1.0}, "unknown parameter.*'gain'"),
     ('pid', {}, "unknown control law 'pid'"),
 ])
@@ -172,18 +173,64 @@ def test_bad_parameters_raise_naming_them(name, params, fragment):
         make_law(name, **params)
 
 
-def test_fuzzy_law_rejects_a_two_input_system(tmp_path):
-    path = tmp_path / 'two.fis'
-    path.write_text(
-        "[System]\nName='two'\nType='sugeno'\nNumInputs=2\nNumOutputs=1\nNumRules=1\n"
-        "AndMethod='min'\nOrMethod='max'\nDefuzzMethod='wtaver'\n"
-        "[Input1]\nName='a'\nRange=[0 1]\nNumMFs=1\nMF1='m':'gaussmf',[1 0]\n"
-        "[Input2]\nName='b'\nRange=[0 1]\nNumMFs=1\nMF1='m':'gaussmf',[1 0]\n"
-        "[Output1]\nName='k'\nRange=[0 1]\nNumMFs=1\nMF1='c':'constant',[1]\n"
-        "[Rules]\n1 1, 1 (1) : 1\n"
-    )
-    with pytest.raises(ValueError, match='one-input, one-output'):
-        make_law('fuzzy', fis_path=str(path))
+def _fis_text(inputs, kind='sugeno', out_range='[-10 10]', out_mfs=None, rules=None):
+    """A small .fis: inputs as (name, range) with two sets each, one output."""
+    lines = [f"[System]\nName='t'\nType='{kind}'\nNumInputs={len(inputs)}\nNumOutputs=1",
+             f"NumRules={len(rules)}\nAndMethod='min'\nOrMethod='max'\nImpMethod='min'",
+             f"AggMethod='max'\nDefuzzMethod='{'wtaver' if kind == 'sugeno' else 'centroid'}'"]
+    for i, (name, span) in enumerate(inputs, start=1):
+        lines.append(f"[Input{i}]\nName='{name}'\nRange={span}\nNumMFs=2\n"
+                     "MF1='lo':'trapmf',[-1e9 -1e9 -1 1]\nMF2='hi':'trapmf',[-1 1 1e9 1e9]")
+    lines.append(f"[Output1]\nName='u'\nRange={out_range}\nNumMFs={len(out_mfs)}")
+    lines += [f'MF{j}={mf}' for j, mf in enumerate(out_mfs, start=1)]
+    lines.append('[Rules]')
+    lines += rules
+    return '\n'.join(lines) + '\n'
+
+
+def test_fuzzy_law_rejects_a_three_input_system(tmp_path):
+    path = tmp_path / 'three.fis'
+    path.write_text(_fis_text([('a', '[0 1]'), ('b', '[0 1]'), ('c', '[0 1]')],
+                              out_mfs=["'c':'constant',[1]"], rules=['1 1 1, 1 (1) : 1']))
+    with pytest.raises(ValueError, match='fis_file: the fuzzy law needs a one- or two-input'):
+        make_law('fuzzy', fis_file=str(path))
+
+
+def test_fuzzy_law_two_input_control_output_uses_error_and_rate(tmp_path):
+    # u = 2 V when e is 'hi' (e > 1 m, fully) and de/dt is 'hi', else -2 V: wtaver of constants
+    path = tmp_path / 'pd.fis'
+    path.write_text(_fis_text([('e', '[-5 5]'), ('de', '[-100 100]')],
+                              out_mfs=["'neg':'constant',[-2]", "'pos':'constant',[2]"],
+                              rules=['2 2, 2 (1) : 1', '-2 0, 1 (1) : 1', '0 -2, 1 (1) : 1']))
+    law = make_law('fuzzy', fis_file=str(path), fis_output='control', motor_speed_threshold=0.0)
+    first = law.update(3.0, 0.001)  # no rate at the first step: de/dt = 0 is 'hi' at 1/2
+    assert first.volts == pytest.approx((2 * 0.5 - 2 * 0.5) / 1.0)
+    rising = law.update(3.5, 0.001)  # de/dt = 500 m/s: 'hi' fully
+    assert rising.volts == pytest.approx(2.0)
+    assert rising.gain == pytest.approx(2.0 / 3.5)
+    falling = law.update(3.0, 0.001)  # de/dt = -500 m/s: not 'hi', rule 3 fires
+    assert falling.volts == pytest.approx(-2.0)
+    law.reset()
+    assert law.update(3.5, 0.001).volts == pytest.approx(0.0)
+
+
+def test_fuzzy_law_mamdani_gain_with_signed_input_and_threshold(tmp_path):
+    # A Mamdani gain of e: about 500 V/m for negative errors, about 1000 V/m for positive.
+    path = tmp_path / 'gain.fis'
+    path.write_text(_fis_text([('e', '[-1 1]')], kind='mamdani', out_range='[0 1500]',
+                              out_mfs=["'low':'trimf',[0 500 1000]",
+                                       "'high':'trimf',[500 1000 1500]"],
+                              rules=['1, 1 (1) : 1', '2, 2 (1) : 1']))
+    law = make_law('fuzzy', fis_file=str(path))
+    # centroids on the 101-point grid (15 V/m apart) of the two triangles
+    assert law.gain(-5.0) == pytest.approx(500.0, abs=1.0)
+    assert law.gain(5.0) == pytest.approx(1000.0, abs=1.0)
+    step = law.update(2e-3, 0.001)  # halfway between the sets: a gain between the two
+    assert 600.0 < step.gain < 900.0
+    assert step.volts == pytest.approx(step.gain * 2e-3)
+    tiny = law.update(-1e-6, 0.001)  # 0.0005 V is below 1 rpm (0.0025 V): raised, sign kept
+    assert tiny.threshold_raised and tiny.volts == pytest.approx(-1.0 / 400.0)
+    assert law.update(1.0, 0.001).volts == 10.0
 
 
 @pytest.mark.parametrize('name', ['proportional', 'switched_gain', 'fuzzy'])
