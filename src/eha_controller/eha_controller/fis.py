@@ -274,6 +274,7 @@ def parse_fis(text: str, source: str = '<fis>') -> FuzzySystem:
         raise _fail(source, system.values['Type'][1],
                     f"Type must be 'mamdani' or 'sugeno', got {kind!r}")
     mamdani = kind == 'mamdani'
+    m = _methods(system, source, _MAMDANI_METHODS if mamdani else _SUGENO_METHODS)
     n_inputs = _integer(system, 'NumInputs', source)
     n_outputs = _integer(system, 'NumOutputs', source)
     n_rules = _integer(system, 'NumRules', source)
@@ -311,12 +312,10 @@ def parse_fis(text: str, source: str = '<fis>') -> FuzzySystem:
     rules = tuple(_rule(t, n, source, *sizes, mamdani) for t, n in rule_lines)
     name = _string(system, 'Name', source)
     if mamdani:
-        m = _methods(system, source, _MAMDANI_METHODS)
         return _checked(source, system.line, lambda: MamdaniSystem(
             name, tuple(inputs), tuple(outputs), rules, m['AndMethod'], m['OrMethod'],
             m['ImpMethod'], m['AggMethod'], m['DefuzzMethod'],
         ))
-    m = _methods(system, source, _SUGENO_METHODS)
     return _checked(source, system.line, lambda: SugenoSystem(
         name, tuple(inputs), tuple(outputs), rules, m['AndMethod'], m['OrMethod'],
         m['DefuzzMethod'],

@@ -413,6 +413,10 @@ def _and_or(method: str) -> Callable[[float, float], float]:
     return lambda a, b: a + b - a * b
 
 
+def _probor(a: float, b: float) -> float:
+    return a + b - a * b
+
+
 _ARRAY_OPS: dict[str, Callable[[Any, Any], Any]] = {
     'min': np.minimum,
     'max': np.maximum,
@@ -475,30 +479,39 @@ class FuzzySystem:
         raise NotImplementedError
 
     def _strength_kernel(self) -> Callable[[Sequence[float]], list[float]]:
-        """Build ``x -> [firing strength of each rule]`` from flat membership closures."""
+        """Build ``x -> [firing strength of each rule]`` as one generated function.
+
+        The source is made only of indices and float literals: each membership is computed
+        once into a local, each rule's strength is one expression of them.
+        """
+        namespace: dict[str, Any] = {'_probor': _probor}
+        lines = ['def strengths(x):']
+        lines += [f'    x{i} = x[{i}]' for i in range(len(self.inputs))]
         offsets = np.cumsum([0] + [len(v.mfs) for v in self.inputs]).tolist()
-        mf_fns = tuple(
-            (i, mf.scalar()) for i, var in enumerate(self.inputs) for mf in var.mfs
-        )
-        and_fn, or_fn = _and_or(self.and_method), _and_or(self.or_method)
-        compiled = []
+        for i, var in enumerate(self.inputs):
+            for j, mf in enumerate(var.mfs):
+                namespace[f'f{offsets[i] + j}'] = mf.scalar()
+                lines.append(f'    m{offsets[i] + j} = f{offsets[i] + j}(x{i})')
+        joins = {
+            'min': lambda a, b: f'min({a}, {b})',
+            'max': lambda a, b: f'max({a}, {b})',
+            'prod': lambda a, b: f'{a} * {b}',
+            'probor': lambda a, b: f'_probor({a}, {b})',
+        }
+        expressions = []
         for rule in self.rules:
-            terms = [(offsets[t.input] + t.mf, t.negated) for t in rule.antecedent]
-            join = and_fn if rule.connection == 'and' else or_fn
-            compiled.append((terms[0], tuple(terms[1:]), join, rule.weight))
-        rules = tuple(compiled)
-
-        def strengths(x: Sequence[float]) -> list[float]:
-            mu = [f(x[i]) for i, f in mf_fns]
-            out = []
-            for (first, negated), rest, join, weight in rules:
-                w = 1.0 - mu[first] if negated else mu[first]
-                for index, neg in rest:
-                    w = join(w, 1.0 - mu[index] if neg else mu[index])
-                out.append(w * weight)
-            return out
-
-        return strengths
+            join = joins[self.and_method if rule.connection == 'and' else self.or_method]
+            expression = ''
+            for t in rule.antecedent:
+                term = f'(1.0 - m{offsets[t.input] + t.mf})' if t.negated else \
+                    f'm{offsets[t.input] + t.mf}'
+                expression = join(expression, term) if expression else term
+            if rule.weight != 1.0:
+                expression = f'({expression}) * {rule.weight!r}'
+            expressions.append(expression)
+        lines.append(f'    return [{", ".join(expressions)}]')
+        exec(compile('\n'.join(lines), f'<strengths of {self.name!r}>', 'exec'), namespace)  # noqa: S102
+        return namespace['strengths']
 
     def evaluate(self, x: Sequence[float]) -> tuple[float, ...]:
         """Return every output for the crisp inputs ``x`` (one float per input)."""
@@ -829,36 +842,47 @@ class MamdaniSystem(FuzzySystem):
                 rows.append(1.0 - mu if k in rule.negated_outputs else mu)
             matrix = np.array(rows) if rows else np.zeros((0, grid.size))
             members = tuple(tuple(r_list) for r_list in groups.values())
-            plans.append((grid, matrix, members, 0.5 * (out.range[0] + out.range[1])))
+            moments = np.stack([np.ones_like(grid), grid], axis=1)
+            plans.append((grid, matrix, members, 0.5 * (out.range[0] + out.range[1]),
+                          len(members), moments))
         method = self.defuzz_method
+        centroid = method == 'centroid'
+        maximum = np.maximum.reduce
+        minimum = np.minimum
+        array = np.array
 
         def kernel(x: Sequence[float]) -> tuple[float, ...]:
             w = strengths(x)
             result = []
-            for grid, matrix, members, default in plans:
+            for grid, matrix, members, default, n_rows, moments in plans:
                 if agg == 'max':
                     s = [max([w[r] for r in g]) if len(g) > 1 else w[g[0]] for g in members]
                 elif merge:
                     s = [sum([w[r] for r in g]) for g in members]
                 else:
                     s = [w[g[0]] for g in members]
-                if not s or max(s) <= 0.0:
+                if not n_rows:
                     result.append(default)
                     continue
-                col = np.array(s).reshape(-1, 1)
+                col = array(s)
                 if merge and agg == 'sum':
-                    mu = np.array(s) @ matrix
+                    mu = col @ matrix
                 else:
-                    implied = np.minimum(matrix, col) if imp_min else matrix * col
+                    col.shape = (n_rows, 1)
+                    implied = minimum(matrix, col) if imp_min else matrix * col
                     if agg == 'max':
-                        mu = implied.max(axis=0)
+                        mu = maximum(implied)
                     elif agg == 'sum':
                         mu = implied.sum(axis=0)
                     else:
                         mu = implied[0]
                         for row in implied[1:]:
                             mu = mu + row - mu * row
-                result.append(defuzzify(grid, mu, method))
+                if centroid:
+                    area, moment = (mu @ moments).tolist()
+                    result.append(moment / area if area > 0.0 else default)
+                else:
+                    result.append(defuzzify(grid, mu, method))
             return tuple(result)
 
         return kernel
