@@ -1,17 +1,22 @@
-"""Draw and evaluate a Sugeno system: ``fis_view [FIS] [--out DIR] [--eval E]``.
+"""Draw and evaluate a fuzzy system: ``fis_view [FIS] [--out DIR] [--eval E]``.
 
-Without ``--eval`` (or with ``--out``) it writes three PNG files to DIR: the input sets
-(thesis Fig. 5.10), the output functions (Fig. 5.11) and the surface (Fig. 5.14). Systems
+Any loaded Sugeno or Mamdani system (``.fis`` or YAML). Without ``--eval`` (or with
+``--out``) it writes three PNG files to DIR: the input sets (thesis Fig. 5.10), the output
+functions (Fig. 5.11; Mamdani output sets over the output range) and the surface
+(Fig. 5.14). Systems
 with one input get a curve; with two or more a 3-D surface over the first two inputs, the
 others held at the middle of their range. With ``--eval`` it prints each output as
 ``name=value`` and every rule's firing strength (the rule viewer, Fig. 5.13), and with
-``--out`` also draws the rule viewer. The x axes are symmetric-logarithmic when an input's
-range exceeds its narrowest set a thousandfold (the EHA system), else linear.
+``--out`` also draws the rule viewer (for Mamdani systems each rule's implied output set
+and the aggregated set with its defuzzified value). The x axes are symmetric-logarithmic
+when an input's range exceeds its narrowest set a thousandfold (the EHA system), else
+linear.
 """
 
 from __future__ import annotations
 
 import argparse
+import re
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -21,7 +26,7 @@ from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
 from .fis import config_path, load_system
-from .fuzzy import InputVariable, MembershipFunction, SugenoSystem
+from .fuzzy import FuzzySystem, InputVariable, MamdaniSystem, MembershipFunction
 
 LOG_SPAN = 1000.0
 """Range / narrowest-set ratio above which an axis is drawn symmetric-logarithmic."""
@@ -31,11 +36,17 @@ def _width(mf: MembershipFunction) -> float:
     """Return the smallest positive width parameter of a membership function."""
     p = mf.params
     if mf.kind == 'gaussmf':
-        widths = [p[0]]
+        widths = [abs(p[0])]
     elif mf.kind == 'gauss2mf':
-        widths = [p[0], p[2]]
+        widths = [abs(p[0]), abs(p[2])]
     elif mf.kind == 'gbellmf':
         widths = [abs(p[0])]
+    elif mf.kind == 'sigmf':
+        widths = [1.0 / abs(p[0])] if p[0] else []
+    elif mf.kind in ('dsigmf', 'psigmf'):
+        widths = [1.0 / abs(a) for a in (p[0], p[2]) if a]
+    elif mf.kind == 'pimf':
+        widths = [b - a for a, b in ((p[0], p[1]), (p[2], p[3])) if b > a]
     else:
         widths = [b - a for a, b in zip(p, p[1:], strict=False) if b > a]
     return min(widths, default=np.inf)
@@ -45,17 +56,19 @@ def linear_threshold(var: InputVariable, xscale: str) -> float | None:
     """Return the symlog linear threshold for ``var``, or None for a linear axis."""
     if xscale == 'linear':
         return None
-    narrowest = min(_width(mf) for mf in var.mfs)
+    narrowest = min((_width(mf) for mf in var.mfs), default=np.inf)
     low, high = var.range
     if not np.isfinite(narrowest):
         narrowest = (high - low) / LOG_SPAN
-    if xscale == 'symlog' or (low >= 0.0 and high / narrowest > LOG_SPAN):
+    if xscale == 'symlog' or (low >= 0.0 and high > 0.0 and high / narrowest > LOG_SPAN):
         return narrowest
     return None
 
 
 def _grid(var: InputVariable, threshold: float | None, points: int = 1000) -> np.ndarray:
     low, high = var.range
+    if high <= low:
+        low, high = low - 0.5, high + 0.5
     if threshold is None or high <= threshold or low < 0.0:
         return np.linspace(low, high, points)
     start = max(low, 0.0)
@@ -69,7 +82,7 @@ def _set_scale(ax: Axes, threshold: float | None) -> None:
         ax.set_xscale('symlog', linthresh=threshold)
 
 
-def _rule_text(system: SugenoSystem, number: int) -> str:
+def _rule_text(system: FuzzySystem, number: int) -> str:
     rule = system.rules[number]
     join = f' {rule.connection} '
     premise = join.join(
@@ -84,11 +97,11 @@ def _rule_text(system: SugenoSystem, number: int) -> str:
     return f'if {premise} then {conclusion}'
 
 
-def _mid(system: SugenoSystem) -> list[float]:
+def _mid(system: FuzzySystem) -> list[float]:
     return [0.5 * (v.range[0] + v.range[1]) for v in system.inputs]
 
 
-def draw_inputs(system: SugenoSystem, path: Path, xscale: str) -> None:
+def draw_inputs(system: FuzzySystem, path: Path, xscale: str) -> None:
     """Draw the membership functions of every input."""
     fig = Figure(figsize=(7, 2.6 * len(system.inputs)), layout='constrained')
     for k, var in enumerate(system.inputs):
@@ -105,7 +118,7 @@ def draw_inputs(system: SugenoSystem, path: Path, xscale: str) -> None:
     fig.savefig(path, dpi=100)
 
 
-def draw_outputs(system: SugenoSystem, path: Path, xscale: str) -> None:
+def draw_outputs(system: FuzzySystem, path: Path, xscale: str) -> None:
     """Draw the output functions: singletons for constants, lines along the first input."""
     fig = Figure(figsize=(7, 2.6 * len(system.outputs)), layout='constrained')
     first = system.inputs[0]
@@ -114,7 +127,13 @@ def draw_outputs(system: SugenoSystem, path: Path, xscale: str) -> None:
     for k, out in enumerate(system.outputs):
         ax = fig.add_subplot(len(system.outputs), 1, k + 1)
         constants = [fn for fn in out.mfs if fn.kind == 'constant']
-        if len(constants) == len(out.mfs):
+        if isinstance(system, MamdaniSystem):
+            grid = np.linspace(*out.range, 1000)
+            for fn in out.mfs:
+                ax.plot(grid, fn(grid), label=f'{fn.name} ({fn.kind})')
+            ax.set(xlabel=out.name, ylabel='membership', ylim=(-0.02, 1.05))
+            ax.legend(fontsize='small')
+        elif len(constants) == len(out.mfs):
             for fn in constants:
                 ax.vlines(fn.params[0], 0.0, 1.0, linewidth=3)
                 ax.annotate(f'{fn.name}\n{fn.params[0]:g}', (fn.params[0], 1.0),
@@ -136,11 +155,11 @@ def draw_outputs(system: SugenoSystem, path: Path, xscale: str) -> None:
 
 
 def _padded(span: tuple[float, float]) -> tuple[float, float]:
-    margin = 0.1 * (span[1] - span[0])
+    margin = 0.1 * (span[1] - span[0]) or 0.5
     return span[0] - margin, span[1] + margin
 
 
-def draw_surface(system: SugenoSystem, path: Path, xscale: str) -> None:
+def draw_surface(system: FuzzySystem, path: Path, xscale: str) -> None:
     """Draw output 1 over input 1 (curve) or inputs 1 and 2 (surface, others mid-range)."""
     out = system.outputs[0]
     first = system.inputs[0]
@@ -165,7 +184,7 @@ def draw_surface(system: SugenoSystem, path: Path, xscale: str) -> None:
     fig.savefig(path, dpi=100)
 
 
-def draw_rules(system: SugenoSystem, x: Sequence[float], path: Path, xscale: str) -> None:
+def draw_rules(system: FuzzySystem, x: Sequence[float], path: Path, xscale: str) -> None:
     """Draw the rule viewer (Fig. 5.13) at ``x``.
 
     Per rule, each term's set is shaded up to its degree at ``x`` and the output function is
@@ -195,13 +214,22 @@ def draw_rules(system: SugenoSystem, x: Sequence[float], path: Path, xscale: str
         ax = axes[r][n_in]
         index = rule.consequent[0]
         out = system.outputs[0]
-        if index is not None:
+        if isinstance(system, MamdaniSystem):
+            grid = system.output_grid()
+            row = system.rule_sets()[r]
+            implied = (np.minimum(row, strengths[r]) if system.imp_method == 'min'
+                       else row * strengths[r])
+            ax.plot(grid, row, color='0.7')
+            ax.fill_between(grid, implied, alpha=0.5, color='C1')
+        elif index is not None:
             value = out.mfs[index]
             z = value.params[-1] + (float(np.dot(value.params[:-1], x))
                                     if value.kind == 'linear' else 0.0)
             ax.vlines(z, 0.0, 1.0, color='0.7', linewidth=3)
             ax.vlines(z, 0.0, strengths[r], color='C1', linewidth=3)
         ax.axvline(outputs[0], color='C3')
+        if isinstance(system, MamdaniSystem) and r == n_rules - 1:
+            ax.plot(system.output_grid(), system.aggregate(x), color='C3', linewidth=1)
         ax.set(xlim=_padded(out.range), ylim=(0, 1.05), yticks=[])
         ax.set_title(f'rule {r + 1}: {strengths[r]:.3g}', fontsize='small')
         if r == n_rules - 1:
@@ -210,7 +238,7 @@ def draw_rules(system: SugenoSystem, x: Sequence[float], path: Path, xscale: str
     fig.savefig(path, dpi=100)
 
 
-def evaluation_report(system: SugenoSystem, x: Sequence[float]) -> str:
+def evaluation_report(system: FuzzySystem, x: Sequence[float]) -> str:
     """Return the outputs as ``name=value`` and each rule's firing strength, one per line."""
     lines = [f'{out.name}={value:.9g}'
              for out, value in zip(system.outputs, system.evaluate(x), strict=True)]
@@ -250,12 +278,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     if x is None or args.out is not None:
         out = args.out or Path('.')
         out.mkdir(parents=True, exist_ok=True)
-        written = [out / f'{system.name}_{kind}.png' for kind in ('inputs', 'outputs', 'surface')]
+        stem = re.sub(r'[^A-Za-z0-9_.-]', '_', system.name) or 'fis'
+        written = [out / f'{stem}_{kind}.png' for kind in ('inputs', 'outputs', 'surface')]
         draw_inputs(system, written[0], args.xscale)
         draw_outputs(system, written[1], args.xscale)
         draw_surface(system, written[2], args.xscale)
         if x is not None:
-            written.append(out / f'{system.name}_rules.png')
+            written.append(out / f'{stem}_rules.png')
             draw_rules(system, x, written[-1], args.xscale)
         for file in written:
             print(f'wrote {file}')

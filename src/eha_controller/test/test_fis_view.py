@@ -1,3 +1,5 @@
+from pathlib import Path
+
 import numpy as np
 import pytest
 from matplotlib.image import imread
@@ -101,3 +103,26 @@ def test_bad_input(tmp_path, capsys):
     assert 'bad.fis:' in capsys.readouterr().err
     with pytest.raises(SystemExit):
         main(['--eval', '1,2'])
+
+
+DATA = Path(__file__).parent / 'data' / 'fis'
+
+
+def test_mamdani_system_figures_and_rule_viewer(tmp_path, capsys):
+    fis = DATA / 'fuzzylogic_jl' / 'tipper.fis'
+    assert main([str(fis), '--out', str(tmp_path), '--eval', '2,1']) == 0
+    out = capsys.readouterr().out
+    assert 'tip=7.0168' in out  # MATLAB's documented evalfis output, 7.0169
+    assert 'rule 2: if service is good then tip is average: firing=' in out
+    for kind in ('inputs', 'outputs', 'surface', 'rules'):
+        check_png(tmp_path / f'tipper_{kind}.png')
+
+
+@pytest.mark.parametrize('name', ['octave/heart_disease_risk.fis', 'fuzzylite/shower.fis',
+                                  'fuzzylite/sltbu_fl.fis', 'fuzzylite/slcpp1.fis'])
+def test_public_systems_are_drawn(tmp_path, capsys, name):
+    assert main([str(DATA / name), '--out', str(tmp_path)]) == 0
+    written = [line.removeprefix('wrote ') for line in capsys.readouterr().out.splitlines()]
+    assert len(written) == 3
+    for path in written:
+        check_png(Path(path))
