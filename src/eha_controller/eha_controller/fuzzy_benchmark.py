@@ -4,7 +4,7 @@ Two systems: the thesis's one-input EHA system (shipped ``config/eha_fuzzy.fis``
 ``--fis``) and a two-input, nine-rule Mamdani system (:func:`mamdani_benchmark_system`).
 Each engine evaluates the same system at the same inputs in the same run, batches
 interleaved: on our side the compiled evaluator (:meth:`FuzzySystem.evaluator`); pyfuzzylite
-a twin :class:`fuzzylite.Engine` built in code (:func:`fuzzylite_engine`); scikit-fuzzy its
+a twin ``fuzzylite.Engine`` built in code (:func:`fuzzylite_engine`); scikit-fuzzy its
 membership functions and ``defuzz`` with the inference written in numpy, as a scikit-fuzzy
 user would write it (:func:`skfuzzy_evaluator`; scikit-fuzzy has no Sugeno inference). A
 sample is the mean time per call over one batch; median and 99th percentile are over the
@@ -171,6 +171,10 @@ def fuzzylite_engine(system: FuzzySystem, resolution: int | None = None) -> Any:
     which are MATLAB's grid ``linspace(lo, hi, 101)``.
     """
     import fuzzylite as fl
+
+    # pyfuzzylite compares floats with a tolerance (1e-5 by default): a rule firing below it
+    # is dropped and near-equal maxima tie. MATLAB compares exactly.
+    fl.lib.abs_tolerance = 0.0
 
     def term(mf: MembershipFunction | OutputFunction, name: str, engine: Any) -> Any:
         p = mf.params

@@ -1,7 +1,8 @@
 """Conformance of the fuzzy engine with independent references.
 
 References: MATLAB's documented values (``evalfis`` and ``defuzz`` reference pages),
-pyfuzzylite 8 (a twin engine built in code, :func:`fuzzy_benchmark.fuzzylite_engine`) and
+pyfuzzylite 7.1 (a twin engine built in code, :func:`fuzzy_benchmark.fuzzylite_engine`; 8.x
+needs numpy < 2, which the workspace's numpy 2 rules out) and
 scikit-fuzzy (its membership functions and ``defuzz``). Systems: public MATLAB/Octave example
 files kept under ``data/fis`` (sources in its README) and systems written here to reach every
 membership function, method, NOT, OR and rule weights. Inputs are drawn by hypothesis across
@@ -314,8 +315,13 @@ def _fuzzylite_outputs(engine, x):
 
 
 SYSTEM_NAMES = LOADABLE + sorted(WRITTEN)
-FUZZYLITE_NAMES = [name for name in SYSTEM_NAMES if name != 'mam_two_outputs_not']
-"""pyfuzzylite negates a consequent's activation degree, MATLAB its set: no twin for that."""
+FUZZYLITE_NAMES = [
+    name for name in SYSTEM_NAMES
+    if name != 'mam_two_outputs_not' and getattr(WRITTEN.get(name), 'defuzz_method', '') != 'mom'
+]
+"""pyfuzzylite negates a consequent's activation degree, MATLAB its set; and pyfuzzylite 7's
+mean of maximum is the middle of the first maximal plateau, MATLAB's the mean of every grid
+point at the maximum. Those systems are checked against scikit-fuzzy only."""
 
 
 def test_conformance_covers_every_method():
