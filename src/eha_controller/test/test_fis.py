@@ -13,7 +13,7 @@ from eha_controller.fis import (
     parse_yaml,
     save_system,
 )
-from eha_controller.fuzzy import Rule, SugenoSystem, Term
+from eha_controller.fuzzy import MamdaniSystem, Rule, SugenoSystem, Term
 
 CONFIG = Path(__file__).resolve().parents[1] / 'config'
 
@@ -212,3 +212,54 @@ def test_shipped_eha_system_meets_the_fit_targets():
     assert curve.min() >= 585 - 1e-9 and curve.max() <= 1250
     slope = np.abs(np.diff(curve)) / np.diff(grid)
     assert slope.max() < 1250 / 50e-6
+
+
+def test_mamdani_yaml_and_fis_round_trip_with_negated_consequent(tmp_path):
+    text = MAMDANI_FIS
+    system = parse_fis(text, 'tip.fis')
+    assert isinstance(system, MamdaniSystem)
+    assert system.rules[1].negated_outputs == (0,)
+    assert parse_yaml(format_yaml(system)) == system
+    assert parse_fis(format_fis(system)) == system
+    assert '2 0, -2 (0.5) : 1' in format_fis(system)
+    save_system(system, tmp_path / 'tip.yaml')
+    assert load_system(tmp_path / 'tip.yaml') == system
+
+
+MAMDANI_FIS = """\
+[System]
+Name='tip'
+Type='mamdani'
+NumInputs=2
+NumOutputs=1
+NumRules=2
+AndMethod='prod'
+OrMethod='probor'
+ImpMethod='prod'
+AggMethod='sum'
+DefuzzMethod='bisector'
+
+[Input1]
+Name='service'
+Range=[0 10]
+NumMFs=2
+MF1='poor':'zmf',[0 5]
+MF2='good':'smf',[5 10]
+
+[Input2]
+Name='food'
+Range=[0 10]
+NumMFs=1
+MF1='ok':'pimf',[0 3 7 10]
+
+[Output1]
+Name='tip'
+Range=[0 30]
+NumMFs=2
+MF1='cheap':'gbellmf',[5 2 5]
+MF2='generous':'dsigmf',[1 15 1 28]
+
+[Rules]
+1 -1, 1 (1) : 2
+2 0, -2 (0.5) : 1
+"""
