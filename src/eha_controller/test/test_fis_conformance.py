@@ -159,15 +159,21 @@ def _fuzzylite_mf(mf):
     return fuzzylite_engine(system).input_variables[0].terms[0]
 
 
+MF_EXTRA = [
+    ('dsigmf', (5.0, 1.0, 5.0, -1.0)),  # sigmf1 < sigmf2: MATLAB's magnitude of the difference
+    ('psigmf', (-3.0, 0.0, -1.0, 1.0)),
+]
+
+
 def test_every_matlab_membership_function_is_covered():
     assert set(MF_CASES) == set(MF_PARAMETER_COUNTS)
 
 
-@pytest.mark.parametrize('kind', sorted(MF_CASES))
+@pytest.mark.parametrize(('kind', 'params'), sorted(MF_CASES.items()) + MF_EXTRA)
 @SETTINGS
 @given(x=st.floats(-3.0, 3.0))
-def test_membership_functions_match_skfuzzy_and_fuzzylite(kind, x):
-    mf = MembershipFunction('m', kind, MF_CASES[kind])
+def test_membership_functions_match_skfuzzy_and_fuzzylite(kind, params, x):
+    mf = MembershipFunction('m', kind, params)
     ours = mf.scalar()(x)
     assert float(mf(np.array([x]))[0]) == pytest.approx(ours, rel=1e-12, abs=1e-15)
     assert float(skfuzzy_mf(mf)(np.array([x]))[0]) == pytest.approx(ours, rel=1e-9, abs=1e-15)
