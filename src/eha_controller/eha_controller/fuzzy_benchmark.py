@@ -8,7 +8,9 @@ a twin ``fuzzylite.Engine`` built in code (:func:`fuzzylite_engine`); scikit-fuz
 membership functions and ``defuzz`` with the inference written in numpy, as a scikit-fuzzy
 user would write it (:func:`skfuzzy_evaluator`; scikit-fuzzy has no Sugeno inference). A
 sample is the mean time per call over one batch; median and 99th percentile are over the
-samples. The last line is machine-readable. pyfuzzylite is a test dependency: without it its
+samples (an engine above ``SLOW_US`` per call gets a tenth of them); ratio is the engine's
+median over ours; max_diff the largest output difference over the first batch. The last line
+is machine-readable. pyfuzzylite is a test dependency: without it its
 columns are skipped.
 """
 
@@ -288,6 +290,10 @@ def mamdani_benchmark_system() -> MamdaniSystem:
     return MamdaniSystem('pd_mamdani', (e, de), (u,), rules)
 
 
+SLOW_US = 200.0
+"""Per-call time above which an engine is sampled less (pyfuzzylite's Mamdani: ~10 ms)."""
+
+
 def _time_batch(f: Evaluator, inputs: Sequence[Sequence[float]]) -> float:
     start = time.perf_counter_ns()
     for x in inputs:
@@ -323,13 +329,18 @@ def benchmark(system: FuzzySystem, batches: int, batch: int, log_inputs: bool = 
     difference = {name: max(abs(ours(*x) - f(*x)) for x in inputs[0])
                   for name, f in engines.items()}
     for f in engines.values():
-        for x in inputs[0]:
-            f(*x)
+        _time_batch(f, inputs[0])
+    warm = {name: _time_batch(f, inputs[0]) for name, f in engines.items()}
+    # An engine slower than SLOW_US per call gets a tenth of the samples (at least 20).
+    limit = {name: batches if warm[name] < SLOW_US else max(20, batches // 10)
+             for name in engines}
     samples: dict[str, list[float]] = {name: [] for name in engines}
     for chunk in inputs:
         for name, f in engines.items():
-            samples[name].append(_time_batch(f, chunk))
+            if len(samples[name]) < limit[name]:
+                samples[name].append(_time_batch(f, chunk))
     return {
+        'samples': {name: len(s) for name, s in samples.items()},
         'median': {name: float(np.median(s)) for name, s in samples.items()},
         'p99': {name: float(np.percentile(s, 99)) for name, s in samples.items()},
         'difference': difference,
@@ -339,11 +350,12 @@ def benchmark(system: FuzzySystem, batches: int, batch: int, log_inputs: bool = 
 def _report(title: str, result: dict[str, Any]) -> None:
     median, p99 = result['median'], result['p99']
     print(title)
-    print(f'{"engine":16s} {"median_us":>10s} {"p99_us":>10s} {"ratio":>8s} {"max_diff":>10s}')
+    print(f'{"engine":16s} {"median_us":>10s} {"p99_us":>10s} {"ratio":>8s} {"max_diff":>10s} '
+          f'{"samples":>8s}')
     ours = median['eha_controller']
     for name in median:
         print(f'{name:16s} {median[name]:10.3f} {p99[name]:10.3f} {median[name] / ours:8.1f} '
-              f'{result["difference"][name]:10.3g}')
+              f'{result["difference"][name]:10.3g} {result["samples"][name]:8d}')
 
 
 def main(argv: Sequence[str] | None = None) -> int:
