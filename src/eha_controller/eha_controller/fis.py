@@ -180,7 +180,8 @@ def _variable_mfs(
     for expected, (match, line) in enumerate(section.mfs, start=1):
         if int(match['number']) != expected:
             raise _fail(source, line, f'expected MF{expected}, got MF{match["number"]}')
-        params = _numbers(match['params'], source, line, f'MF{expected} parameters')
+        params = _numbers(match['params'], source, line,
+                          f"MF{expected} ('{match['kind']}') parameters")
         mfs.append(
             _checked(source, line, lambda m=match, p=params: build(m['name'], m['kind'], p))
         )
