@@ -651,7 +651,8 @@ class SugenoSystem(FuzzySystem):
         """Return a fast evaluator ``f(x) -> float`` of one output of a one-input system.
 
         Zero-order systems whose rules each have one plain (not negated) term, the shape of
-        the EHA controller, are compiled into a specialised closure.
+        the EHA controller, are compiled into one straight-line function (the same
+        operations in the same order as the general kernel).
         """
         if len(self.inputs) != 1:
             raise ValueError(f'scalar() needs a one-input system, {self.name!r} has '
@@ -664,33 +665,30 @@ class SugenoSystem(FuzzySystem):
         if not simple:
             kernel = self._kernel
             return lambda x: kernel((x,))[output]
-        mfs = self.inputs[0].mfs
-        fns: list[Callable[[float], float]] = []
-        weights: list[float] = []
-        values: list[float] = []
-        for rule in self.rules:
+        # Straight-line code: one block per rule, Gaussian sets inline, other sets called.
+        namespace: dict[str, Any] = {'exp': math.exp}
+        lines = ['def evaluate1(x):', '    num = 0.0', '    den = 0.0']
+        for r, rule in enumerate(self.rules):
             index = rule.consequent[output]
             if index is None:
                 continue
-            fns.append(mfs[rule.antecedent[0].mf].scalar())
-            weights.append(rule.weight)
-            values.append(self.outputs[output].mfs[index].params[0])
-        terms = tuple(zip(fns, weights, values, strict=True))
+            mf = self.inputs[0].mfs[rule.antecedent[0].mf]
+            if mf.kind == 'gaussmf':
+                k, c = -0.5 / (mf.params[0] * mf.params[0]), mf.params[1]
+                lines += [f'    d = x - {c!r}', f'    w = exp({k!r} * d * d)']
+            else:
+                namespace[f'f{r}'] = mf.scalar()
+                lines.append(f'    w = f{r}(x)')
+            if rule.weight != 1.0:
+                lines.append(f'    w *= {rule.weight!r}')
+            value = self.outputs[output].mfs[index].params[0]
+            lines += [f'    num += w * {value!r}', '    den += w']
         default = 0.5 * sum(self.outputs[output].range)
+        lines.append(f'    if den == 0.0:\n        return {default!r}')
         wtaver = self.defuzz_method == 'wtaver'
-
-        def evaluate1(x: float) -> float:
-            num = 0.0
-            den = 0.0
-            for f, weight, value in terms:
-                w = f(x) * weight
-                num += w * value
-                den += w
-            if den == 0.0:
-                return default
-            return num / den if wtaver else num
-
-        return evaluate1
+        lines.append('    return num / den' if wtaver else '    return num')
+        exec(compile('\n'.join(lines), f'<scalar of {self.name!r}>', 'exec'), namespace)  # noqa: S102
+        return namespace['evaluate1']
 
     def evaluator(self, output: int = 0) -> Callable[..., float]:
         """Return a fast ``f(x1, ..., xn) -> float`` of one output (no argument checks)."""
