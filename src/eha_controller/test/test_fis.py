@@ -13,7 +13,7 @@ from eha_controller.fis import (
     parse_yaml,
     save_system,
 )
-from eha_controller.fuzzy import Rule, SugenoSystem, Term
+from eha_controller.fuzzy import MamdaniSystem, Rule, SugenoSystem, Term
 
 CONFIG = Path(__file__).resolve().parents[1] / 'config'
 
@@ -128,7 +128,8 @@ def replace_line(text, old, new):
 @pytest.mark.parametrize(('old', 'new', 'message', 'fragment'), [
     ("MF1='low':'trimf',[-5 0 5]", "MF1='low':'trimf',[-5 0 5", 'cannot parse line', "MF1='low'"),
     ("MF1='low':'trimf',[-5 0 5]", "MF1='low':'trimf',[5 0 -5]", 'a <= b <= c', "MF1='low'"),
-    ("MF1='low':'trimf',[-5 0 5]", "MF1='low':'sigmf',[1 0]", 'unknown type', "MF1='low'"),
+    ("MF1='low':'trimf',[-5 0 5]", "MF1='low':'rampmf',[1 0]", 'unknown type', "MF1='low'"),
+    ("MF1='low':'trimf',[-5 0 5]", "MF1='low':'sigmf',[1 0 2]", 'sigmf takes 2', "MF1='low'"),
     ("MF1='low':'trimf',[-5 0 5]", "MF1='low':'trimf',[-5 a 5]", 'not a list of numbers',
      "MF1='low'"),
     ("MF2='high':'trapmf',[2 8 10 12]", "MF3='high':'trapmf',[2 8 10 12]", 'expected MF2',
@@ -141,11 +142,18 @@ def replace_line(text, old, new):
     ('Range=[0 10]', 'Range=[10 0]', 'range must be finite', '[Input1]'),
     ('Range=[0 10]', 'Range=[0 10 20]', 'Range needs 2 numbers', 'Range=[0 10 20]'),
     ('NumMFs=1', 'NumMFs=2\n', 'declares NumMFs=2', '[Output2]'),
-    ("Type='sugeno'", "Type='mamdani'", "only Type='sugeno'", 'Type='),
+    ("Type='sugeno'", "Type='tsukamoto'", "Type must be 'mamdani' or 'sugeno'", 'Type='),
+    ("Type='sugeno'", "Type='mamdani'", "DefuzzMethod='wtaver' is not supported",
+     'DefuzzMethod'),
+    ('-2 0, 1 0 (0.5) : 1', '-2.3 0, 1 0 (0.5) : 1', 'index -2.3 is not an integer', '-2.3'),
+    ('-2 0, 1 0 (0.5) : 1', '0 0, 1 0 (0.5) : 1', 'has no premise', '0 0, 1 0'),
+    ('-2 0, 1 0 (0.5) : 1', '-2 0, -1 0 (0.5) : 1', 'negated outputs are not defined', '-1 0'),
+    ("OrMethod='probor'", "OrMethod='einstein_sum'", "OrMethod='einstein_sum' is not supp",
+     'OrMethod'),
     ('NumRules=3', 'NumRules=4', 'NumRules=4 but 3 rule lines', 'NumRules'),
     ('NumInputs=2', 'NumInputs=3', r'\[Input3\] is missing', 'NumInputs'),
     ('[Input2]', '[Input9]', r'\[Input2\] is missing', 'NumInputs'),
-    ("AndMethod='prod'", "AndMethod='max'", 'and_method must be', '[System]'),
+    ("AndMethod='prod'", "AndMethod='max'", "AndMethod='max' is not supported", 'AndMethod'),
     ("Name='plant'", 'Name=plant', 'quoted string', 'Name=plant'),
     ('[Rules]', '[Rules]\n[Rules]', r'duplicate section \[Rules\]', '[Rules]'),
 ])
@@ -170,7 +178,7 @@ def test_text_before_first_section():
     (lambda d: d['inputs'][0]['mfs'][0].update(type='bell'), 'unknown type'),
     (lambda d: d['rules'][0]['if'][0].update(mf='huge'), r"rules\[0\]: unknown set 'huge'"),
     (lambda d: d['rules'][0]['then'].update(w='one'), "unknown output 'w'"),
-    (lambda d: d.update(type='mamdani'), "only type 'sugeno'"),
+    (lambda d: d.update(type='hybrid'), "type must be 'mamdani' or 'sugeno'"),
 ])
 def test_malformed_yaml_names_the_key(mutate, message):
     import yaml
@@ -204,3 +212,54 @@ def test_shipped_eha_system_meets_the_fit_targets():
     assert curve.min() >= 585 - 1e-9 and curve.max() <= 1250
     slope = np.abs(np.diff(curve)) / np.diff(grid)
     assert slope.max() < 1250 / 50e-6
+
+
+def test_mamdani_yaml_and_fis_round_trip_with_negated_consequent(tmp_path):
+    text = MAMDANI_FIS
+    system = parse_fis(text, 'tip.fis')
+    assert isinstance(system, MamdaniSystem)
+    assert system.rules[1].negated_outputs == (0,)
+    assert parse_yaml(format_yaml(system)) == system
+    assert parse_fis(format_fis(system)) == system
+    assert '2 0, -2 (0.5) : 1' in format_fis(system)
+    save_system(system, tmp_path / 'tip.yaml')
+    assert load_system(tmp_path / 'tip.yaml') == system
+
+
+MAMDANI_FIS = """\
+[System]
+Name='tip'
+Type='mamdani'
+NumInputs=2
+NumOutputs=1
+NumRules=2
+AndMethod='prod'
+OrMethod='probor'
+ImpMethod='prod'
+AggMethod='sum'
+DefuzzMethod='bisector'
+
+[Input1]
+Name='service'
+Range=[0 10]
+NumMFs=2
+MF1='poor':'zmf',[0 5]
+MF2='good':'smf',[5 10]
+
+[Input2]
+Name='food'
+Range=[0 10]
+NumMFs=1
+MF1='ok':'pimf',[0 3 7 10]
+
+[Output1]
+Name='tip'
+Range=[0 30]
+NumMFs=2
+MF1='cheap':'gbellmf',[5 2 5]
+MF2='generous':'dsigmf',[1 15 1 28]
+
+[Rules]
+1 -1, 1 (1) : 2
+2 0, -2 (0.5) : 1
+"""
