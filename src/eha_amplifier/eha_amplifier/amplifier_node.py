@@ -1,55 +1,10 @@
 """Amplifier node: the SMT-BD1 serial speed link as a ROS 2 lifecycle node.
 
-The node is the ROS side of the thesis's ``serial_cstm`` S-function (section 3.1,
-appendix A) around :class:`~eha_amplifier.link.SerialLink`:
-
-* ``configure`` opens ``port`` (9600 8N1, XON/XOFF) and sends ``initiate.txt`` and
-  ``manual.txt`` command by command, each after the previous ``:`` prompt;
-* ``activate`` follows ``/eha/motor_command``: the ``speed_word`` of each
-  MotorCommand is offered to the link, which sends the newest one at each prompt;
-* ``deactivate`` sends 0 rpm (``CV0000``) and ignores further commands;
-* ``cleanup`` sends ``CV0000``, ``stop.txt`` and, with ``disconnect_at_cleanup``,
-  ``disconnect.txt``, then closes the port; ``shutdown`` and error processing do
-  the same, as ``mdlTerminate`` sends 0 rpm before the model stops.
-
-With ``autostart`` (default) the node configures and activates itself. With an
-empty ``port`` (the simulated graph) it waits for the pty path the plant
-publishes, latched, on ``/eha/sim/serial_port`` and configures once it has
-arrived; a non-empty ``port`` always wins. Parameters other than
-``status_rate`` and ``autostart`` may be changed and take effect at the next
-``configure``.
-
-Faults. A missing, busy or unopenable port makes ``configure`` fail with a logged
-reason (and ``main`` exit 1 under autostart). A link fault (no prompt within
-``prompt_timeout`` after ``max_retries`` resends, the port failing mid-run,
-bytes that are neither prompt nor reply text) makes the link send ``CV0000``
-and ``stop.txt`` where it still can; the node then takes the lifecycle error
-path (its ``deactivate`` or ``cleanup`` returns ERROR, ``on_error`` closes the
-port) to ``unconfigured``, reports state ``fault`` on ``/eha/amplifier/status``
-and ERROR on ``/diagnostics``, and stays there until an operator configures it
-again: no reopen loop. A fault during the init sequence does the same from
-``configure`` (which returns ERROR), without ending the process. The link
-reports faults from its own threads; the node only records them there and
-handles them in the executor thread, which checks for them every ``FAULT_CHECK_PERIOD``
-(10 ms; the link has already sent ``CV0000`` and ``stop.txt`` by then).
-
-The watchdog is the link's: a demand older than ``watchdog_time`` is replaced by
-0 rpm. MotorCommand's ``speed_word`` is sent as is; when it is not the word
-``demand_volts`` gives under ``negative_encoding``, a warning is logged once per
-configure.
-
-Status (``status_rate``, in every state): ``command_rate`` is the number of ``CV``
-demand frames written since the previous report over its period,
-``command_to_wire_latency`` their mean time from the MotorCommand's arrival to the
-write, ``frames_sent`` and ``prompt_timeouts`` count since ``configure``,
-``errors`` counts link faults and rejected (``?``) commands since start.
-``last_word`` is the newest word demanded of the link (0 after a watchdog trip,
-``deactivate`` or a safe stop): SerialLink does not report the word it last wrote,
-which is this one or, while this one waits for its prompt, the one before.
-
-SIGINT, SIGTERM and an unexpected exception end ``main`` through a
-``finally`` block that shuts the node down, which sends ``CV0000`` and
-``stop.txt`` before the port closes.
+The ROS side of the thesis's ``serial_cstm`` S-function (section 3.1, appendix A) around
+:class:`~eha_amplifier.link.SerialLink`: it encodes each MotorCommand's volts into the
+speed word of a ``CV`` frame (parameter ``negative_encoding``) and reports the link on
+``/eha/amplifier/status`` and ``/diagnostics``. docs/amplifier.md describes the lifecycle,
+faults, watchdog and status.
 """
 
 from __future__ import annotations
@@ -63,12 +18,18 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.exceptions import ParameterException
 from rclpy.lifecycle import LifecycleNode, State, TransitionCallbackReturn
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.task import Future
 from std_msgs.msg import String
 
 from eha_common.runtime import descriptor, diagnostics_array, future_failure, run_node
-from eha_common.topics import COMMAND_TOPIC, DIAGNOSTICS_TOPIC, SERIAL_PORT_TOPIC, STATUS_TOPIC
+from eha_common.topics import (
+    COMMAND_TOPIC,
+    DIAGNOSTICS_TOPIC,
+    LATCHED_QOS,
+    RELIABLE_QOS,
+    SERIAL_PORT_TOPIC,
+    STATUS_TOPIC,
+)
 from eha_msgs.msg import AmplifierStatus, MotorCommand
 
 from .link import (
@@ -84,7 +45,8 @@ from .protocol import (
     ANALOG_SPEED_CONTROL,
     SERIAL_SPEED_CONTROL,
     NegativeEncoding,
-    volts_to_speed_word,
+    SpeedWordEncoder,
+    parse_negative_encoding,
 )
 
 SPEED_INPUTS = ('serial', 'analog')
@@ -100,21 +62,6 @@ DIAGNOSTICS_PERIOD = 1.0
 """Seconds between two ``/diagnostics`` reports (docs/architecture.md: 1 Hz)."""
 FAULT_CHECK_PERIOD = 0.01
 """Seconds between two checks of the executor thread for faults the link threads reported."""
-
-COMMAND_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE
-)
-"""Reliable, depth 10 (docs/architecture.md)."""
-
-STATUS_QOS = COMMAND_QOS
-
-SERIAL_PORT_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST,
-    depth=1,
-    reliability=ReliabilityPolicy.RELIABLE,
-    durability=DurabilityPolicy.TRANSIENT_LOCAL,
-)
-"""Latched: the plant publishes its pty path once."""
 
 _FAULT_TEXT = {
     LinkFault.NO_PROMPT: 'no prompt from the SMT-BD1 within {timeout:g} s after {retries} resends',
@@ -156,8 +103,8 @@ class AmplifierNode(LifecycleNode):
         self.declare_parameter('max_retries', 2, descriptor(
             'resends of a frame without prompt before the link faults', integer=(0, 10)))
         self.declare_parameter('negative_encoding', NegativeEncoding.ONES_COMPLEMENT.value,
-            descriptor('encoding of negative speed words the commands are checked against: '
-                        'ones_complement (serial_cstm) or twos_complement'))
+            descriptor('encoding of the speed words of negative demands: ones_complement '
+                       "(serial_cstm's ~int_val) or twos_complement"))
         self.declare_parameter('disconnect_at_cleanup', True, descriptor(
             'send disconnect.txt after stop.txt at cleanup, shutdown and exit'))
         self.speed_input: str = self.declare_parameter('speed_input', 'serial', descriptor(
@@ -180,8 +127,7 @@ class AmplifierNode(LifecycleNode):
         self._active = False
         self._command_sub: Subscription | None = None
         self._sim_port = ''
-        self._encoding = NegativeEncoding.ONES_COMPLEMENT
-        self._mismatch_logged = False
+        self._encoder = SpeedWordEncoder()
         self._demand_word = 0
         self._demand_time = -math.inf
         self._fault_text = ''
@@ -191,10 +137,10 @@ class AmplifierNode(LifecycleNode):
         self._rate_mark = (time.monotonic(), 0)
         self._diagnostics_mark = (0, 0)
 
-        self._status_pub = self.create_publisher(AmplifierStatus, STATUS_TOPIC, STATUS_QOS)
+        self._status_pub = self.create_publisher(AmplifierStatus, STATUS_TOPIC, RELIABLE_QOS)
         self._diagnostics_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, 10)
         self.create_subscription(
-            String, SERIAL_PORT_TOPIC, self._on_serial_port, SERIAL_PORT_QOS)
+            String, SERIAL_PORT_TOPIC, self._on_serial_port, LATCHED_QOS)
         # A timer, not a guard condition: rclpy's EventsExecutor has no guard conditions.
         self.create_timer(FAULT_CHECK_PERIOD, self._handle_link_faults)
         self.create_timer(1.0 / status_rate, self.publish_status)
@@ -208,10 +154,10 @@ class AmplifierNode(LifecycleNode):
         """Check what the descriptors' ranges cannot express."""
         for parameter in parameters:
             if parameter.name == 'negative_encoding':
-                names = [member.value for member in NegativeEncoding]
-                if parameter.value not in names:
-                    return SetParametersResult(successful=False, reason=(
-                        f'negative_encoding: must be one of {names}, got {parameter.value!r}'))
+                try:
+                    parse_negative_encoding(parameter.value)
+                except ValueError as exc:
+                    return SetParametersResult(successful=False, reason=str(exc))
         return SetParametersResult(successful=True)
 
     @property
@@ -248,28 +194,19 @@ class AmplifierNode(LifecycleNode):
         link = self._link
         if not self._active or link is None or self.speed_input != 'serial':
             return
-        if not self._mismatch_logged:
-            self._check_word(msg)
         try:
-            link.set_demand(msg.speed_word)
+            word = self._encoder.word(msg.demand_volts)
+        except ValueError:
+            word = 0
+            self.get_logger().error(
+                f'{COMMAND_TOPIC}: demand_volts is not a number; sending 0 rpm',
+                throttle_duration_sec=1.0)
+        try:
+            link.set_demand(word)
         except LinkFaultError:
             return  # _handle_link_faults reports it
-        self._demand_word = msg.speed_word
+        self._demand_word = word
         self._demand_time = time.monotonic()
-
-    def _check_word(self, msg: MotorCommand) -> None:
-        """Warn once per configure when speed_word is not what demand_volts gives."""
-        try:
-            expected: int | None = volts_to_speed_word(msg.demand_volts, self._encoding)
-        except ValueError:
-            expected = None
-        if expected != msg.speed_word:
-            self._mismatch_logged = True
-            computed = 'nothing (NaN)' if expected is None else f'0x{expected:04X}'
-            self.get_logger().warning(
-                f'MotorCommand speed_word 0x{msg.speed_word:04X} disagrees with demand_volts '
-                f'{msg.demand_volts:g} V, which gives {computed} under negative_encoding '
-                f'{self._encoding}; sending speed_word (logged once)')
 
     # --- lifecycle -----------------------------------------------------------------------
 
@@ -287,7 +224,7 @@ class AmplifierNode(LifecycleNode):
                 f'no serial port: set parameter port or publish the pty path on '
                 f'{SERIAL_PORT_TOPIC}')
         try:
-            encoding = NegativeEncoding(self.get_parameter('negative_encoding').value)
+            encoder = SpeedWordEncoder(self.get_parameter('negative_encoding').value)
             config = LinkConfig(
                 port,
                 scheduler=SchedulerConfig(
@@ -316,12 +253,11 @@ class AmplifierNode(LifecycleNode):
             self._record_fault(exc.fault)
             self._link = None
             return TransitionCallbackReturn.ERROR
-        self._encoding = encoding
-        self._mismatch_logged = False
+        self._encoder = encoder
         self._demand_word, self._demand_time = 0, -math.inf
         self._fault_text = self._last_error = ''
         self._command_sub = self.create_subscription(
-            MotorCommand, COMMAND_TOPIC, self._on_motor_command, COMMAND_QOS)
+            MotorCommand, COMMAND_TOPIC, self._on_motor_command, RELIABLE_QOS)
         self.get_logger().info(
             f'SMT-BD1 on {port} ready for serial speed commands (initiate.txt, manual.txt)')
         return TransitionCallbackReturn.SUCCESS

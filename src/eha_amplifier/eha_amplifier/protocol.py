@@ -1,31 +1,9 @@
 """Infranor SMT-BD1 serial protocol: speed words, ``CV`` frames and command files.
 
-This module ports the speed encoding of the thesis's S-function ``serial_cstm``
-(appendix A, ``SendComm`` and the clamp in ``mdlOutputs``) and ships the command
-files of appendix B. The wire settings are 9600 bit/s, 8 data bits, no parity,
-1 stop bit and XON/XOFF flow control (section 3.1). A command is ASCII text
-ended by a carriage return; the amplifier answers ``:`` when it is ready for the
-next command (``GetComm`` scans the receive buffer for byte 58).
-
-Speed word. ``mdlOutputs`` clamps the demand to +-10 V, ``SendComm`` scales it by
-400 rpm/V and 32767 counts per 4000 rpm into the C ``float`` ``float_val`` and
-rounds half up on the magnitude. A positive value is sent as is; for a negative
-one the driver takes the rounded magnitude and complements its bits
-(``~int_val & 0xffff``): a ones' complement, one count below the amplifier's
-two's-complement reading. The driver's own encoding is the default
-(:attr:`NegativeEncoding.ONES_COMPLEMENT`, what the thesis's experiments ran);
-:attr:`NegativeEncoding.TWOS_COMPLEMENT` sends the exact negative.
-
-How the amplifier reads a word is not stated in the thesis; :func:`speed_word_to_rpm`
-assumes a signed 16-bit two's-complement count times 4000/32767 rpm (0.122 rpm per
-bit, section 3.1), consistent with the positive files ``10rpm.txt`` (``CV0052``) and
-``100rpm.txt`` (``CV0333``).
-
-Discrepancy in appendix B: ``neg100rpm.txt`` holds ``CVFEB1``. The driver would
-send ``CVFCCC`` for -100 rpm (two's complement: ``CVFCCD``); 0xFEB1 reads as
--335 counts, about -40.9 rpm (ones' complement reading: -334 counts, -40.8 rpm).
-The file is shipped verbatim as the thesis printed it; demands computed here never
-produce it.
+A port of the speed encoding of the thesis's S-function ``serial_cstm`` (appendix A,
+``SendComm`` and the clamp in ``mdlOutputs``) and the command files of appendix B; wire
+settings 9600 bit/s 8N1, XON/XOFF (section 3.1). docs/amplifier.md derives the encoding
+and notes appendix B's ``neg100rpm.txt`` discrepancy.
 """
 
 from __future__ import annotations
@@ -131,24 +109,27 @@ def clamp_volts(volts: float) -> float:
     return min(max(volts, -VOLTS_LIMIT), VOLTS_LIMIT)
 
 
+def parse_negative_encoding(value: NegativeEncoding | str) -> NegativeEncoding:
+    """Return the :class:`NegativeEncoding` named ``value``, else raise ValueError naming it."""
+    if isinstance(value, NegativeEncoding):
+        return value
+    try:
+        return NegativeEncoding(value)
+    except ValueError:
+        names = [member.value for member in NegativeEncoding]
+        raise ValueError(f'negative_encoding must be one of {names}, got {value!r}') from None
+
+
 def volts_to_speed_word(
     volts: float,
-    negative_encoding: NegativeEncoding = NegativeEncoding.ONES_COMPLEMENT,
+    negative_encoding: NegativeEncoding | str = NegativeEncoding.ONES_COMPLEMENT,
 ) -> int:
     """Return the 16-bit speed word ``SendComm`` sends for a demand in volts.
 
     The demand is clamped to +-10 V; the scaled value is rounded to a C ``float``
     (single precision) before rounding half up on its magnitude, as in the driver.
     """
-    encoding = negative_encoding
-    if not isinstance(encoding, NegativeEncoding):  # the 1 kHz loop passes the enum itself
-        try:
-            encoding = NegativeEncoding(negative_encoding)
-        except ValueError:
-            names = [member.value for member in NegativeEncoding]
-            raise ValueError(
-                f'negative_encoding must be one of {names}, got {negative_encoding!r}'
-            ) from None
+    encoding = parse_negative_encoding(negative_encoding)
     if not -VOLTS_LIMIT <= volts <= VOLTS_LIMIT:  # outside the range, or NaN
         volts = clamp_volts(volts)
     # C float (single precision) rounding of the scaled value, as the driver's float_val.
@@ -160,6 +141,31 @@ def volts_to_speed_word(
     if encoding is _ONES_COMPLEMENT:
         return ~magnitude & WORD_MASK
     return -magnitude & WORD_MASK
+
+
+class SpeedWordEncoder:
+    """Turns volts demands into the speed words of the ``CV`` frames, one encoding.
+
+    The one path from a demand to its word, for the amplifier node and the batch simulator.
+    The last demand's word is kept: at 1 kHz the demand mostly repeats.
+    """
+
+    __slots__ = ('_volts', '_word', 'negative_encoding')
+
+    def __init__(
+        self, negative_encoding: NegativeEncoding | str = NegativeEncoding.ONES_COMPLEMENT,
+    ) -> None:
+        """Encode negative demands by ``negative_encoding``; ValueError names a bad one."""
+        self.negative_encoding = parse_negative_encoding(negative_encoding)
+        self._volts = 0.0
+        self._word = 0
+
+    def word(self, volts: float) -> int:
+        """Return the speed word of a demand [V] (see :func:`volts_to_speed_word`)."""
+        if volts != self._volts:
+            self._word = volts_to_speed_word(volts, self.negative_encoding)
+            self._volts = volts
+        return self._word
 
 
 def rpm_to_speed_word(

@@ -9,6 +9,7 @@ from eha_amplifier.protocol import (
     COMMAND_FILES,
     SERIAL_SPEED_CONTROL,
     NegativeEncoding,
+    SpeedWordEncoder,
     byte_time,
     clamp_volts,
     command_file_path,
@@ -80,6 +81,25 @@ def test_speed_word_matches_c_float_arithmetic_over_range():
     ):
         got = [volts_to_speed_word(v, encoding) for v in volts]
         assert got == [driver_word(v, twos) for v in volts]
+
+
+@pytest.mark.parametrize('twos', [False, True])
+def test_the_speed_word_encoder_gives_the_driver_word_of_every_demand(twos):
+    encoder = SpeedWordEncoder('twos_complement' if twos else 'ones_complement')
+    # Repeated, alternating and signed demands: each word is that of its own demand.
+    demands = [0.0, 0.25, 0.25, -0.25, 0.25, -0.0, 1e-6, -1e-6, 12.0, -12.0, -12.0, 0.0]
+    assert [encoder.word(v) for v in demands] == [driver_word(v, twos) for v in demands]
+    assert encoder.word(0.25) == 0x0333  # 100rpm.txt
+    assert encoder.word(-0.25) == (0xFCCD if twos else 0xFCCC)
+    with pytest.raises(ValueError, match='NaN'):
+        encoder.word(float('nan'))
+    assert encoder.word(-0.25) == (0xFCCD if twos else 0xFCCC)  # unchanged by the refusal
+
+
+def test_the_speed_word_encoder_refuses_an_unknown_encoding():
+    with pytest.raises(ValueError, match=r"negative_encoding must be one of \['ones_complement'"):
+        SpeedWordEncoder('sign_magnitude')
+    assert SpeedWordEncoder().negative_encoding is NegativeEncoding.ONES_COMPLEMENT
 
 
 def test_clamp_to_ten_volts():

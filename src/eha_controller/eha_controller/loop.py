@@ -1,22 +1,14 @@
 """One controller tick, shared by the 1 kHz node and the batch simulator.
 
-Every tick: take the newest encoder position, compute the reference, run the control law,
-turn its volts into the SMT-BD1 speed word (the amplifier's own protocol code) and report
-everything the controller-state and motor-command messages carry. Safety (issue: "no
-encoder reading for longer than a timeout, or a NaN or infinite reading, commands 0 V and
-latches a fault ... until reset") lives here too, so the simulator exercises it as well.
+Every tick takes the newest encoder position, computes the reference and runs the control
+law; its demand is in volts (the amplifier encodes its speed word). The encoder watchdog and
+the fault latch live here too, so the simulator exercises them as well.
 """
 
 from __future__ import annotations
 
 import math
 from typing import TYPE_CHECKING
-
-from eha_amplifier.protocol import (
-    RPM_PER_VOLT,
-    NegativeEncoding,
-    volts_to_speed_word,
-)
 
 if TYPE_CHECKING:
     from eha_controller.laws import ControlLaw
@@ -25,15 +17,23 @@ if TYPE_CHECKING:
 _INF = math.inf
 
 DEFAULT_ENCODER_TIMEOUT = 0.005
-"""Longest accepted age of the newest encoder reading [s] (issue: default 5 ms)."""
+"""Longest accepted age of the newest encoder reading [s]."""
+
+
+def check_encoder_timeout(timeout: float) -> float:
+    """Return ``timeout`` [s] if it is in (0, 1] s, else raise ValueError naming it."""
+    if not 0 < timeout <= 1.0:
+        msg = f'encoder_timeout: {timeout} s must be in (0, 1] s'
+        raise ValueError(msg)
+    return timeout
 
 
 class TickState:
     """What one tick computed (mutable, reused every tick: the loop runs at 1 kHz)."""
 
     __slots__ = (
-        'time', 'reference', 'position', 'error', 'gain', 'integral', 'volts', 'speed_rpm',
-        'speed_word', 'clamped', 'threshold_raised', 'fault', 'fault_reason',
+        'time', 'reference', 'position', 'error', 'gain', 'integral', 'volts', 'clamped',
+        'threshold_raised', 'fault', 'fault_reason',
     )
 
     def __init__(self) -> None:
@@ -44,8 +44,6 @@ class TickState:
         self.gain = 0.0
         self.integral = 0.0
         self.volts = 0.0
-        self.speed_rpm = 0.0
-        self.speed_word = 0
         self.clamped = False
         self.threshold_raised = False
         self.fault = False
@@ -53,13 +51,12 @@ class TickState:
 
 
 class ControllerLoop:
-    """The controller's tick: reference, law, speed word, encoder watchdog and fault latch.
+    """The controller's tick: reference, law, encoder watchdog and fault latch.
 
     Args:
         law: The control law (``eha_controller.laws``).
         reference: The reference generator, or None to follow :meth:`set_reference_value`.
         encoder_timeout: Longest accepted age of the newest reading [s].
-        negative_encoding: How negative speed words are encoded (appendix A's default).
 
     """
 
@@ -68,24 +65,15 @@ class ControllerLoop:
         law: ControlLaw,
         reference: Reference | None,
         encoder_timeout: float = DEFAULT_ENCODER_TIMEOUT,
-        negative_encoding: NegativeEncoding = NegativeEncoding.ONES_COMPLEMENT,
     ) -> None:
-        if not 0 < encoder_timeout <= 1.0:
-            msg = f'encoder_timeout: {encoder_timeout} s must be in (0, 1] s'
-            raise ValueError(msg)
         self.law = law
         self.reference = reference
-        self.encoder_timeout = encoder_timeout
-        self.negative_encoding = NegativeEncoding(negative_encoding)
+        self.encoder_timeout = check_encoder_timeout(encoder_timeout)
         self.state = TickState()
         self._position = math.nan
         self._position_time = -math.inf
         self._reference_value = math.nan
         self._last_time: float | None = None
-        self._word_volts = math.nan
-        """Demand [V] of the last speed word computed (the demand repeats on most ticks)."""
-        self._word_encoding = self.negative_encoding
-        self._word = 0
 
     def on_position(self, t: float, position: float) -> None:
         """Take an encoder reading [m] made at time ``t`` [s]."""
@@ -128,20 +116,12 @@ class ControllerLoop:
             s.error = ref - position if math.isfinite(position) else 0.0
             s.gain = 0.0
             s.integral = 0.0
-            volts = s.volts = 0.0
+            s.volts = 0.0
             s.clamped = False
             s.threshold_raised = False
         else:
             error = s.error = ref - position
-            volts, s.gain, s.clamped, s.threshold_raised, s.integral = self.law.update(error, dt)
-            s.volts = volts
-        s.speed_rpm = volts * RPM_PER_VOLT
-        encoding = self.negative_encoding
-        if volts != self._word_volts or encoding is not self._word_encoding:
-            self._word = volts_to_speed_word(volts, encoding)
-            self._word_volts = volts
-            self._word_encoding = encoding
-        s.speed_word = self._word
+            s.volts, s.gain, s.clamped, s.threshold_raised, s.integral = self.law.update(error, dt)
         return s
 
     def _check_inputs(self, t: float, position: float, ref: float) -> None:

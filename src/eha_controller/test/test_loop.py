@@ -2,13 +2,12 @@ import math
 
 import pytest
 
-from eha_amplifier.protocol import NegativeEncoding, volts_to_speed_word
 from eha_controller.laws import make_law
 from eha_controller.loop import ControllerLoop
 from eha_controller.reference import Hold, Step
 
 
-def test_tick_is_the_law_and_the_amplifier_protocol_of_the_newest_reading():
+def test_tick_is_the_law_of_the_newest_reading():
     loop = ControllerLoop(make_law('fuzzy'), Step(1e-4, 0.01, delay=0.002))
     law = make_law('fuzzy')
     positions = [0.01, 0.01, 0.01, 0.01002, 0.01002, 0.0101, 0.0101, 0.0102, 0.0102]
@@ -20,22 +19,22 @@ def test_tick_is_the_law_and_the_amplifier_protocol_of_the_newest_reading():
         out = law.update(error, 1e-3)
         assert (s.error, s.volts, s.gain, s.clamped, s.threshold_raised, s.integral) == (
             error, out.volts, out.gain, out.clamped, out.threshold_raised, out.integral)
-        assert s.speed_rpm == out.volts * 400.0
-        assert s.speed_word == volts_to_speed_word(out.volts)
         assert not s.fault
 
 
-def test_speed_word_follows_a_new_negative_encoding_at_the_same_demand():
+def test_the_demand_is_kp_times_the_error_in_volts_within_10_v():
     loop = ControllerLoop(make_law('proportional'), Hold(0.01))
     loop.on_position(0.001, 0.011)
-    ones = loop.tick(0.001).speed_word
-    loop.negative_encoding = NegativeEncoding.TWOS_COMPLEMENT
-    loop.on_position(0.002, 0.011)
+    assert loop.tick(0.001).volts == pytest.approx(-585 * 1e-3)  # thesis 4.1, Kp 585 V/m
+    loop.on_position(0.002, 0.03)
     s = loop.tick(0.002)
-    assert s.volts == pytest.approx(-0.585)
-    assert ones == volts_to_speed_word(s.volts, NegativeEncoding.ONES_COMPLEMENT)
-    assert s.speed_word == volts_to_speed_word(s.volts, NegativeEncoding.TWOS_COMPLEMENT)
-    assert s.speed_word == (ones + 1) & 0xFFFF
+    assert (s.volts, s.clamped) == (-10.0, True)  # 11.7 V asked; the +-10 V input range
+
+
+def test_encoder_timeout_outside_0_to_1_s_is_refused():
+    for timeout in (0.0, -1e-3, 1.5, math.nan):
+        with pytest.raises(ValueError, match='encoder_timeout: '):
+            ControllerLoop(make_law('proportional'), None, timeout)
 
 
 def test_tick_latches_missing_stale_and_non_finite_inputs_at_zero_volts():
@@ -49,8 +48,7 @@ def test_tick_latches_missing_stale_and_non_finite_inputs_at_zero_volts():
         for t, position in readings:
             loop.on_position(t, position)
         s = loop.tick(0.007)
-        assert (s.fault, s.fault_reason, s.volts, s.speed_rpm, s.speed_word) == (
-            True, reason, 0.0, 0.0, 0)
+        assert (s.fault, s.fault_reason, s.volts) == (True, reason, 0.0)
         loop.on_position(0.008, 0.011)
         assert loop.tick(0.008).fault  # latched until reset
         loop.reset_fault()

@@ -2,13 +2,15 @@
 
 The run uses the live graph's own code for everything but the transport: the controller's
 :class:`~eha_controller.loop.ControllerLoop` and control laws, the amplifier's
+:class:`~eha_amplifier.protocol.SpeedWordEncoder` and
 :class:`~eha_amplifier.link.CommandScheduler` (one frame in flight, newest demand, watchdog)
 talking byte by byte, in virtual time at 9600 baud, to the SMT-BD1 emulator, and the ISC3N
 driver reading the plant's counter through the card's register emulator. Per 1 ms tick:
 
 1. the plant advances one tick with the speed demand the emulator has in effect;
 2. the encoder driver unwraps the card's counter;
-3. the controller ticks on the newest position and offers its speed word to the link;
+3. the controller ticks on the newest position; its volts, encoded into the speed word as
+   the amplifier node does, are offered to the link;
 4. the link writes the next frame when the ':' prompt has come back.
 
 The plant does step 1 for several ticks in one call while the emulator's demand is known
@@ -36,8 +38,10 @@ from eha_amplifier.emulator import SMTBD1Emulator
 from eha_amplifier.link import CommandScheduler, SchedulerConfig
 from eha_amplifier.protocol import (
     ANALOG_SPEED_CONTROL,
+    RPM_PER_VOLT,
     SERIAL_SPEED_CONTROL,
     NegativeEncoding,
+    SpeedWordEncoder,
     clamp_volts,
     sequence_frames,
 )
@@ -62,8 +66,8 @@ LINKS = ('digital', 'analog')
 TICK = 1e-3
 """Control period [s] (the thesis's 1000 Hz)."""
 
-CONTROL_FIELDS = ('reference', 'position', 'error', 'gain', 'integral', 'volts', 'speed_rpm',
-                  'speed_word', 'clamped', 'threshold_raised', 'fault')
+CONTROL_FIELDS = ('reference', 'position', 'error', 'gain', 'integral', 'volts', 'clamped',
+                  'threshold_raised', 'fault')
 """Controller columns recorded every tick (besides ``time`` and the plant truth)."""
 
 
@@ -133,10 +137,10 @@ def simulate(
     loop = None
     if controller != OPEN_LOOP:
         law = make_law(controller, **controller_parameters)
-        loop = ControllerLoop(law, scenario.make_reference(),
-                              negative_encoding=negative_encoding)
+        loop = ControllerLoop(law, scenario.make_reference())
 
     amplifier = SMTBD1Emulator()
+    speed_word = SpeedWordEncoder(negative_encoding).word
     scheduler = CommandScheduler(SchedulerConfig())
     digital = scenario.link == 'digital'
     # The amplifier is set up before the experiment starts (section 3.1): the command files
@@ -196,17 +200,15 @@ def simulate(
                 position = unwrap(count) * resolution
                 if loop is None:
                     volts = 0.0
-                    word = 0
-                    append((nan, position, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0, 0, 0))
+                    append((nan, position, 0.0, 0.0, 0.0, 0.0, 0, 0, 0))
                 else:
                     on_position(t, position)
                     s = tick(t)
                     volts = s.volts
-                    word = s.speed_word
                     append((s.reference, position, s.error, s.gain, s.integral, volts,
-                            s.speed_rpm, word, s.clamped, s.threshold_raised, s.fault))
+                            s.clamped, s.threshold_raised, s.fault))
                 if digital:
-                    offer(word, t)
+                    offer(speed_word(volts), t)
                     frame = poll(t)
                     if frame:
                         receive(frame, t)
@@ -285,15 +287,15 @@ def write_bag(record: RunRecord, path: str | Path) -> Path:
             'gain': c['gain'], 'integral': c['integral'], 'output': c['volts'],
             'fault': fault, 'fault_reason': ''})
         bag.write_columns(COMMAND_TOPIC, 'eha_msgs/msg/MotorCommand', stamps, {
-            'header.frame_id': '', 'demand_volts': c['volts'], 'speed_rpm': c['speed_rpm'],
-            'speed_word': c['speed_word'].astype(np.uint16),
+            'header.frame_id': '', 'demand_volts': c['volts'],
             'clamped': c['clamped'].astype(bool),
             'threshold_raised': c['threshold_raised'].astype(bool)})
         bag.write_columns(TRUTH_TOPIC, 'eha_msgs/msg/PlantTruth', stamps, {
             'header.frame_id': LOAD_FRAME_ID, 'position': tr['position'],
             'velocity': tr['velocity'], 'pressure_1': tr['p1'], 'pressure_2': tr['p2'],
             'pressure_difference': tr['pressure_difference'], 'pump_speed': tr['pump_speed'],
-            'motor_speed_demand_rpm': c['speed_rpm'], 'friction_force': tr['friction_force'],
+            'motor_speed_demand_rpm': c['volts'] * RPM_PER_VOLT,
+            'friction_force': tr['friction_force'],
             'external_force': tr['external_force'],
             'flow_disturbance': tr['flow_disturbance']})
         if record.frames:
