@@ -23,6 +23,7 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from rclpy.serialization import deserialize_message
 
+from eha_common.testing import domain_id
 from eha_msgs.msg import EncoderReading, MotorCommand, PlantTruth
 from eha_sim.graph import (
     CONTROLLERS,
@@ -37,7 +38,7 @@ ROOT = Path(__file__).resolve().parents[1]
 LAUNCH_FILE = ROOT / 'src/eha_sim/launch/sim.launch.py'
 SIM_YAML = ROOT / 'src/eha_sim/config/sim.yaml'
 PLANT_YAML = ROOT / 'src/eha_sim/config/plant.yaml'
-DOMAIN_ID = 100 + os.getpid() % 20
+DOMAIN_ID = domain_id()
 
 
 
@@ -239,7 +240,7 @@ def test_graph_runs_the_proportional_loop_and_stops_cleanly() -> None:
     assert any(t.motor_speed_demand_rpm > 0 for t in truths)  # towards the step
     # The controller's zero command at stop (its log says when a subscriber did not
     # acknowledge it).
-    assert commands[-1].speed_word == 0, output
+    assert commands[-1].demand_volts == 0.0, output
 
     start_position = truths[0].position
     reference = start_position + step

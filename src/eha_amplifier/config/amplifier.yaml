@@ -10,7 +10,7 @@ amplifier:
     # allowed before the link faults.
     prompt_timeout: 0.1
     max_retries: 2
-    # Encoding the MotorCommand speed words are checked against: ones_complement
+    # Speed words of negative demands (MotorCommand volts -> CV word): ones_complement
     # (serial_cstm's ~int_val) or twos_complement.
     negative_encoding: ones_complement
     # Speed demand input: serial (initiate + manual, CV frames) or analog (initiate +

@@ -6,6 +6,7 @@ mdlTerminate's 0 rpm; the wire bound is 9600 bit/s 8N1.
 """
 
 import itertools
+import math
 import os
 import re
 import signal
@@ -23,7 +24,6 @@ from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.lifecycle import TransitionCallbackReturn
 from rclpy.parameter import Parameter
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.time import Time
 from std_msgs.msg import String
 
@@ -31,9 +31,10 @@ from eha_amplifier import amplifier_node
 from eha_amplifier.amplifier_node import AmplifierNode
 from eha_amplifier.emulator import AmplifierMode, PtyServer, SMTBD1Emulator
 from eha_amplifier.protocol import volts_to_speed_word
+from eha_common import testing
+from eha_common.topics import LATCHED_QOS
 from eha_msgs.msg import AmplifierStatus, MotorCommand
 
-DOMAIN_ID = 61
 BYTE = 10 / 9600  # 8N1 at 9600 bit/s
 FRAME_AND_PROMPT = 8 * BYTE  # 'CVxxxx\r' and ':'
 INITIATE = (
@@ -61,14 +62,6 @@ def server():
     pty_server.close()
 
 
-@pytest.fixture
-def context():
-    ctx = Context()
-    rclpy.init(context=ctx, domain_id=DOMAIN_ID)
-    yield ctx
-    rclpy.try_shutdown(context=ctx)
-
-
 def texts(server):
     with server.lock:
         return [c.text for c in server.emulator.commands]
@@ -80,9 +73,7 @@ def received(server):
 
 
 def command(volts):
-    return MotorCommand(
-        demand_volts=volts, speed_rpm=400.0 * volts, speed_word=volts_to_speed_word(volts)
-    )
+    return MotorCommand(demand_volts=volts)
 
 
 class Harness:
@@ -103,22 +94,17 @@ class Harness:
         self.executor = SingleThreadedExecutor(context=context)
         self.executor.add_node(self.node)
         self.executor.add_node(self.probe)
-        self.published = []  # (time.monotonic(), speed_word)
+        self.published = []  # (time.monotonic(), the word of its volts, serial_cstm's way)
 
     def spin_until(self, predicate, timeout=5.0):
-        end = time.monotonic() + timeout
-        while not predicate():
-            if time.monotonic() > end:
-                return False
-            self.executor.spin_once(timeout_sec=0.002)
-        return True
+        return testing.spin_until(self.executor, predicate, timeout, step=0.002)
 
     def spin_for(self, seconds):
-        self.spin_until(lambda: False, seconds)
+        testing.spin_for(self.executor, seconds, step=0.002)
 
     def publish(self, msg):
         self.commands.publish(msg)
-        self.published.append((time.monotonic(), msg.speed_word))
+        self.published.append((time.monotonic(), volts_to_speed_word(msg.demand_volts)))
 
     def publish_at_1khz(self, seconds, volts_of):
         """Publish command(volts_of(k)) every millisecond from a probe timer."""
@@ -189,12 +175,7 @@ def test_autostart_waits_for_sim_port_then_sends_init_command_by_command(server,
     assert h.node.lifecycle_state == 'unconfigured'
     assert received(server) == b''
     assert h.diagnostic_where(lambda s: 'waiting' in s.message).level == DiagnosticStatus.WARN
-    latched = QoSProfile(
-        depth=1,
-        reliability=ReliabilityPolicy.RELIABLE,
-        durability=DurabilityPolicy.TRANSIENT_LOCAL,
-    )
-    h.probe.create_publisher(String, '/eha/sim/serial_port', latched).publish(
+    h.probe.create_publisher(String, '/eha/sim/serial_port', LATCHED_QOS).publish(
         String(data=server.path))
     h.start()
     assert received(server) == wire(INITIATE + MANUAL)
@@ -279,13 +260,32 @@ def test_watchdog_sends_cv0000_20ms_after_the_last_demand(server, harness):
     assert int(next(v.value for v in trips.values if v.key == 'watchdog_trips')) >= 1
 
 
-def test_deactivate_sends_zero_cleanup_stops_and_disconnects(server, harness, capfd):
+@pytest.mark.parametrize(('encoding', 'word'), [
+    ('ones_complement', 0xFCCC), ('twos_complement', 0xFCCD)])
+def test_the_volts_are_encoded_under_the_nodes_negative_encoding(server, harness, encoding,
+                                                                 word):
+    # -100 rpm (-0.25 V): serial_cstm's ones' complement 0xFCCC, the two's complement 0xFCCD.
+    h = harness(port=server.path, watchdog_time=5.0, negative_encoding=encoding)
+    h.start()
+    h.publish(command(-0.25))
+    assert h.spin_until(lambda: server.emulator.speed_word == word)
+    assert h.status_where(lambda s: s.last_word == word).state == 'active'
+
+
+def test_a_demand_that_is_not_a_number_sends_0_rpm(server, harness, capfd):
     h = harness(port=server.path, watchdog_time=5.0)
     h.start()
-    # speed_word wins over demand_volts; the disagreement is logged once.
-    for _ in range(2):
-        h.publish(MotorCommand(demand_volts=0.25, speed_word=0x0052))
-    assert h.spin_until(lambda: server.emulator.speed_word == 0x0052)
+    h.publish(command(0.25))
+    assert h.spin_until(lambda: server.emulator.speed_word == 0x0333)
+    h.commands.publish(command(math.nan))
+    assert h.spin_until(lambda: server.emulator.speed_word == 0x0000)
+    assert h.status_where(lambda s: s.last_word == 0, since=len(h.statuses)).state == 'active'
+    assert 'demand_volts is not a number; sending 0 rpm' in capfd.readouterr().err
+
+
+def test_deactivate_sends_zero_cleanup_stops_and_disconnects(server, harness):
+    h = harness(port=server.path, watchdog_time=5.0)
+    h.start()
     h.publish(command(0.25))
     assert h.spin_until(lambda: server.emulator.speed_word == 0x0333)
     assert h.node.trigger_deactivate() == TransitionCallbackReturn.SUCCESS
@@ -300,7 +300,6 @@ def test_deactivate_sends_zero_cleanup_stops_and_disconnects(server, harness, ca
     assert texts(server)[count:] == STOP + DISCONNECT
     assert server.emulator.mode is AmplifierMode.DISCONNECTED
     assert port_is_free(server.path)
-    assert capfd.readouterr().err.count('disagrees with demand_volts') == 1
     # configure again: the init sequence once more
     assert h.node.trigger_configure() == TransitionCallbackReturn.SUCCESS
     assert texts(server)[count + 7:] == INITIATE + MANUAL
@@ -320,7 +319,7 @@ def test_busy_port_fails_configure_with_a_clear_error(server, harness):
 
 
 def run_node(*arguments, timeout=20.0):
-    env = dict(os.environ, ROS_DOMAIN_ID=str(DOMAIN_ID))
+    env = dict(os.environ, ROS_DOMAIN_ID=str(testing.domain_id()))
     return subprocess.run(
         [sys.executable, '-m', 'eha_amplifier.amplifier_node', '--ros-args', *arguments],
         env=env, capture_output=True, text=True, timeout=timeout, check=False)
@@ -410,7 +409,7 @@ def test_garbage_fault_stops_motor_and_reports(server, harness, deactivate):
 
 @pytest.mark.parametrize('signum', [signal.SIGTERM, signal.SIGINT])
 def test_signal_sends_cv0000_and_stop_before_exit(server, signum):
-    env = dict(os.environ, ROS_DOMAIN_ID=str(DOMAIN_ID))
+    env = dict(os.environ, ROS_DOMAIN_ID=str(testing.domain_id()))
     process = subprocess.Popen(
         [sys.executable, '-m', 'eha_amplifier.amplifier_node', '--ros-args',
          '-p', f'port:={server.path}', '-p', f'prompt_timeout:={PROMPT_TIMEOUT}'],
@@ -434,7 +433,7 @@ def test_exception_sends_cv0000_and_stop_and_returns_1(server, monkeypatch):
     def broken(self):
         raise RuntimeError('status failed')
 
-    monkeypatch.setenv('ROS_DOMAIN_ID', str(DOMAIN_ID))
+    monkeypatch.setenv('ROS_DOMAIN_ID', str(testing.domain_id()))
     monkeypatch.setattr(AmplifierNode, 'publish_status', broken)
     argv = ['amplifier', '--ros-args', '-p', f'port:={server.path}',
             '-p', f'prompt_timeout:={PROMPT_TIMEOUT}']
@@ -444,13 +443,13 @@ def test_exception_sends_cv0000_and_stop_and_returns_1(server, monkeypatch):
 
 @pytest.mark.parametrize('argument', ['negative_encoding:=nines', 'watchdog_time:=0.0'])
 def test_bad_parameter_returns_2(argument, monkeypatch):
-    monkeypatch.setenv('ROS_DOMAIN_ID', str(DOMAIN_ID))
+    monkeypatch.setenv('ROS_DOMAIN_ID', str(testing.domain_id()))
     assert amplifier_node.main(['amplifier', '--ros-args', '-p', argument]) == 2
 
 
 def parameters_of(args):
     ctx = Context()
-    rclpy.init(context=ctx, domain_id=DOMAIN_ID, args=args)
+    rclpy.init(context=ctx, domain_id=testing.domain_id(), args=args)
     try:
         node = AmplifierNode(context=ctx)
         values = {name: p.value for name, p in node.get_parameters_by_prefix('').items()}

@@ -27,5 +27,3 @@ controller:
     # that holds 0 V until ~/reset_fault [s].
     encoder_timeout: 0.005
     rate: 1000.0                     # tick rate [Hz] (read-only)
-    # Negative speed words: ones_complement (serial_cstm's ~int_val) or twos_complement.
-    negative_encoding: ones_complement

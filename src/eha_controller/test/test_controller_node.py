@@ -1,11 +1,10 @@
 """In-process tests of the controller node (rclpy, one Context and ROS domain per test).
 
 References: thesis 4.1 (Kp = 585 V/m), 4.2 (3585 V/m inside 5 um), 5.8 and Fig. 5.13 (fuzzy
-Kp(57.4 um) = 1060, 1 rpm motor-speed threshold), 3.1 and appendix A (400 rpm per volt,
-speed word = rpm * 32767 / 4000, negative words one's complement), 7.1 (12 cm stroke).
+Kp(57.4 um) = 1060, 1 rpm motor-speed threshold), 3.1 (400 rpm per volt, +-10 V), 7.1
+(12 cm stroke).
 """
 
-import itertools
 import math
 import os
 import re
@@ -18,14 +17,13 @@ import numpy as np
 import pytest
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
-from rclpy.time import Time
 from std_srvs.srv import Trigger
 
+from eha_common.testing import spin_for, spin_until
 from eha_controller.controller_node import ControllerNode, main
 from eha_controller.fis import config_path
 from eha_msgs.msg import ControllerState, EncoderReading, MotorCommand, Reference
@@ -34,31 +32,12 @@ KP = 585.0  # thesis 4.1
 SWITCHED_KP = 585.0 + 3000.0  # thesis 4.2, inside 5 um
 VOLTS_PER_RPM = 1 / 400.0  # thesis 3.1: 4000 rpm at 10 V
 STROKE_MAX = 0.12  # thesis 7.1
-_DOMAIN_BASE = 100 + os.getpid() % 80
-_domains = itertools.count()
 CAPTURE_QOS = QoSProfile(depth=10000, reliability=ReliabilityPolicy.RELIABLE)
 
 
-def speed_word(volts):
-    """SendComm (appendix A): In_Volts * 400 / 4000 * 32767, negative as one's complement."""
-    magnitude = round(abs(volts) * 400 / 4000 * 32767)
-    return magnitude if volts >= 0 else ~magnitude & 0xFFFF
-
-
 def stamp_ns(msg):
-    return Time.from_msg(msg.header.stamp).nanoseconds
-
-
-def new_domain():
-    return _DOMAIN_BASE + next(_domains) % 50
-
-
-@pytest.fixture
-def context():
-    ctx = Context()
-    rclpy.init(context=ctx, domain_id=new_domain())
-    yield ctx
-    rclpy.try_shutdown(context=ctx)
+    stamp = msg.header.stamp
+    return stamp.sec * 1_000_000_000 + stamp.nanosec
 
 
 class Peer:
@@ -81,12 +60,11 @@ class Peer:
         self.executor.add_node(self.node)
 
     def spin(self, seconds, until=None):
-        deadline = time.monotonic() + seconds
-        while time.monotonic() < deadline:
-            self.executor.spin_once(timeout_sec=0.001)
-            if until is not None and until():
-                return True
-        return False
+        """Spin for ``seconds``, or until ``until()``; return whether it came true."""
+        if until is None:
+            spin_for(self.executor, seconds)
+            return False
+        return spin_until(self.executor, until, seconds)
 
     def now_ns(self):
         return self.node.get_clock().now().nanoseconds
@@ -144,7 +122,8 @@ class Peer:
         deadline = time.monotonic() + seconds
         while time.monotonic() < deadline:
             self.send(position)
-            if self.spin(0.0005, until=until):
+            spin_for(self.executor, 0.0005)
+            if until is not None and until():
                 return True
         return False
 
@@ -202,7 +181,8 @@ def values(status):
 
 
 def assert_zero(command):
-    assert (command.demand_volts, command.speed_rpm, command.speed_word) == (0.0, 0.0, 0)
+    assert (command.demand_volts, command.clamped, command.threshold_raised) == (
+        0.0, False, False)
 
 
 # Start-up and the laws
@@ -245,13 +225,10 @@ def test_proportional_output_is_585_times_the_error(harness_factory):
         assert state.gain == KP
         assert state.output == pytest.approx(KP * error)
         assert command.demand_volts == state.output
-        assert command.speed_rpm == pytest.approx(state.output / VOLTS_PER_RPM)
-        assert command.speed_word == speed_word(state.output)
         assert not command.clamped and not command.threshold_raised
     # 20 mm of error asks for 11.7 V: the demand is limited to 10 V (thesis 3.1).
     state, command = h.feed(0.04)
-    assert (command.demand_volts, command.clamped, command.speed_rpm) == (10.0, True, 4000.0)
-    assert command.speed_word == 32767
+    assert (command.demand_volts, command.clamped, state.output) == (10.0, True, 10.0)
 
 
 def test_switched_gain_inside_and_outside_5_um(harness_factory):
@@ -275,8 +252,7 @@ def test_fuzzy_gain_and_motor_speed_threshold(harness_factory):
         assert abs(state.gain * error) < VOLTS_PER_RPM
         assert state.output == pytest.approx(math.copysign(VOLTS_PER_RPM, error))
         assert command.threshold_raised
-        assert command.speed_rpm == pytest.approx(math.copysign(1.0, error))
-        assert command.speed_word == speed_word(state.output)
+        assert command.demand_volts == pytest.approx(math.copysign(1.0, error) * VOLTS_PER_RPM)
 
 
 def test_nonlinear_pi_integrates_near_the_target(harness_factory):
@@ -357,7 +333,6 @@ def test_bad_parameter_values_are_refused_with_the_reason(harness_factory):
         'controller': ('banana', "controller: unknown control law 'banana'"),
         'reference': ('ramp', "reference: unknown reference 'ramp'"),
         'encoder_timeout': (0.0, 'encoder_timeout: '),
-        'negative_encoding': ('sign_magnitude', 'negative_encoding: must be one of'),
     }
     for name, (value, reason) in refused.items():
         before = h.controller.get_parameter(name).value
@@ -400,7 +375,7 @@ def test_law_defaults_follow_the_controller(harness_factory):
     h.feed(0.06)
     state, command = h.feed(0.06 - 0.5e-6)
     assert state.controller == 'fuzzy'
-    assert command.speed_rpm == pytest.approx(2.0)
+    assert command.demand_volts == pytest.approx(2.0 * VOLTS_PER_RPM)
 
 
 def test_reference_outside_the_stroke_is_refused(harness_factory):
@@ -476,14 +451,14 @@ def test_encoder_silence_latches_a_fault_until_reset(context):
         response = h.reset()
         assert not response.success
         assert 'old' in response.message
-        assert all(c.speed_word == 0 for c in h.commands if stamp_ns(c) >= stamp_ns(state))
+        assert all(c.demand_volts == 0.0 for c in h.commands if stamp_ns(c) >= stamp_ns(state))
         # The rest does not depend on this process keeping readings within 5 ms.
         assert h.controller.set_parameters([Parameter('encoder_timeout', value=1.0)])[0].successful
         # Readings resume; the fault holds until the reset.
         resumed = h.now_ns()
         assert h.keep_sending(0.06 - 1e-3, 5.0, until=lambda: len(h.states_after(resumed)) > 5)
         assert all(s.fault for s in h.states_after(resumed))
-        assert all(c.speed_word == 0 for c in h.commands if stamp_ns(c) > resumed)
+        assert all(c.demand_volts == 0.0 for c in h.commands if stamp_ns(c) > resumed)
         assert h.reset().success
         cleared = h.now_ns()
         state = h.next_state(since_ns=cleared)

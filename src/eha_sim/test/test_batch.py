@@ -5,9 +5,9 @@ import numpy as np
 import pytest
 
 from eha_amplifier.emulator import SMTBD1Emulator
-from eha_amplifier.protocol import speed_word_to_rpm
+from eha_amplifier.protocol import NegativeEncoding, speed_word_to_rpm, volts_to_speed_word
 from eha_sim.bags.store import bag_summary, topic_arrays
-from eha_sim.batch.runner import CONTROL_FIELDS, simulate, write_bag
+from eha_sim.batch.runner import CONTROL_FIELDS, TICK, simulate, write_bag
 from eha_sim.campaign.experiment import plan
 from eha_sim.campaign.scenarios import load_scenarios
 from eha_sim.plant.model import PlantParameters
@@ -96,6 +96,21 @@ def test_the_link_carries_the_controller_demand_at_the_serial_rate():
     assert speed_word_to_rpm(after[0]) == pytest.approx(585 * 0.01 * 400, rel=1e-3)
 
 
+@pytest.mark.parametrize('encoding', list(NegativeEncoding))
+def test_each_frame_carries_the_word_of_the_controller_volts_of_its_tick(encoding):
+    # The controller gives volts; the word is the amplifier's encoding of them (appendix A),
+    # under the run's negative encoding. A 100 um step down makes negative demands.
+    scenario = dataclasses.replace(short('step_1cm', 1.3),
+                                   reference={'kind': 'step', 'amplitude': -100e-6})
+    record = simulate(scenario, 'proportional', seed=1, negative_encoding=encoding)
+    volts = record.control['volts']
+    words = [(int(f[2:6], 16), volts[round(t / TICK) - 1]) for t, f in record.frames if t > 0]
+    assert len(words) > 50
+    assert all(word == volts_to_speed_word(v, encoding) for word, v in words)
+    assert any(v < 0 for _, v in words)
+    assert record.metadata['negative_encoding'] == encoding
+
+
 def test_spring_load_holds_against_leakage_like_the_linear_prediction():
     # Appendix D Eq. 14: e = F (2 xi + L) / (2 A Dp kv Kp) under the spring's force.
     record = simulate(short('spring_step_3cm', 6.0), 'proportional', seed=1)
@@ -126,9 +141,15 @@ def test_bag_holds_the_graph_topics_and_the_run(tmp_path):
     t_ns, cols = topic_arrays(bag, '/eha/controller/state', ['gain', 'position'])
     assert np.allclose(cols['gain'], record.control['gain'])
     assert np.allclose(cols['position'], record.control['position'])
+    # The motor command carries the controller's volts and flags, as the message does.
+    _, cols = topic_arrays(bag, '/eha/motor_command',
+                           ['demand_volts', 'clamped', 'threshold_raised'])
+    assert np.array_equal(cols['demand_volts'], record.control['volts'])
+    assert np.array_equal(cols['threshold_raised'], record.control['threshold_raised'] > 0)
+    assert cols['threshold_raised'].any()  # fuzzy's 1 rpm threshold near the target
     assert summary.metadata['controller'] == 'fuzzy'
     assert summary.metadata['seed'] == 2
-    assert set(CONTROL_FIELDS) >= {'reference', 'gain', 'speed_word'}
+    assert set(CONTROL_FIELDS) >= {'reference', 'gain', 'volts', 'clamped', 'threshold_raised'}
 
 
 def test_plan_expands_controllers_sweeps_and_runs(tmp_path):

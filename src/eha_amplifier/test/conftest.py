@@ -1,0 +1,1 @@
+from eha_common.testing import context  # noqa: F401
