@@ -78,10 +78,8 @@ class InvalidParametersError(ParameterException):
 def parameter_descriptor(spec: ParameterSpec) -> ParameterDescriptor:
     """Return the ROS descriptor of a parameter spec (its range by the default's type)."""
     integer = isinstance(spec.default, int) and not isinstance(spec.default, bool)
-    value_range = spec.range
-    return descriptor(spec.description,
-                      None if integer or value_range is None else value_range,
-                      value_range if integer else None, read_only=spec.read_only)
+    return descriptor(spec.description, None if integer else spec.range,
+                      spec.range if integer else None, read_only=spec.read_only)
 
 
 def _text(value: Any) -> str:
