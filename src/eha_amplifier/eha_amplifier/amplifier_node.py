@@ -1,10 +1,9 @@
 """Amplifier node: the SMT-BD1 serial speed link as a ROS 2 lifecycle node.
 
-The ROS side of the thesis's ``serial_cstm`` S-function (section 3.1, appendix A) around
-:class:`~eha_amplifier.link.SerialLink`: it encodes each MotorCommand's volts into the
-speed word of a ``CV`` frame (parameter ``negative_encoding``) and reports the link on
-``/eha/amplifier/status`` and ``/diagnostics``. docs/amplifier.md describes the lifecycle,
-faults, watchdog and status.
+The ROS side of the thesis's ``serial_cstm`` (section 3.1, appendix A) around
+:class:`~eha_amplifier.link.SerialLink`: each MotorCommand's volts become the speed word of
+a ``CV`` frame (parameter ``negative_encoding``); the link is reported on the status topic
+and ``/diagnostics``. docs/amplifier.md describes lifecycle, faults, watchdog and status.
 """
 
 from __future__ import annotations

@@ -1,25 +1,8 @@
-"""SMT-BD1 serial link: prompt-paced command scheduler and the pyserial link.
+"""SMT-BD1 serial link: the prompt-paced command scheduler and the pyserial link.
 
-The thesis's driver (``serial_cstm``, appendix A) sends a ``CV`` frame only after
-the amplifier's ``:`` prompt has been seen (``GetComm`` sets ``rwork[1]``, the
-next ``mdlOutputs`` sends the demand of that sample) and sends 0 rpm in
-``mdlTerminate``. :class:`CommandScheduler` keeps that rule as pure logic in
-caller-supplied time, so the same object drives the live :class:`SerialLink`
-and a simulation in virtual time:
-
-* at most one frame is in flight; when the prompt arrives the newest demand is
-  sent, demands offered meanwhile are superseded, never queued;
-* a frame without a prompt within ``prompt_timeout`` is resent (the newest
-  demand for a speed frame), ``max_retries`` times, then the link faults;
-* a demand older than ``watchdog_time`` is replaced by 0 rpm (``CV0000``);
-* after a fault the scheduler sends its stop frames (``CV0000`` and
-  ``stop.txt``), each once, and then nothing more.
-
-Reply bytes other than the prompt: printable ASCII, CR and LF are accepted
-(a reply text); a ``?`` in it counts as an error (the command was rejected,
-the reply the SMT-BD1 emulator in eha_sim gives). Any other byte is garbage and faults the
-link. XON/XOFF are the serial driver's business (``xonxoff=True``) and are
-ignored should they reach the scheduler.
+:class:`CommandScheduler` is the sending rule of the thesis's driver (``serial_cstm``,
+appendix A) as pure logic in caller-supplied time; it drives the live :class:`SerialLink`
+and the batch simulator alike. docs/amplifier.md states its rules.
 """
 
 from __future__ import annotations

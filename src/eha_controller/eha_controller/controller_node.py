@@ -380,12 +380,8 @@ class ControllerNode(Node):
     def safe_stop(self) -> None:
         """Stop the ticks and publish zero MotorCommands (0 V), waiting for the acks.
 
-        As many zero commands as the publisher's history holds (``RELIABLE_QOS.depth``),
-        so that a reader that lost samples (a starved process's full shared-memory queue)
-        is repaired from a history of zeros only, and so that Fast DDS, which sends its
-        heartbeat with a sample only when the history is full, asks the readers for their
-        acknowledgement at once. With one zero command the acknowledgement waited for the
-        periodic heartbeat (3 s by default), beyond :data:`STOP_ACK_TIMEOUT`.
+        As many as the publisher's history holds (``RELIABLE_QOS.depth``): docs/controller.md
+        says why.
         """
         self._stop_ticks()
         with self._lock:

@@ -1,25 +1,9 @@
 """Batch simulator: one scenario run in-process, much faster than real time.
 
-The run uses the live graph's own code for everything but the transport: the controller's
-:class:`~eha_controller.loop.ControllerLoop` and control laws, the amplifier's
-:class:`~eha_amplifier.protocol.SpeedWordEncoder` and
-:class:`~eha_amplifier.link.CommandScheduler` (one frame in flight, newest demand, watchdog)
-talking byte by byte, in virtual time at 9600 baud, to the SMT-BD1 emulator, and the ISC3N
-driver reading the plant's counter through the card's register emulator. Per 1 ms tick:
-
-1. the plant advances one tick with the speed demand the emulator has in effect;
-2. the encoder driver unwraps the card's counter;
-3. the controller ticks on the newest position; its volts, encoded into the speed word as
-   the amplifier node does, are offered to the link;
-4. the link writes the next frame when the ':' prompt has come back.
-
-The plant does step 1 for several ticks in one call while the emulator's demand is known
-not to change (until the frame in flight acts, or one written at the next tick could:
-:meth:`~eha_amplifier.emulator.SMTBD1Emulator.speed_fixed_until`); steps 2 to 4 then run tick by
-tick on its counts, so the run is the same as advancing it one tick at a time.
-
-Every tick is recorded as columns (the topics of the live graph) for the bag and the
-analysis.
+The run uses the live graph's code for everything but the transport: the controller's loop
+and laws, the amplifier's speed-word encoder and command scheduler against the SMT-BD1
+emulator in virtual time, the ISC3N driver on the card's emulator. Every tick is recorded as
+the live graph's topics; docs/controller.md describes the tick.
 """
 
 from __future__ import annotations
