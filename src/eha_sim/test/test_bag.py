@@ -104,13 +104,12 @@ def test_round_trip_with_anyreader_mcap_and_rclpy(tmp_path: Path) -> None:
     path = tmp_path / 'run'
     states = [_state(i) for i in range(20)]
     cdr = [serialize_message(x) for x in states]  # rclpy leaves padding uninitialised: keep it
-    command = MotorCommand(demand_volts=-2.5, speed_rpm=-1000.0, speed_word=0xFC18,
-                           clamped=False, threshold_raised=True)
+    command = MotorCommand(demand_volts=-2.5, clamped=False, threshold_raised=True)
     typestore = eha_typestore()
     rosbags_command = typestore.types['eha_msgs/msg/MotorCommand'](
         typestore.types['std_msgs/msg/Header'](
             typestore.types['builtin_interfaces/msg/Time'](0, 0), ''),
-        -2.5, -1000.0, 0xFC18, False, True)
+        -2.5, False, True)
     with BagRecorder(path, METADATA, start_time_ns=1_000) as recorder:
         recorder.add_topic('/eha/controller/state', 'eha_msgs/msg/ControllerState')
         recorder.add_topic('/eha/motor_command', 'eha_msgs/msg/MotorCommand')

@@ -8,7 +8,7 @@ from eha_amplifier.emulator import SMTBD1Emulator
 from eha_amplifier.protocol import NegativeEncoding, speed_word_to_rpm, volts_to_speed_word
 from eha_sim.bags.store import bag_summary, topic_arrays
 from eha_sim.batch.runner import CONTROL_FIELDS, TICK, simulate, write_bag
-from eha_sim.campaign.experiment import plan
+from eha_sim.campaign.runs import plan
 from eha_sim.campaign.scenarios import load_scenarios
 from eha_sim.plant.model import PlantParameters
 

@@ -251,7 +251,7 @@ def test_analog_link_follows_the_motor_command_volts(harness: object) -> None:
         while not h.commands.get_subscription_count():
             assert time.monotonic() < deadline
             time.sleep(0.01)
-        h.commands.publish(MotorCommand(demand_volts=volts, speed_rpm=400.0 * volts))
+        h.commands.publish(MotorCommand(demand_volts=volts))
         t0 = h.now()
         moving = h.truth_after(t0 + 0.15, 0.3)
     expected = PARAMS.pump_displacement * 400.0 * volts * RAD_PER_S_PER_RPM / PARAMS.area

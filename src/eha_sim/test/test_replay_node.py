@@ -32,7 +32,7 @@ def bag(tmp_path: Path) -> Path:
             state = ControllerState(controller='fuzzy', reference=reference, position=i * 1e-7)
             recorder.write('/eha/controller/state', t, serialize_message(state))
             recorder.write('/eha/motor_command', t + 1, serialize_message(
-                MotorCommand(demand_volts=i * 0.1, speed_word=i)))
+                MotorCommand(demand_volts=i * 0.1)))
     return path
 
 
