@@ -153,7 +153,7 @@ def law_defaults_to_follow(old: str, new: str, values: Mapping[str, Any],
 def make_law_from_parameters(values: Mapping[str, Any]) -> laws.ControlLaw:
     """Build the law ``values['controller']`` from its parameters in ``values``.
 
-    Raises ValueError naming the parameter (the law's file parameter for a bad file).
+    Raises ValueError naming the parameter (``fis_file`` for a file that cannot be read).
     """
     name = values['controller']
     try:
@@ -168,8 +168,7 @@ def make_law_from_parameters(values: Mapping[str, Any]) -> laws.ControlLaw:
         if text.startswith(keys):
             raise ValueError(text) from None
         # Every parameter check names its parameter; what does not is the law's file.
-        file_key = next(spec.name for spec in specs if isinstance(spec.default, str))
-        raise ValueError(f'{file_key}: {text}') from None
+        raise ValueError(f'fis_file: {text}') from None
 
 
 @dataclass(frozen=True)

@@ -73,12 +73,10 @@ def test_the_law_is_built_from_its_parameters_and_refusals_name_the_parameter():
         make_law_from_parameters(defaults('switched_gain', kp=2500.0))
     with pytest.raises(ValueError, match="^controller: unknown control law 'banana'"):
         make_law_from_parameters(defaults(controller='banana'))
-    with pytest.raises(ValueError) as refused:
-        make_law_from_parameters(
-            {**defaults('fuzzy'), **{s.name: '/no/such.fis' for s in law_specs('fuzzy')
-                                     if isinstance(s.default, str)}})
-    named = refused.value.args[0].split(':')[0]
-    assert named in {s.name for s in law_specs('fuzzy')}
+    with pytest.raises(ValueError, match='^fis_file: cannot read /no/such.fis'):
+        make_law_from_parameters(defaults('fuzzy', fis_file='/no/such.fis'))
+    with pytest.raises(ValueError, match='^fis_output must be one of'):
+        make_law_from_parameters(defaults('fuzzy', fis_output='volts'))
 
 
 def test_a_reference_is_checked_against_the_stroke_before_and_at_its_start():
