@@ -9,7 +9,10 @@ scale). The laws:
   inside it (585 and 3585 V/m around 5 um, section 4.2);
 - ``fuzzy``: ``Kp`` from a one-input Sugeno system evaluated at ``|e|`` (sections 5.7, 5.8);
 - ``nonlinear_pi``: ``kp * e`` plus an integrator that integrates only while
-  ``|e| < integrator_threshold`` (appendix D 7.2).
+  ``|e| < integrator_threshold`` (appendix D 7.2);
+- ``load_compensated``: the switched gain and a switched integrator plus the speed demand
+  of the reference's own speed and of the cross-port leakage ``xi (p1 - p2)`` when the
+  chamber pressure difference is measured (beyond the thesis: ``docs/beyond-load.md``).
 
 Each law can apply the motor-speed threshold of section 5.8 (:func:`apply_motor_speed_threshold`);
 it is on (1 rpm) by default for ``fuzzy`` only.
@@ -40,6 +43,8 @@ MOTOR_SPEED_THRESHOLD_MAX = 40.0
 """Largest motor-speed threshold [rpm]: 1 % of the 4000 rpm full scale."""
 KI_MAX = 5000.0
 """Largest integral gain [V/(m s)], above the 500 to 1500 tried in appendix D 7.2."""
+LEAKAGE_MAX = 1.5e-12
+"""Largest cross-port leakage coefficient [m^3/(s Pa)], ten times Table 2.1's."""
 
 
 class ControlOutput(NamedTuple):
@@ -54,7 +59,8 @@ class ControlOutput(NamedTuple):
     threshold_raised: bool
     """True if the motor-speed threshold raised the demand."""
     integral: float = 0.0
-    """Integrator contribution [V] included in ``volts`` (``nonlinear_pi``; else 0)."""
+    """Integrator contribution [V] included in ``volts`` (``nonlinear_pi``; with the
+    feed-forwards for ``load_compensated``; else 0)."""
 
 
 @dataclass(frozen=True)
@@ -178,6 +184,63 @@ class NonlinearPIParameters:
 
     def __post_init__(self) -> None:
         _validate(self)
+
+
+@dataclass(frozen=True)
+class LoadCompensatedParameters:
+    """Parameters of the ``load_compensated`` law (plant constants: Table 2.1)."""
+
+    kp: float = _kp()
+    switched_gain: float = _param(
+        3000.0, 'gain added to kp while |error| < switched_gain_threshold', 0.0, KP_MAX, 'V/m'
+    )
+    switched_gain_threshold: float = _param(
+        5e-6, 'error magnitude below which switched_gain is added', THRESHOLD_MIN,
+        THRESHOLD_MAX, 'm',
+    )
+    ki: float = _param(
+        3000.0, 'integral gain K_I, integrating while |error| < integrator_threshold or the '
+        'reference moves',
+        0.0, KI_MAX, 'V/(m s)',
+    )
+    integrator_threshold: float = _param(
+        20e-6, 'error magnitude below which the integrator integrates (under load)',
+        THRESHOLD_MIN, THRESHOLD_MAX, 'm',
+    )
+    load_pressure: float = _param(
+        100e3, 'measured |p1 - p2| from which the load counts and the integrator works near '
+        'the target (always without a pressure reading)', 0.0, 10e6, 'Pa',
+    )
+    velocity_gain: float = _param(
+        0.013590, 'load speed per volt of demand K_v = kappa_v Dp / A', 1e-3, 0.1,
+        'm/(s V)',
+    )
+    reference_acceleration: float = _param(
+        0.05, 'largest change of the reference speed fed forward, per second; a larger one '
+        'is a step, not fed forward', 0.0, 100.0, 'm/s^2',
+    )
+    cross_port_leakage: float = _param(
+        1.5e-13, 'pump cross-port leakage xi of the pressure feed-forward (0 = off)',
+        0.0, LEAKAGE_MAX, 'm^3/(s Pa)',
+    )
+    pressure_filter_time: float = _param(
+        0.5, 'time constant of the low-pass filter on the measured pressure difference',
+        0.0, 1.0, 's',
+    )
+    area: float = _param(5.05e-4, 'actuator pressure area A', 1e-5, 1e-2, 'm^2')
+    error_deadband: float = _param(
+        100e-9, 'error magnitude taken as on target: no proportional or integral action '
+        '(0 = none)', 0.0, THRESHOLD_MAX, 'm',
+    )
+    motor_speed_threshold: float = _motor_speed_threshold(0.0)
+
+    def __post_init__(self) -> None:
+        _validate(self)
+        if self.kp + self.switched_gain > KP_MAX:
+            raise ValueError(
+                f'kp + switched_gain = {self.kp + self.switched_gain:g} V/m exceeds '
+                f'{KP_MAX:g} V/m (gain margin of the linear model)'
+            )
 
 
 def apply_motor_speed_threshold(
@@ -373,6 +436,110 @@ class NonlinearPILaw:
         self._integral_volts = 0.0
 
 
+class LoadCompensatedLaw:
+    """``load_compensated``: switched gain, switched integrator and two feed-forwards.
+
+    ``u = Kp(e) e + u_i + (r' + q) / K_v`` [V]. ``Kp`` is the switched gain (4.2); ``u_i``
+    integrates ``ki e`` only while ``|e| < integrator_threshold``, with the clamping
+    anti-windup of :class:`NonlinearPILaw` (D 7.2); ``r'`` is the reference's speed, its
+    change over the tick (:meth:`on_reference`), fed forward only while that changes by
+    less than ``reference_acceleration`` (a step has no speed); ``q = xi (p1 - p2) / A`` is
+    the load speed lost to the pump's cross-port leakage at the low-pass filtered measured
+    pressure difference (:meth:`on_pressure`; 0 until one arrives). Errors within
+    ``error_deadband`` count as zero. Derivation: ``docs/beyond-load.md``.
+    """
+
+    name = 'load_compensated'
+
+    def __init__(self, params: LoadCompensatedParameters | None = None) -> None:
+        self.params = params or LoadCompensatedParameters()
+        self._inner = self.params.kp + self.params.switched_gain
+        self._leak_per_pa = self.params.cross_port_leakage / self.params.area
+        self._pressure = 0.0
+        self._pressure_measured = False
+        self.reset()
+
+    def reset(self) -> None:
+        """Zero the integrator and forget the reference (the measured pressure is kept)."""
+        self._integral_volts = 0.0
+        self._reference = math.nan
+        self._reference_step = math.nan
+        self._reference_speed = 0.0
+        self._pending_reference = math.nan
+        self._pending_pressure = math.nan
+
+    @property
+    def integral_volts(self) -> float:
+        """Integrator contribution ``u_i`` [V]."""
+        return self._integral_volts
+
+    def on_reference(self, reference: float) -> None:
+        """Take this tick's reference [m]; :meth:`update` turns its change into a speed."""
+        self._pending_reference = reference
+
+    def on_pressure(self, pressure_difference: float) -> None:
+        """Take a measured chamber pressure difference ``p1 - p2`` [Pa] for the next update."""
+        if not -_INF < pressure_difference < _INF:
+            raise ValueError(f'pressure difference must be finite, got {pressure_difference}')
+        self._pending_pressure = pressure_difference
+
+    def gain(self, error: float) -> float:
+        """Return ``kp`` for ``|e| >= switched_gain_threshold``, else the raised gain."""
+        if abs(error) >= self.params.switched_gain_threshold:
+            return self.params.kp
+        return self._inner
+
+    def _take_reference(self, dt: float) -> None:
+        reference, self._pending_reference = self._pending_reference, math.nan
+        if math.isnan(reference):
+            return
+        if dt > 0.0 and not math.isnan(self._reference):
+            step = reference - self._reference
+            previous, self._reference_step = self._reference_step, step
+            smooth = abs(step - previous) <= self.params.reference_acceleration * dt * dt
+            self._reference_speed = step / dt if smooth else 0.0
+        self._reference = reference
+
+    def _take_pressure(self, dt: float) -> None:
+        reading, self._pending_pressure = self._pending_pressure, math.nan
+        if math.isnan(reading):
+            return
+        tau = self.params.pressure_filter_time
+        if not self._pressure_measured or tau == 0.0:
+            self._pressure = reading
+            self._pressure_measured = True
+        else:
+            self._pressure += (1.0 - math.exp(-dt / tau)) * (reading - self._pressure)
+
+    def update(self, error: float, dt: float) -> ControlOutput:
+        """Integrate (near the target or tracking); return the demand for ``error`` [m]."""
+        if not (-_INF < error < _INF and 0.0 <= dt < _INF):
+            _check_step(error, dt)
+        p = self.params
+        self._take_reference(dt)
+        self._take_pressure(dt)
+        gain = self.gain(error)
+        if abs(error) <= p.error_deadband:
+            error = 0.0
+        proportional = gain * error
+        loaded = not self._pressure_measured or abs(self._pressure) >= p.load_pressure
+        inside = error != 0.0 and (abs(error) < p.integrator_threshold and loaded
+                                   or self._reference_speed != 0.0)
+        feedforward = (self._reference_speed + self._leak_per_pa * self._pressure) \
+            / p.velocity_gain
+        if inside:
+            fixed = proportional + feedforward
+            ui = self._integral_volts
+            candidate = ui + p.ki * error * dt
+            self._integral_volts = min(max(candidate, min(-VOLTS_LIMIT - fixed, ui)),
+                                       max(VOLTS_LIMIT - fixed, ui))
+        volts, raised = apply_motor_speed_threshold(
+            proportional + self._integral_volts + feedforward, error, p.motor_speed_threshold)
+        volts, clamped = clamp_volts(volts)
+        return _new_output(ControlOutput, (volts, gain, clamped, raised,
+                                           self._integral_volts + feedforward))
+
+
 class ControlLaw(Protocol):
     """Interface shared by the laws."""
 
@@ -396,6 +563,7 @@ _LAWS: dict[str, tuple[type, type]] = {
     'switched_gain': (SwitchedGainLaw, SwitchedGainParameters),
     'fuzzy': (FuzzyLaw, FuzzyParameters),
     'nonlinear_pi': (NonlinearPILaw, NonlinearPIParameters),
+    'load_compensated': (LoadCompensatedLaw, LoadCompensatedParameters),
 }
 LAW_NAMES: tuple[str, ...] = tuple(_LAWS)
 """Names accepted by :func:`make_law`."""

@@ -92,6 +92,16 @@ class ControllerLoop:
         self._position = position
         self._position_time = t
 
+    def on_pressure(self, t: float, pressure_difference: float) -> None:
+        """Take a chamber pressure difference ``p1 - p2`` [Pa] measured at ``t`` [s].
+
+        Laws that feed the leakage forward (``on_pressure``) use it; the others ignore it.
+        """
+        del t  # the law uses the newest reading
+        on_pressure = getattr(self.law, 'on_pressure', None)
+        if on_pressure is not None:
+            on_pressure(pressure_difference)
+
     def set_reference_value(self, position: float) -> None:
         """Set the reference [m] when it comes from outside (reference topic, replay)."""
         self._reference_value = position
@@ -133,7 +143,10 @@ class ControllerLoop:
             s.threshold_raised = False
         else:
             error = s.error = ref - position
-            volts, s.gain, s.clamped, s.threshold_raised, s.integral = self.law.update(error, dt)
+            law = self.law
+            if hasattr(law, 'on_reference'):  # a law that feeds the reference's speed forward
+                law.on_reference(ref)
+            volts, s.gain, s.clamped, s.threshold_raised, s.integral = law.update(error, dt)
             s.volts = volts
         s.speed_rpm = volts * RPM_PER_VOLT
         encoding = self.negative_encoding

@@ -115,6 +115,7 @@ encoder_resolution: 5.0e-8    # 50 nm per count, section 3.2
 encoder_preset: 0             # ISC3N counter preset (counts), appendix A isc3n.c
 encoder_noise: 0.0            # read-head noise (RMS counts), off
 pressure_noise: 2000.0        # differential pressure signal noise (Pa RMS), guess
+pressure_resolution: 534.0    # its step (Pa): 16 bits over a 0-350 bar transducer
 speed_noise: 0.2              # motor speed signal noise (rad/s RMS), guess
 
 # Integration.

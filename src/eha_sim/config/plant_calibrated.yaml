@@ -62,5 +62,6 @@ encoder_resolution: 5.0e-08
 encoder_preset: 0
 encoder_noise: 0.0
 pressure_noise: 2000.0
+pressure_resolution: 534.0
 speed_noise: 0.2
 time_step: 0.0001

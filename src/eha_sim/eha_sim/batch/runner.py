@@ -54,6 +54,7 @@ from eha_controller.loop import ControllerLoop
 from eha_controller.reference import Reference
 from eha_encoder.isc3n import ISC3NDriver, ISC3NEmulator
 from eha_sim.plant.model import TRUTH_FIELDS, Plant, PlantParameters, default_parameters
+from eha_sim.plant.transducer import PressureTransducer
 
 OPEN_LOOP = 'open_loop'
 """Pseudo-controller of Fig. 6.1: zero input to the amplifier, no position feedback."""
@@ -171,6 +172,9 @@ def simulate(
     resolution = params.encoder_resolution
     if loop is not None:
         on_position, tick = loop.on_position, loop.tick
+    # The pressure transducer is read only by a law that feeds the leakage forward.
+    uses_pressure = loop is not None and hasattr(loop.law, 'on_pressure')
+    transducer = PressureTransducer(params, seed) if uses_pressure else None
     offer, poll, on_bytes = scheduler.offer, scheduler.poll, scheduler.on_bytes
     receive, pending = amplifier.receive, amplifier.pending_output
     next_output = amplifier.next_output_time
@@ -190,10 +194,14 @@ def simulate(
             while end < last and end * TICK < fixed_until:
                 end += 1
             advance(TICK, rpm, truth, counts, k, end)
+            if transducer is not None:
+                pressures = iter(transducer.measure(truth[k:end, 5]).tolist())
             for count in counts[k:end].tolist():
                 k += 1
                 t = k * TICK
                 position = unwrap(count) * resolution
+                if transducer is not None:
+                    loop.on_pressure(t, next(pressures))
                 if loop is None:
                     volts = 0.0
                     word = 0

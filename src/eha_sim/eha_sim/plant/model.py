@@ -275,6 +275,8 @@ class PlantParameters:
     """Read-head noise added before quantisation (RMS, fraction of a count)."""
     pressure_noise: float = 2e3
     """RMS noise of the differential pressure signal (Pa), guess."""
+    pressure_resolution: float = 534.0
+    """Step of the differential pressure signal (Pa): 16 bits over 0-350 bar; 0 = none."""
     speed_noise: float = 0.2
     """RMS noise of the motor speed signal (rad/s), guess."""
     time_step: float = 1e-4
@@ -403,7 +405,7 @@ _NONNEGATIVE = ('viscous_friction', 'cross_port_leakage', 'leakage', 'motor_dead
                 'presliding_stiffness', 'slip_weakening_force',
                 'quadratic_friction', 'pressure_friction', 'static_friction_spread_run',
                 'static_friction_spread_event', 'spring_rate', 'analog_noise_rms',
-                'encoder_noise', 'pressure_noise', 'speed_noise')
+                'encoder_noise', 'pressure_noise', 'pressure_resolution', 'speed_noise')
 
 
 @dataclass(frozen=True)
