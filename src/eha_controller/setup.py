@@ -31,6 +31,7 @@ setup(
             'switched_gain = eha_controller.controller_node:main_switched_gain',
             'fuzzy = eha_controller.controller_node:main_fuzzy',
             'nonlinear_pi = eha_controller.controller_node:main_nonlinear_pi',
+            'load_compensated = eha_controller.controller_node:main_load_compensated',
             'fis_view = eha_controller.fis_view:main',
             'fuzzy_benchmark = eha_controller.fuzzy_benchmark:main',
         ],

@@ -14,6 +14,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/Reference.msg"
   "msg/PlantTruth.msg"
   "msg/AmplifierStatus.msg"
+  "msg/PressureReading.msg"
   DEPENDENCIES builtin_interfaces std_msgs
 )
 

@@ -35,6 +35,7 @@ setup(
             'linear_model = eha_sim.campaign.linear_analysis:main',
             'calibrate = eha_sim.campaign.calibrate:main',
             'realtime_benchmark = eha_sim.realtime_benchmark:main',
+            'robustness = eha_sim.campaign.robustness:main',
             'recorder = eha_sim.recorder_node:main',
             'replay = eha_sim.replay_node:main',
             'eha_bag = eha_sim.bags.tool:main',

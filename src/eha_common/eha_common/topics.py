@@ -24,6 +24,8 @@ REFERENCE_TOPIC = '/eha/reference'
 """External position reference (``eha_msgs/Reference``, controller ``reference:=topic``)."""
 TRUTH_TOPIC = '/eha/sim/truth'
 """The simulated plant's ground truth (``eha_msgs/PlantTruth``)."""
+PRESSURE_TOPIC = '/eha/pressure'
+"""Chamber pressure difference from the transducer (``eha_msgs/PressureReading``, 1 kHz)."""
 SERIAL_PORT_TOPIC = '/eha/sim/serial_port'
 """Path of the simulator's pty that stands for the amplifier's RS232 port (latched)."""
 STATUS_TOPIC = '/eha/amplifier/status'

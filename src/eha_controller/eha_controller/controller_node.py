@@ -23,8 +23,9 @@ true): ``main`` freezes the start-up objects out of the garbage collector. The s
 position_stamp`` is the sample-to-command latency.
 
 Executables: ``controller`` (law from parameter ``controller``, default ``fuzzy``) and
-``proportional``, ``switched_gain``, ``fuzzy``, ``nonlinear_pi``, the same node with that
-default. An explicit ``controller:=...`` wins over the executable's default.
+``proportional``, ``switched_gain``, ``fuzzy``, ``nonlinear_pi``, ``load_compensated``, the
+same node with that default; ``/eha/pressure`` readings go to a law that uses them. An
+explicit ``controller:=...`` wins over the executable's default.
 
 Law parameters (``kp``, ``switched_gain``, ``switched_gain_threshold``,
 ``motor_speed_threshold``, ``ki``, ``integrator_threshold``, ``fis_path``) carry the ranges of
@@ -111,11 +112,13 @@ from eha_common.topics import (
     COMMAND_TOPIC,
     DIAGNOSTICS_TOPIC,
     LOAD_FRAME_ID,
+    NEWEST_READING_QOS,
+    PRESSURE_TOPIC,
     READING_TOPIC,
     REFERENCE_TOPIC,
     STATE_TOPIC,
 )
-from eha_msgs.msg import ControllerState, EncoderReading, MotorCommand, Reference
+from eha_msgs.msg import ControllerState, EncoderReading, MotorCommand, PressureReading, Reference
 
 from .laws import LAW_NAMES, ParameterSpec, make_law, parameter_specs
 from .loop import DEFAULT_ENCODER_TIMEOUT, ControllerLoop
@@ -373,6 +376,8 @@ class ControllerNode(Node):
         self._readings: PolledSubscription[EncoderReading] = PolledSubscription(
             self._intake, EncoderReading, READING_TOPIC, READING_QOS)
         self.create_subscription(Reference, REFERENCE_TOPIC, self._on_reference, RELIABLE_QOS)
+        self.create_subscription(PressureReading, PRESSURE_TOPIC, self._on_pressure,
+                                 NEWEST_READING_QOS)
         self.create_service(Trigger, '~/reset_fault', self._on_reset_fault)
         self.add_pre_set_parameters_callback(self._follow_law_defaults)
         self.add_on_set_parameters_callback(self._check_parameters)
@@ -610,6 +615,10 @@ class ControllerNode(Node):
             else:
                 self._loop.latch_fault(f'encoder reading is not finite ({position})')
 
+    def _on_pressure(self, msg: PressureReading) -> None:
+        with self._lock:
+            self._loop.on_pressure(self._now(), msg.pressure_difference)
+
     def _on_reference(self, msg: Reference) -> None:
         with self._lock:
             mode = self._reference.mode
@@ -845,11 +854,17 @@ def main_nonlinear_pi(argv: Sequence[str] | None = None) -> int:
     return main(argv, 'nonlinear_pi')
 
 
+def main_load_compensated(argv: Sequence[str] | None = None) -> int:
+    """Run the node with ``controller`` defaulting to ``load_compensated``."""
+    return main(argv, 'load_compensated')
+
+
 if __name__ == '__main__':
     raise SystemExit(main())
 
 
 __all__ = [
     'ControllerNode', 'InvalidParametersError', 'ReferenceSpec', 'law_parameter_specs', 'main',
-    'main_fuzzy', 'main_nonlinear_pi', 'main_proportional', 'main_switched_gain',
+    'main_fuzzy', 'main_load_compensated', 'main_nonlinear_pi', 'main_proportional',
+    'main_switched_gain',
 ]

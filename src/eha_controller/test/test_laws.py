@@ -27,7 +27,8 @@ ONE_RPM_VOLTS = VOLTS_FULL_SCALE / RPM_FULL_SCALE
 
 
 def test_law_names():
-    assert LAW_NAMES == ('proportional', 'switched_gain', 'fuzzy', 'nonlinear_pi')
+    assert LAW_NAMES == ('proportional', 'switched_gain', 'fuzzy', 'nonlinear_pi',
+                         'load_compensated')
 
 
 def test_proportional_demand_and_clamp():

@@ -74,10 +74,11 @@ from eha_common.topics import (
     COUNT_TOPIC,
     DIAGNOSTICS_TOPIC,
     LOAD_FRAME_ID,
+    PRESSURE_TOPIC,
     SERIAL_PORT_TOPIC,
     TRUTH_TOPIC,
 )
-from eha_msgs.msg import EncoderCount, MotorCommand, PlantTruth
+from eha_msgs.msg import EncoderCount, MotorCommand, PlantTruth, PressureReading
 from eha_sim.plant.model import (
     CALIBRATED_CONFIG,
     DEFAULT_CONFIG,
@@ -86,6 +87,7 @@ from eha_sim.plant.model import (
     Plant,
     PlantParameters,
 )
+from eha_sim.plant.transducer import PressureTransducer
 
 if TYPE_CHECKING:
     from collections.abc import Sequence
@@ -245,6 +247,9 @@ class PlantNode(Node):
         self._count_pub = self.create_publisher(
             EncoderCount, COUNT_TOPIC, qos_profile_sensor_data)
         self._truth_pub = self.create_publisher(PlantTruth, TRUTH_TOPIC, TRUTH_QOS)
+        self._transducer = PressureTransducer(params, seed)
+        self._pressure_pub = self.create_publisher(PressureReading, PRESSURE_TOPIC,
+                                                   qos_profile_sensor_data)
         self._port_pub = self.create_publisher(String, SERIAL_PORT_TOPIC, SERIAL_PORT_QOS)
         self._diagnostics_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, 10)
         self._failure_guard = self.create_guard_condition(self._on_thread_failure)
@@ -391,6 +396,9 @@ class PlantNode(Node):
         msg.external_force = truth.external_force
         msg.flow_disturbance = truth.flow_disturbance
         self._truth_pub.publish(msg)
+        self._pressure_pub.publish(PressureReading(
+            header=msg.header, pressure_difference=float(
+                self._transducer.measure(truth.pressure_difference))))
 
     def _on_thread_failure(self) -> None:
         self.get_logger().fatal(f'real-time thread failed:\n{self._thread_error}')

@@ -1,0 +1,173 @@
+import math
+
+import pytest
+
+from eha_amplifier.protocol import VOLTS_LIMIT
+from eha_controller.laws import (
+    KP_MAX,
+    LoadCompensatedLaw,
+    LoadCompensatedParameters,
+    SwitchedGainLaw,
+    SwitchedGainParameters,
+    make_law,
+)
+from eha_controller.loop import ControllerLoop
+from eha_controller.reference import Hold, Sine, Step
+
+DT = 1e-3
+# Table 2.1: pump displacement, actuator area, motor gain, cross-port leakage.
+DP = 1.6925e-7
+AREA = 5.05e-4
+KAPPA_V = 40.55
+XI = 1.5e-13
+LOAD_280N = 280.0 / AREA
+"""Chamber pressure difference holding the spring's 280 N (Tables 6.10-6.12) [Pa]."""
+
+
+def law(**params):
+    return LoadCompensatedLaw(LoadCompensatedParameters(**params))
+
+
+def test_without_feed_forwards_or_integrator_it_is_the_switched_gain_law():
+    ours = law(ki=0.0, error_deadband=0.0)
+    reference = SwitchedGainLaw(SwitchedGainParameters())
+    for error in (2e-3, 6e-6, 5e-6, 4.9e-6, 1e-7, 0.0, -3e-6, -8e-6, -0.05):
+        a, b = ours.update(error, DT), reference.update(error, DT)
+        assert (a.volts, a.gain, a.clamped) == (pytest.approx(b.volts), b.gain, b.clamped)
+        assert a.integral == 0.0
+
+
+def test_velocity_gain_default_is_table_2_1s_pump_over_area():
+    assert LoadCompensatedParameters().velocity_gain == pytest.approx(KAPPA_V * DP / AREA,
+                                                                      rel=1e-3)
+
+
+def test_errors_inside_the_deadband_demand_nothing():
+    controller = law(error_deadband=100e-9)
+    for error in (100e-9, -100e-9, 50e-9, 0.0):
+        assert controller.update(error, DT).volts == 0.0
+    assert controller.update(150e-9, DT).volts == pytest.approx(3585.0 * 150e-9, rel=1e-2)
+
+
+def test_the_leakage_feed_forward_turns_the_pump_at_the_speed_the_leak_needs():
+    controller = law(pressure_filter_time=0.0, ki=0.0)
+    controller.on_pressure(LOAD_280N)
+    volts = controller.update(0.0, DT).volts
+    # The pump must deliver xi (p1 - p2): speed xi dp / Dp, i.e. that over kappa_v in volts.
+    assert volts == pytest.approx(XI * LOAD_280N / DP / KAPPA_V, rel=1e-3)
+    assert volts == pytest.approx(0.0121, abs=2e-4)  # 4.9 rpm (section 6.2's um-scale droop)
+    off = law(pressure_filter_time=0.0, ki=0.0, cross_port_leakage=0.0)
+    off.on_pressure(LOAD_280N)
+    assert off.update(0.0, DT).volts == 0.0
+
+
+def test_the_pressure_reading_is_low_pass_filtered_with_its_time_constant():
+    tau = 0.05
+    controller = law(pressure_filter_time=tau, ki=0.0)
+    controller.on_pressure(0.0)
+    controller.update(0.0, DT)
+    full = XI * LOAD_280N / DP / KAPPA_V
+    steps = round(tau / DT)
+    for _ in range(steps):
+        controller.on_pressure(LOAD_280N)
+        volts = controller.update(0.0, DT).volts
+    assert volts == pytest.approx(full * (1 - math.exp(-1)), rel=1e-3)
+
+
+def test_the_first_reading_is_taken_as_is_and_a_bad_one_is_refused():
+    controller = law(ki=0.0)
+    controller.on_pressure(LOAD_280N)
+    assert controller.update(0.0, DT).volts == pytest.approx(XI * LOAD_280N / DP / KAPPA_V,
+                                                             rel=1e-3)
+    with pytest.raises(ValueError, match='finite'):
+        controller.on_pressure(math.nan)
+
+
+def test_a_sine_reference_is_fed_forward_at_its_own_speed():
+    sine = Sine(0.01, 0.2, 0.06, delay=0.0)
+    controller = law(ki=0.0)
+    kv = controller.params.velocity_gain
+    for k in range(200):
+        t = k * DT
+        controller.on_reference(sine.value(t))
+        out = controller.update(0.0, DT if k else 0.0)
+    # Its speed over the last tick: the analytic derivative half a tick earlier.
+    omega = 2 * math.pi * 0.2
+    speed = 0.01 * omega * math.cos(omega * (199 - 0.5) * DT)
+    assert out.volts == pytest.approx(speed / kv, rel=1e-4)
+    assert out.integral == pytest.approx(out.volts)
+
+
+@pytest.mark.parametrize('amplitude', [10e-6, 200e-9, 0.01])
+def test_a_step_of_the_reference_has_no_speed(amplitude):
+    step = Step(amplitude, 0.01, delay=0.005)
+    controller = law(ki=0.0, error_deadband=0.0)
+    for k in range(12):
+        controller.on_reference(step.value(k * DT))
+        assert controller.update(0.0, DT if k else 0.0).volts == 0.0
+
+
+def test_the_integrator_works_near_the_target_under_load_only():
+    loaded = law(pressure_filter_time=0.0, cross_port_leakage=0.0)
+    loaded.on_pressure(LOAD_280N)
+    for _ in range(100):
+        out = loaded.update(1e-6, DT)
+    assert loaded.integral_volts == pytest.approx(3000.0 * 1e-6 * 0.1)
+    assert out.volts == pytest.approx(3585.0 * 1e-6 + loaded.integral_volts)
+    unloaded = law(pressure_filter_time=0.0)
+    unloaded.on_pressure(20e3)  # 10 N: friction, not a load
+    for _ in range(100):
+        unloaded.update(1e-6, DT)
+    assert unloaded.integral_volts == 0.0
+    far = law(pressure_filter_time=0.0)
+    far.on_pressure(LOAD_280N)
+    far.update(30e-6, DT)
+    assert far.integral_volts == 0.0
+
+
+def test_without_a_pressure_reading_the_integrator_always_works_near_the_target():
+    controller = law()
+    for _ in range(10):
+        controller.update(-2e-6, DT)
+    assert controller.integral_volts == pytest.approx(3000.0 * -2e-6 * 0.01)
+
+
+def test_the_integrator_works_at_any_error_while_the_reference_moves():
+    sine = Sine(0.01, 0.2, 0.06, delay=0.0)
+    controller = law()
+    for k in range(3):
+        controller.on_reference(sine.value(k * DT))
+        controller.update(500e-6, DT if k else 0.0)
+    # the first tick has no speed yet, the next two integrate.
+    assert controller.integral_volts == pytest.approx(3000.0 * 500e-6 * DT)
+
+
+def test_the_integrator_does_not_wind_up_past_the_demand_limit():
+    controller = law(ki=5000.0)
+    for _ in range(100_000):  # 5000 V/(m s) x 4 um x 1000 s = 20 V unclamped
+        out = controller.update(4e-6, 10 * DT)
+    assert out.volts == pytest.approx(VOLTS_LIMIT)
+    assert controller.integral_volts == pytest.approx(VOLTS_LIMIT - 3585.0 * 4e-6)
+    controller.reset()
+    assert controller.integral_volts == 0.0
+
+
+def test_parameters_are_checked():
+    with pytest.raises(ValueError, match='exceeds'):
+        law(kp=3000.0, switched_gain=KP_MAX - 2000.0)
+    with pytest.raises(ValueError, match='load_pressure'):
+        law(load_pressure=-1.0)
+    assert isinstance(make_law('load_compensated', ki=0.0), LoadCompensatedLaw)
+
+
+def test_the_loop_passes_the_pressure_and_the_reference_to_the_law():
+    loop = ControllerLoop(law(pressure_filter_time=0.0, ki=0.0), Hold(0.04))
+    loop.on_pressure(0.0, LOAD_280N)
+    loop.on_position(0.001, 0.04)
+    s = loop.tick(0.001)
+    assert s.volts == pytest.approx(XI * LOAD_280N / DP / KAPPA_V, rel=1e-3)
+    assert s.integral == s.volts
+    other = ControllerLoop(make_law('switched_gain'), Hold(0.04))
+    other.on_pressure(0.0, LOAD_280N)  # a law without a pressure input ignores it
+    other.on_position(0.001, 0.04)
+    assert other.tick(0.001).volts == 0.0
