@@ -63,6 +63,8 @@ LINKS = ('digital', 'analog')
 TICK = 1e-3
 """Control period [s] (the thesis's 1000 Hz)."""
 
+PRESSURE_COLUMN = TRUTH_FIELDS.index('pressure_difference')
+"""Column of the true chamber pressure difference, which the transducer measures."""
 CONTROL_FIELDS = ('reference', 'position', 'error', 'gain', 'integral', 'volts', 'speed_rpm',
                   'speed_word', 'clamped', 'threshold_raised', 'fault')
 """Controller columns recorded every tick (besides ``time`` and the plant truth)."""
@@ -195,7 +197,7 @@ def simulate(
                 end += 1
             advance(TICK, rpm, truth, counts, k, end)
             if transducer is not None:
-                pressures = iter(transducer.measure(truth[k:end, 5]).tolist())
+                pressures = iter(transducer.measure(truth[k:end, PRESSURE_COLUMN]).tolist())
             for count in counts[k:end].tolist():
                 k += 1
                 t = k * TICK
