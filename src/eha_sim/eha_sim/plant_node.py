@@ -269,6 +269,8 @@ class PlantNode(Node):
         self._count_msg.header.frame_id = LOAD_FRAME_ID
         self._truth_msg = PlantTruth()
         self._truth_msg.header.frame_id = LOAD_FRAME_ID
+        self._pressure_msg = PressureReading()
+        self._pressure_msg.header.frame_id = LOAD_FRAME_ID
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name='plant-tick', daemon=True)
         self._thread.start()
@@ -396,9 +398,10 @@ class PlantNode(Node):
         msg.external_force = truth.external_force
         msg.flow_disturbance = truth.flow_disturbance
         self._truth_pub.publish(msg)
-        self._pressure_pub.publish(PressureReading(
-            header=msg.header, pressure_difference=float(
-                self._transducer.measure(truth.pressure_difference))))
+        pressure = self._pressure_msg
+        pressure.header.stamp = stamp
+        pressure.pressure_difference = self._transducer.measure_one(truth.pressure_difference)
+        self._pressure_pub.publish(pressure)
 
     def _on_thread_failure(self) -> None:
         self.get_logger().fatal(f'real-time thread failed:\n{self._thread_error}')

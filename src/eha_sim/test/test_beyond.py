@@ -40,6 +40,8 @@ def test_the_transducer_adds_its_noise_and_steps_in_its_resolution():
     again = PressureTransducer(params, seed=4)
     assert np.array_equal(np.concatenate([again.measure(true[:7]), again.measure(true[7:])]),
                           readings)
+    one = PressureTransducer(params, seed=4)
+    assert [one.measure_one(554e3) for _ in range(5)] == list(readings[:5])
     exact = PressureTransducer(dataclasses.replace(params, pressure_noise=0.0,
                                                    pressure_resolution=0.0), seed=4)
     assert np.array_equal(exact.measure(true), true)

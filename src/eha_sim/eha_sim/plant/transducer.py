@@ -24,6 +24,13 @@ class PressureTransducer:
         self.resolution = params.pressure_resolution
         self._rng = np.random.default_rng([seed, STREAM])
 
+    def measure_one(self, pressure_difference: float) -> float:
+        """Return the reading [Pa] of one true ``p1 - p2`` [Pa] (the node's 1 kHz sample)."""
+        noisy = pressure_difference + self.noise * float(self._rng.standard_normal())
+        if self.resolution > 0.0:
+            return round(noisy / self.resolution) * self.resolution
+        return noisy
+
     def measure(self, pressure_difference: np.ndarray) -> np.ndarray:
         """Return the readings [Pa] of the true ``p1 - p2`` values [Pa], one per tick."""
         true = np.asarray(pressure_difference, dtype=np.float64)
