@@ -28,7 +28,7 @@ from std_srvs.srv import Trigger
 
 from eha_controller.controller_node import ControllerNode, main
 from eha_controller.fis import config_path
-from eha_msgs.msg import ControllerState, EncoderReading, MotorCommand, Reference
+from eha_msgs.msg import ControllerState, EncoderReading, MotorCommand, PressureReading, Reference
 
 KP = 585.0  # thesis 4.1
 SWITCHED_KP = 585.0 + 3000.0  # thesis 4.2, inside 5 um
@@ -612,3 +612,24 @@ def test_an_unacknowledged_zero_command_at_stop_is_reported(harness_factory, cap
     err = capfd.readouterr().err
     assert 'the zero motor command was not acknowledged within 2 s' in err
     assert "watchdog (watchdog_time)" in err
+
+
+def test_load_compensated_feeds_the_measured_pressure_forward(harness_factory):
+    h = harness_factory('load_compensated', reference_position=0.06,
+                        pressure_filter_time=0.0)
+    pressure_pub = h.node.create_publisher(PressureReading, '/eha/pressure',
+                                           qos_profile_sensor_data)
+    assert h.spin(5.0, until=lambda: pressure_pub.get_subscription_count() >= 1)
+    dp = 280.0 / 5.05e-4  # the spring's 280 N on Table 2.1's area
+    # Table 2.1: the pump makes up the cross-port leakage xi dp at xi dp / (Dp kappa_v) volts.
+    expected = 1.5e-13 * dp / (1.6925e-7 * 40.55)
+    state = None
+    for _ in range(200):
+        pressure_pub.publish(PressureReading(pressure_difference=dp))
+        h.spin(0.002)
+        state, _ = h.feed(0.06)
+        if state.output == pytest.approx(expected, rel=1e-3):
+            break
+    assert state.error == 0.0
+    assert state.output == pytest.approx(expected, rel=1e-3)
+    assert state.integral == pytest.approx(state.output)
