@@ -1,9 +1,14 @@
 # Parameters of the controller node (eha_controller/controller_node.py), the node's defaults.
 # Not set here, on purpose:
-#   controller             each executable (fuzzy, proportional, switched_gain, nonlinear_pi)
-#                          sets its own default; a value here would override it for all.
+#   controller             each executable (fuzzy, proportional, switched_gain, nonlinear_pi,
+#                          load_compensated) sets its own default; a value here would override
+#                          it for all.
 #   motor_speed_threshold  its default follows the law: 1 rpm for fuzzy (section 5.8), 0 (off)
 #                          for the others; a value here would fix it for every law.
+#   ki, integrator_threshold
+#                          their defaults follow the law: 500 V/(m s) and 5 um for nonlinear_pi
+#                          (appendix D 7.2), 3000 V/(m s) and 20 um for load_compensated
+#                          (docs/beyond-load.md).
 #   reference_position, reference_start_position, reference_bias
 #                          default NaN: where the load is when the reference starts (the first
 #                          encoder reading at start-up).
@@ -13,8 +18,6 @@ controller:
     kp: 585.0                        # proportional gain K_P [V/m] (section 4.1)
     switched_gain: 3000.0            # added to kp while |error| < switched_gain_threshold [V/m]
     switched_gain_threshold: 5.0e-6  # [m] (section 4.2)
-    ki: 500.0                        # nonlinear_pi integral gain [V/(m s)] (appendix D 7.2)
-    integrator_threshold: 5.0e-6     # nonlinear_pi integrates only below this |error| [m]
     fis_path: ''                     # fuzzy: Sugeno system (.fis/.yaml); '': config/eha_fuzzy.fis
     # Reference: hold | step | sine | topic (/eha/reference, eha_msgs/Reference).
     reference: hold
