@@ -74,7 +74,7 @@ def test_eha_types_hash_like_rosidl() -> None:
     share = Path(get_package_share_directory('eha_msgs')) / 'msg'
     names = sorted(x.stem for x in share.glob('*.msg'))
     assert names == ['AmplifierStatus', 'ControllerState', 'EncoderCount', 'EncoderReading',
-                     'MotorCommand', 'PlantTruth', 'Reference']
+                     'MotorCommand', 'PlantTruth', 'PressureReading', 'Reference']
     for name in names:
         hashes = json.loads((share / f'{name}.json').read_text())['type_hashes']
         msgtype = f'eha_msgs/msg/{name}'
