@@ -29,6 +29,8 @@ REFERENCE_TOPIC = '/eha/reference'
 """External position reference (``eha_msgs/Reference``, controller ``reference:=topic``)."""
 TRUTH_TOPIC = '/eha/sim/truth'
 """The simulated plant's ground truth (``eha_msgs/PlantTruth``)."""
+PRESSURE_TOPIC = '/eha/pressure'
+"""Chamber pressure difference from the transducer (``eha_msgs/PressureReading``, 1 kHz)."""
 SERIAL_PORT_TOPIC = '/eha/sim/serial_port'
 """Path of the simulator's pty that stands for the amplifier's RS232 port (latched)."""
 STATUS_TOPIC = '/eha/amplifier/status'
@@ -78,6 +80,7 @@ GRAPH_TOPICS: tuple[Topic, ...] = (
     Topic(STATE_TOPIC, 'eha_msgs/msg/ControllerState', RELIABLE_QOS),
     Topic(REFERENCE_TOPIC, 'eha_msgs/msg/Reference', RELIABLE_QOS),
     Topic(TRUTH_TOPIC, 'eha_msgs/msg/PlantTruth', RELIABLE_QOS),
+    Topic(PRESSURE_TOPIC, 'eha_msgs/msg/PressureReading', COUNT_QOS),
     Topic(SERIAL_PORT_TOPIC, 'std_msgs/msg/String', LATCHED_QOS),
     Topic(STATUS_TOPIC, 'eha_msgs/msg/AmplifierStatus', RELIABLE_QOS),
     Topic(DIAGNOSTICS_TOPIC, 'diagnostic_msgs/msg/DiagnosticArray', RELIABLE_QOS),

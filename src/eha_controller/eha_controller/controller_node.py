@@ -36,12 +36,13 @@ from eha_common.topics import (
     DIAGNOSTICS_TOPIC,
     LOAD_FRAME_ID,
     NEWEST_READING_QOS,
+    PRESSURE_TOPIC,
     READING_TOPIC,
     REFERENCE_TOPIC,
     RELIABLE_QOS,
     STATE_TOPIC,
 )
-from eha_msgs.msg import ControllerState, EncoderReading, MotorCommand, Reference
+from eha_msgs.msg import ControllerState, EncoderReading, MotorCommand, PressureReading, Reference
 
 from .settings import (
     DEFAULT_CONTROLLER,
@@ -151,6 +152,8 @@ class ControllerNode(Node):
         self._readings: PolledSubscription[EncoderReading] = PolledSubscription(
             self._intake, EncoderReading, READING_TOPIC, NEWEST_READING_QOS)
         self.create_subscription(Reference, REFERENCE_TOPIC, self._on_reference, RELIABLE_QOS)
+        self.create_subscription(PressureReading, PRESSURE_TOPIC, self._on_pressure,
+                                 NEWEST_READING_QOS)
         self.create_service(Trigger, '~/reset_fault', self._on_reset_fault)
         self.add_pre_set_parameters_callback(self._follow_law_defaults)
         self.add_on_set_parameters_callback(self._check_parameters)
@@ -234,6 +237,10 @@ class ControllerNode(Node):
                                                   msg.position)
         if started:
             self.get_logger().info(f'first encoder reading {msg.position:.9f} m: running')
+
+    def _on_pressure(self, msg: PressureReading) -> None:
+        with self._lock:
+            self._supervisor.loop.on_pressure(self._now(), msg.pressure_difference)
 
     def _on_reference(self, msg: Reference) -> None:
         with self._lock:
@@ -434,11 +441,16 @@ def main_nonlinear_pi(argv: Sequence[str] | None = None) -> int:
     return main(argv, 'nonlinear_pi')
 
 
+def main_load_compensated(argv: Sequence[str] | None = None) -> int:
+    """Run the node with ``controller`` defaulting to ``load_compensated``."""
+    return main(argv, 'load_compensated')
+
+
 if __name__ == '__main__':
     raise SystemExit(main())
 
 
 __all__ = [
-    'ControllerNode', 'InvalidParametersError', 'main', 'main_fuzzy', 'main_nonlinear_pi',
-    'main_proportional', 'main_switched_gain',
+    'ControllerNode', 'InvalidParametersError', 'main', 'main_fuzzy', 'main_load_compensated',
+    'main_nonlinear_pi', 'main_proportional', 'main_switched_gain',
 ]

@@ -44,12 +44,13 @@ from eha_common.topics import (
     DIAGNOSTICS_TOPIC,
     LATCHED_QOS,
     LOAD_FRAME_ID,
+    PRESSURE_TOPIC,
     RELIABLE_QOS,
     SERIAL_PORT_TOPIC,
     TRUTH_QOS,
     TRUTH_TOPIC,
 )
-from eha_msgs.msg import EncoderCount, MotorCommand, PlantTruth
+from eha_msgs.msg import EncoderCount, MotorCommand, PlantTruth, PressureReading
 from eha_sim.plant.model import (
     CALIBRATED_CONFIG,
     DEFAULT_CONFIG,
@@ -58,6 +59,7 @@ from eha_sim.plant.model import (
     Plant,
     PlantParameters,
 )
+from eha_sim.plant.transducer import PressureTransducer
 
 if TYPE_CHECKING:
     from collections.abc import Sequence
@@ -203,6 +205,8 @@ class PlantNode(Node):
 
         self._count_pub = self.create_publisher(EncoderCount, COUNT_TOPIC, COUNT_QOS)
         self._truth_pub = self.create_publisher(PlantTruth, TRUTH_TOPIC, TRUTH_QOS)
+        self._transducer = PressureTransducer(params, seed)
+        self._pressure_pub = self.create_publisher(PressureReading, PRESSURE_TOPIC, COUNT_QOS)
         self._port_pub = self.create_publisher(String, SERIAL_PORT_TOPIC, LATCHED_QOS)
         self._diagnostics_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC,
                                                       RELIABLE_QOS)
@@ -223,6 +227,8 @@ class PlantNode(Node):
         self._count_msg.header.frame_id = LOAD_FRAME_ID
         self._truth_msg = PlantTruth()
         self._truth_msg.header.frame_id = LOAD_FRAME_ID
+        self._pressure_msg = PressureReading()
+        self._pressure_msg.header.frame_id = LOAD_FRAME_ID
         self._demand = self.server.speed_rpm()
         self.tick_loop = DeadlineLoop(self._tick, LoopSettings(self.tick, phase), 'plant-tick',
                                       self._on_loop_error)
@@ -343,6 +349,10 @@ class PlantNode(Node):
         msg.external_force = truth.external_force
         msg.flow_disturbance = truth.flow_disturbance
         self._truth_pub.publish(msg)
+        pressure = self._pressure_msg
+        pressure.header.stamp = stamp
+        pressure.pressure_difference = self._transducer.measure_one(truth.pressure_difference)
+        self._pressure_pub.publish(pressure)
 
     def _on_loop_error(self, exc: BaseException) -> None:
         """Hand the tick loop's exception to the executor (called in the loop's thread)."""

@@ -42,6 +42,7 @@ from eha_controller.loop import ControllerLoop
 from eha_controller.reference import Reference
 from eha_encoder.isc3n import ISC3NDriver, ISC3NEmulator
 from eha_sim.plant.model import TRUTH_FIELDS, Plant, PlantParameters, default_parameters
+from eha_sim.plant.transducer import PressureTransducer
 
 OPEN_LOOP = 'open_loop'
 """Pseudo-controller of Fig. 6.1: zero input to the amplifier, no position feedback."""
@@ -50,6 +51,8 @@ LINKS = ('digital', 'analog')
 TICK = 1e-3
 """Control period [s] (the thesis's 1000 Hz)."""
 
+PRESSURE_COLUMN = TRUTH_FIELDS.index('pressure_difference')
+"""Column of the true chamber pressure difference, which the transducer measures."""
 CONTROL_FIELDS = ('reference', 'position', 'error', 'gain', 'integral', 'volts', 'clamped',
                   'threshold_raised', 'fault')
 """Controller columns recorded every tick (besides ``time`` and the plant truth)."""
@@ -159,6 +162,9 @@ def simulate(
     resolution = params.encoder_resolution
     if loop is not None:
         on_position, tick = loop.on_position, loop.tick
+    # The pressure transducer is read only by a law that feeds the leakage forward.
+    uses_pressure = loop is not None and hasattr(loop.law, 'on_pressure')
+    transducer = PressureTransducer(params, seed) if uses_pressure else None
     offer, poll, on_bytes = scheduler.offer, scheduler.poll, scheduler.on_bytes
     receive, pending = amplifier.receive, amplifier.pending_output
     next_output = amplifier.next_output_time
@@ -178,10 +184,14 @@ def simulate(
             while end < last and end * TICK < fixed_until:
                 end += 1
             advance(TICK, rpm, truth, counts, k, end)
+            if transducer is not None:
+                pressures = iter(transducer.measure(truth[k:end, PRESSURE_COLUMN]).tolist())
             for count in counts[k:end].tolist():
                 k += 1
                 t = k * TICK
                 position = unwrap(count) * resolution
+                if transducer is not None:
+                    loop.on_pressure(t, next(pressures))
                 if loop is None:
                     volts = 0.0
                     append((nan, position, 0.0, 0.0, 0.0, 0.0, 0, 0, 0))
