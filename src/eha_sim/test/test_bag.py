@@ -58,6 +58,7 @@ OFFERED = {
     '/eha/controller/state': ('reliable', 'volatile', 10),
     '/eha/reference': ('reliable', 'volatile', 10),
     '/eha/sim/truth': ('reliable', 'volatile', 10),
+    '/eha/pressure': ('best_effort', 'volatile', 5),  # the pressure transducer, as the counter
     '/eha/sim/serial_port': ('reliable', 'transient_local', 1),
     '/eha/amplifier/status': ('reliable', 'volatile', 10),
     '/diagnostics': ('reliable', 'volatile', 10),

@@ -316,13 +316,13 @@ def test_analog_noise_moves_the_load_about_a_micrometre() -> None:
 
 
 def test_same_seed_reproduces_and_seeds_differ() -> None:
-    params = make(input_mode='analog', pressure_noise=1e3)
+    params = make(input_mode='analog')
     demands = np.full(2000, 2.0)
     runs = []
     for seed in (7, 7, 8):
         plant = Plant(params, seed=seed)
         counts, x = plant.advance_many(TICK, demands)
-        runs.append((counts, x, plant.measured_pressure_difference()))
+        runs.append((counts, x, plant.measured_motor_speed()))
     assert np.array_equal(runs[0][0], runs[1][0]) and np.array_equal(runs[0][1], runs[1][1])
     assert runs[0][2] == runs[1][2]
     assert not np.array_equal(runs[0][1], runs[2][1])
@@ -335,11 +335,8 @@ def test_sensor_noise_statistics_and_no_feedback_on_motion() -> None:
     reference.set_external_force(-6.0)
     run(plant, np.full(300, 50.0))
     run(reference, np.full(300, 50.0))
-    pressures = np.array([plant.measured_pressure_difference() for _ in range(4000)])
     speeds = np.array([plant.measured_motor_speed() for _ in range(4000)])
     truth = plant.truth()
-    assert np.mean(pressures) == pytest.approx(truth.pressure_difference, abs=150.0)
-    assert np.std(pressures) == pytest.approx(DEFAULTS.pressure_noise, rel=0.05)
     assert np.mean(speeds) == pytest.approx(truth.pump_speed, abs=0.02)
     assert np.std(speeds) == pytest.approx(DEFAULTS.speed_noise, rel=0.05)
     # Reading sensors draws from its own stream: the motion is unchanged.

@@ -813,12 +813,6 @@ class Plant:
         """Return the ISC3N count ``(preset + floor(x / resolution + noise)) mod 2^32``."""
         return _encoder_count(self._buf)
 
-    def measured_pressure_difference(self) -> float:
-        """Return the differential pressure signal ``p1 - p2`` with its noise (Pa)."""
-        state = self._state
-        return _with_sensor_noise(self._buf, state[_S_P1] - state[_S_P2],
-                                  self.params.pressure_noise)
-
     def measured_motor_speed(self) -> float:
         """Return the motor (= pump) speed signal with its noise (rad/s)."""
         return _with_sensor_noise(self._buf, self._state[_S_W], self.params.speed_noise)
