@@ -16,6 +16,7 @@ linear.
 from __future__ import annotations
 
 import argparse
+import math
 import re
 import sys
 from collections.abc import Sequence
@@ -249,13 +250,27 @@ def evaluation_report(system: FuzzySystem, x: Sequence[float]) -> str:
     return '\n'.join(lines)
 
 
+def crisp_inputs(text: str) -> list[float]:
+    """Parse ``--eval``: comma-separated finite numbers (argparse refuses anything else)."""
+    try:
+        values = [float(v) for v in text.split(',')]
+    except ValueError:
+        msg = f'not a list of numbers: {text!r}'
+        raise argparse.ArgumentTypeError(msg) from None
+    if not all(math.isfinite(v) for v in values):
+        msg = f'inputs must be finite numbers, got {text!r}'
+        raise argparse.ArgumentTypeError(msg)
+    return values
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run the ``fis_view`` command line."""
+    """Run the ``fis_view`` command line; 0, 1 when the system cannot be read, 2 on bad use."""
     parser = argparse.ArgumentParser(prog='fis_view', description=__doc__.splitlines()[0])
     parser.add_argument('fis', nargs='?', help='.fis or .yaml file (default: shipped EHA FIS)')
     parser.add_argument('--out', type=Path, help='directory for the PNG files (default: .)')
-    parser.add_argument('--eval', metavar='E',
-                        help='comma-separated crisp inputs, e.g. 57.4e-6')
+    parser.add_argument('--eval', metavar='E', type=crisp_inputs,
+                        help='comma-separated crisp inputs within the inputs\' ranges, '
+                             'e.g. 57.4e-6')
     parser.add_argument('--xscale', choices=('auto', 'linear', 'symlog'), default='auto',
                         help='x axis scale of input plots (default: auto)')
     args = parser.parse_args(argv)
@@ -265,19 +280,26 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (OSError, ValueError) as error:
         print(f'fis_view: error: {error}', file=sys.stderr)
         return 1
-    x: list[float] | None = None
-    if args.eval is not None:
-        try:
-            x = [float(v) for v in args.eval.split(',')]
-        except ValueError:
-            parser.error(f'--eval: not a list of numbers: {args.eval!r}')
+    x: list[float] | None = args.eval
+    if x is not None:
         if len(x) != len(system.inputs):
             parser.error(f'--eval needs {len(system.inputs)} values for {system.name!r}, '
                          f'got {len(x)}')
+        for value, variable in zip(x, system.inputs, strict=True):
+            low, high = variable.range
+            if not low <= value <= high:
+                parser.error(f'--eval: {variable.name}={value:g} outside its range '
+                             f'[{low:g}, {high:g}]')
         print(evaluation_report(system, x))
     if x is None or args.out is not None:
         out = args.out or Path('.')
-        out.mkdir(parents=True, exist_ok=True)
+        try:
+            out.mkdir(parents=True, exist_ok=True)
+        except OSError as error:
+            reason = ('not a directory' if isinstance(error, FileExistsError | NotADirectoryError)
+                      else error.strerror)
+            print(f'fis_view: error: --out {out}: {reason}', file=sys.stderr)
+            return 2
         stem = re.sub(r'[^A-Za-z0-9_.-]', '_', system.name) or 'fis'
         written = [out / f'{stem}_{kind}.png' for kind in ('inputs', 'outputs', 'surface')]
         draw_inputs(system, written[0], args.xscale)

@@ -3,12 +3,14 @@
 One rosbag2 bag per run (``metadata.yaml`` version 9, MCAP storage, written by
 ternaris/rosbags) that ``ros2 bag info``, rosbags' AnyReader and ``mcap`` all open;
 :class:`BagRecorder` flushes it every ``flush_period`` and :func:`recover_bag` completes
-the bag of a killed recorder. Topics and their offered QoS come from
+the bag of a killed recorder; a recorder holds an flock on its MCAP file while it writes,
+which recovery respects. Topics and their offered QoS come from
 :data:`eha_common.topics.GRAPH_TOPICS`. Layout, crash safety, metadata: docs/nodes.md.
 """
 
 from __future__ import annotations
 
+import fcntl
 import io
 import json
 import os
@@ -121,8 +123,46 @@ DEFAULT_QOS = bag_qos(RELIABLE_QOS)
 """Offered QoS recorded for a topic that is not a graph topic."""
 
 
-class IncompleteBagError(Exception):
+class BagError(Exception):
+    """A bag that cannot be used as asked; the message names the bag and the reason."""
+
+
+class IncompleteBagError(BagError):
     """The bag has no metadata.yaml: its writer was killed or is still recording."""
+
+
+class BagInUseError(BagError):
+    """A recorder (or another recovery) holds the bag's MCAP file: it is being written."""
+
+
+class MalformedBagError(BagError):
+    """The bag's metadata.yaml is not rosbag2 bag metadata."""
+
+
+def _locked_by_other(file: Path) -> bool:
+    """Tell whether another open file holds an flock on ``file`` (a live writer)."""
+    with file.open('rb') as stream:
+        try:
+            fcntl.flock(stream, fcntl.LOCK_SH | fcntl.LOCK_NB)
+        except BlockingIOError:
+            return True
+    return False
+
+
+def bag_mcaps(path: Path | str) -> list[Path]:
+    """Return the MCAP files of a bag directory (whatever its name), sorted."""
+    return sorted(Path(path).glob('*.mcap'))
+
+
+def bag_in_use(path: Path | str) -> bool:
+    """Tell whether a recorder (or a recovery) is writing the bag ``path`` right now.
+
+    A recorder holds an flock on its MCAP file from creation to close; the kernel releases
+    it when the process dies, so a killed recorder's bag is not in use.
+    """
+    path = Path(path)
+    files = [*bag_mcaps(path), *path.glob('*.mcap.damaged')]
+    return any(_locked_by_other(file) for file in files)
 
 
 def _eha_msg_dir() -> Path:
@@ -329,6 +369,8 @@ class BagRecorder:
             self.path, version=ROSBAG2_VERSION, storage_plugin=StoragePlugin.MCAP
         )
         self._writer.open()
+        self._lock = (self.path / f'{self.path.name}.mcap').open('rb')
+        fcntl.flock(self._lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
         self._write_sidecar()
         self.add_topic(METADATA_TOPIC, 'std_msgs/msg/String')
         string = self.typestore.types['std_msgs/msg/String']
@@ -477,7 +519,10 @@ class BagRecorder:
             return
         for key, value in _custom_data(self.metadata).items():
             self._writer.set_custom_data(key, value)
-        self._writer.close()
+        try:
+            self._writer.close()
+        finally:
+            self._lock.close()
 
     def __enter__(self) -> BagRecorder:
         return self
@@ -576,7 +621,15 @@ def _read_sidecar(path: Path) -> dict:
     sidecar = path / SIDECAR_NAME
     if not sidecar.exists():
         return {}
-    return json.loads(sidecar.read_text(encoding='utf8'))
+    try:
+        document = json.loads(sidecar.read_text(encoding='utf8'))
+    except json.JSONDecodeError as exc:
+        msg = f'{sidecar}: not JSON (line {exc.lineno}, column {exc.colno}: {exc.msg})'
+        raise MalformedBagError(msg) from None
+    if not isinstance(document, dict):
+        msg = f'{sidecar}: not a recording description (a JSON object)'
+        raise MalformedBagError(msg)
+    return document
 
 
 def _schema_definition(schema: Schema) -> tuple[str, str]:
@@ -586,6 +639,39 @@ def _schema_definition(schema: Schema) -> tuple[str, str]:
     return schema.data.decode(), typestore.hash_rihs01(schema.name)
 
 
+def _take_source(path: Path) -> tuple[Path, io.BufferedReader]:
+    """Return the damaged MCAP to recover from, renamed ``*.damaged``, and its locked file.
+
+    The MCAP is found whatever the directory is called now; a ``*.damaged`` file left by an
+    interrupted recovery is the source again and every ``*.mcap`` beside it a partial output.
+    """
+    damaged_files = sorted(path.glob('*.mcap.damaged'))
+    mcaps = bag_mcaps(path)
+    if len(damaged_files) > 1 or (not damaged_files and len(mcaps) > 1):
+        names = ', '.join(x.name for x in damaged_files or mcaps)
+        msg = f'{path} holds several MCAP files ({names}); a recorder writes one'
+        raise BagError(msg)
+    source = damaged_files[0] if damaged_files else mcaps[0] if mcaps else None
+    if source is None:
+        msg = f'{path} has no MCAP file (*.mcap) to recover'
+        raise BagError(msg)
+    lock = source.open('rb')
+    try:
+        fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        lock.close()
+        msg = (f'{path} is being written (its recorder, or another recovery, holds '
+               f'{source.name}); stop the recorder first, a live bag is never recovered')
+        raise BagInUseError(msg) from None
+    if damaged_files:
+        for partial in mcaps:
+            partial.unlink()
+        return source, lock
+    damaged = source.with_name(source.name + '.damaged')
+    source.replace(damaged)
+    return damaged, lock
+
+
 def recover_bag(path: Path | str) -> RecoveryReport:
     """Rewrite a killed recording into a complete bag in place.
 
@@ -593,27 +679,30 @@ def recover_bag(path: Path | str) -> RecoveryReport:
     sidecar (topics without a surviving message included), and writes a new MCAP with
     summary and footer plus metadata.yaml. The damaged file is kept as
     ``<name>.mcap.damaged`` until the new bag is complete; running again after an interrupted
-    recovery starts over from it.
+    recovery starts over from it. The new MCAP is named after the directory (as rosbag2
+    names it), so a renamed bag is recovered under its new name.
 
     Raises:
         ValueError: The bag is already complete, or its MCAP file is not MCAP.
-        FileNotFoundError: No MCAP file in the bag directory.
+        BagInUseError: A recorder or another recovery is writing the bag.
+        BagError: No MCAP file, or several, in the bag directory.
 
     """
     path = Path(path)
+    if not path.is_dir():
+        msg = f'{path} is not a bag directory'
+        raise BagError(msg)
     if (path / 'metadata.yaml').exists():
         msg = f'path: {path} has metadata.yaml, it is complete; nothing to recover'
         raise ValueError(msg)
+    damaged, lock = _take_source(path)
+    with lock:
+        return _recover_from(path, damaged)
+
+
+def _recover_from(path: Path, damaged: Path) -> RecoveryReport:
     mcap_path = path / f'{path.name}.mcap'
-    damaged = mcap_path.with_name(mcap_path.name + '.damaged')
     staging = path / path.name
-    if damaged.exists():
-        mcap_path.unlink(missing_ok=True)
-    elif mcap_path.exists():
-        mcap_path.replace(damaged)
-    else:
-        msg = f'path: {path} has no {mcap_path.name}'
-        raise FileNotFoundError(msg)
     if staging.exists():
         for child in staging.iterdir():
             child.unlink()
@@ -679,20 +768,76 @@ def recover_bag(path: Path | str) -> RecoveryReport:
     return RecoveryReport(path, counts, kept, discarded, end_time_ns if end_time_ns >= 0 else None)
 
 
+def _incomplete_message(path: Path) -> str:
+    """Why a bag without metadata.yaml cannot be read, and what to do (true either way)."""
+    if bag_in_use(path):
+        return (f'{path} has no metadata.yaml: its recorder is still writing it; it is '
+                f'complete when the recorder stops')
+    return (f'{path} has no metadata.yaml: its recorder was killed; recover it with: '
+            f'eha_bag recover {path}')
+
+
+class _BagInformation(NamedTuple):
+    files: list[str]
+    message_count: int
+    start_ns: int
+    duration_ns: int
+    topics: list[TopicSummary]
+    custom_data: dict[str, str]
+    ros_distro: str
+
+
+def _bag_information(path: Path) -> _BagInformation:
+    """Read and check metadata.yaml of a complete bag.
+
+    Raises:
+        MalformedBagError: It is not YAML or lacks a field rosbag2 writes.
+
+    """
+    metapath = path / 'metadata.yaml'
+    try:
+        document = yaml.safe_load(metapath.read_text(encoding='utf8'))
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, 'problem_mark', None)
+        where = f'line {mark.line + 1}, column {mark.column + 1}: ' if mark else ''
+        problem = getattr(exc, 'problem', None) or type(exc).__name__
+        msg = f'{metapath}: not valid YAML ({where}{problem})'
+        raise MalformedBagError(msg) from None
+    try:
+        info = document['rosbag2_bagfile_information']
+        topics = [
+            TopicSummary(
+                str(x['topic_metadata']['name']), str(x['topic_metadata']['type']),
+                int(x['message_count']), str(x['topic_metadata']['serialization_format']),
+            )
+            for x in info['topics_with_message_count']
+        ]
+        return _BagInformation(
+            [Path(x).name for x in info['relative_file_paths']], int(info['message_count']),
+            int(info['starting_time']['nanoseconds_since_epoch']),
+            int(info['duration']['nanoseconds']), topics, dict(info.get('custom_data') or {}),
+            str(info.get('ros_distro', '')))
+    except KeyError as exc:
+        msg = f'{metapath}: not rosbag2 bag metadata (no {exc.args[0]!r})'
+        raise MalformedBagError(msg) from None
+    except (TypeError, ValueError, AttributeError) as exc:
+        msg = f'{metapath}: not rosbag2 bag metadata ({exc})'
+        raise MalformedBagError(msg) from None
+
+
 def open_bag(path: Path | str) -> AnyReader:
     """Return a rosbags AnyReader of a complete bag (use it as a context manager).
 
     Raises:
         IncompleteBagError: The bag has no metadata.yaml (recover it first).
+        MalformedBagError: Its metadata.yaml is not rosbag2 bag metadata.
 
     """
     path = Path(path)
-    if path.is_dir() and not (path / 'metadata.yaml').exists():
-        msg = (
-            f'{path} has no metadata.yaml: its recorder was killed or is still running; '
-            f'recover it with: eha_bag recover {path}'
-        )
-        raise IncompleteBagError(msg)
+    if path.is_dir():
+        if not (path / 'metadata.yaml').exists():
+            raise IncompleteBagError(_incomplete_message(path))
+        _bag_information(path)
     return AnyReader([path], default_typestore=eha_typestore())
 
 
@@ -771,6 +916,7 @@ class BagSummary:
         path: Bag directory.
         complete: It has metadata.yaml; False for a killed (or running) recording, whose
             counts are those of its complete chunks.
+        in_use: A recorder is writing it now (it holds the MCAP file's lock).
         files: Storage files.
         size_bytes: Total size of the storage files.
         start_ns: Log time of the first message, None when empty.
@@ -792,6 +938,7 @@ class BagSummary:
     topics: list[TopicSummary]
     metadata: dict[str, object] = field(default_factory=dict)
     ros_distro: str = ''
+    in_use: bool = False
 
 
 def _decode(value: str) -> object:
@@ -804,28 +951,22 @@ def _decode(value: str) -> object:
 def bag_summary(path: Path | str) -> BagSummary:
     """Summarise a bag from its metadata.yaml, or a killed one from its complete chunks."""
     path = Path(path)
-    if (metapath := path / 'metadata.yaml').exists():
-        info = yaml.safe_load(metapath.read_text(encoding='utf8'))['rosbag2_bagfile_information']
-        files = [Path(x).name for x in info['relative_file_paths']]
-        count = info['message_count']
-        start = info['starting_time']['nanoseconds_since_epoch']
-        topics = [
-            TopicSummary(
-                x['topic_metadata']['name'], x['topic_metadata']['type'], x['message_count'],
-                x['topic_metadata']['serialization_format'],
-            )
-            for x in info['topics_with_message_count']
-        ]
+    if not path.is_dir():
+        msg = f'{path} is not a bag directory'
+        raise BagError(msg)
+    if (path / 'metadata.yaml').exists():
+        info = _bag_information(path)
+        count, start = info.message_count, info.start_ns
         return BagSummary(
-            path, True, files, sum((path / x).stat().st_size for x in files),
-            start if count else None, start + info['duration']['nanoseconds'] if count else None,
-            count, topics, {k: _decode(v) for k, v in (info.get('custom_data') or {}).items()},
-            info.get('ros_distro', ''),
+            path, True, info.files, sum((path / x).stat().st_size for x in info.files),
+            start if count else None, start + info.duration_ns if count else None,
+            count, info.topics, {k: _decode(v) for k, v in info.custom_data.items()},
+            info.ros_distro,
         )
-    mcaps = sorted(path.glob('*.mcap')) or sorted(path.glob('*.mcap.damaged'))
+    mcaps = bag_mcaps(path) or sorted(path.glob('*.mcap.damaged'))
     if not mcaps:
-        msg = f'path: {path} has neither metadata.yaml nor an MCAP file'
-        raise FileNotFoundError(msg)
+        msg = f'{path} has neither metadata.yaml nor an MCAP file: not a bag'
+        raise BagError(msg)
     schemas: dict[int, str] = {}
     channels: dict[int, tuple[str, str, str]] = {}
     counts: dict[int, int] = {}
@@ -849,6 +990,7 @@ def bag_summary(path: Path | str) -> BagSummary:
     return BagSummary(
         path, False, [mcaps[0].name], mcaps[0].stat().st_size, min(times, default=None),
         max(times, default=None), len(times), topics, dict(sidecar.get('metadata', {})),
+        in_use=bag_in_use(path),
     )
 
 
@@ -856,12 +998,17 @@ __all__ = [
     'BAG_TOPICS',
     'DEFAULT_QOS',
     'SIDECAR_NAME',
+    'BagError',
+    'BagInUseError',
     'BagRecorder',
     'BagSummary',
     'IncompleteBagError',
+    'MalformedBagError',
     'RecoveryReport',
     'TopicSpec',
     'TopicSummary',
+    'bag_in_use',
+    'bag_mcaps',
     'bag_qos',
     'bag_summary',
     'complete_length',

@@ -25,7 +25,7 @@ from rosbags.typesys.base import Nodetype
 from eha_common.topics import READING_TOPIC, REFERENCE_TOPIC, STATE_TOPIC
 
 from .store import (
-    IncompleteBagError,
+    BagError,
     bag_summary,
     leaf_fields,
     open_bag,
@@ -58,10 +58,15 @@ def _size(size: int) -> str:
 def format_summary(summary: BagSummary) -> str:
     """Render a bag summary in the layout of ``ros2 bag info``."""
     lines = []
-    if not summary.complete:
+    if summary.in_use:
         lines.append(
-            f'State:             INCOMPLETE (no metadata.yaml: recorder killed or still '
-            f'running); counts of complete chunks only; fix with: eha_bag recover {summary.path}'
+            'State:             RECORDING (its recorder holds the MCAP file); counts of '
+            'complete chunks so far; metadata.yaml is written when the recorder stops'
+        )
+    elif not summary.complete:
+        lines.append(
+            f'State:             INCOMPLETE (no metadata.yaml: recorder killed); counts of '
+            f'complete chunks only; fix with: eha_bag recover {summary.path}'
         )
     duration = 0 if summary.start_ns is None else summary.end_ns - summary.start_ns
     lines += [
@@ -212,7 +217,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ValueError as exc:
         print(f'eha_bag {args.command}: {exc}', file=sys.stderr)
         return 2
-    except (IncompleteBagError, AnyReaderError, OSError) as exc:
+    except (BagError, AnyReaderError, OSError) as exc:
         print(f'eha_bag {args.command}: {exc}', file=sys.stderr)
         return 1
 

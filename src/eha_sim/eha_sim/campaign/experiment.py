@@ -14,10 +14,13 @@ import time
 from datetime import UTC, datetime
 from pathlib import Path
 
+from eha_sim.batch.runner import CONTROLLERS
 from eha_sim.campaign import arguments
 from eha_sim.campaign.pool import default_jobs
 from eha_sim.campaign.runs import plan, run_campaign
 from eha_sim.campaign.scenarios import THESIS_TABLES, load_scenarios
+from eha_sim.campaign.traces import find_bags
+from eha_sim.plant.model import PlantParameters
 
 REPRESENTATIVE = ('step_1cm', 'step_10um', 'step_1um', 'sine_100um_0.2hz', 'spring_step_1cm')
 """Scenarios of the README's main job: large, micro and nano steps, a sine and a load."""
@@ -25,8 +28,35 @@ REPRESENTATIVE_LIVE = 'step_1um'
 """The main job's scenario that also runs through the live graph (one run, fuzzy)."""
 
 
+class _InputError(Exception):
+    """A bad input of the command line, said in one line before anything is written."""
+
+
+def _plant_base(plant_config: str | None) -> PlantParameters:
+    """Read --plant-config (the shipped default without it)."""
+    if plant_config is None:
+        return PlantParameters()
+    try:
+        return PlantParameters.from_yaml(plant_config)
+    except OSError as exc:
+        msg = f'--plant-config {plant_config}: {exc.strerror}'
+        raise _InputError(msg) from None
+    except ValueError as exc:
+        msg = f'--plant-config {exc}'
+        raise _InputError(msg) from None
+
+
+def _check_report_dir(path: Path) -> None:
+    if not path.is_dir():
+        msg = f'--report-only {path}: no such campaign directory'
+        raise _InputError(msg)
+    if not find_bags(path):
+        msg = f'--report-only {path}: no bags under {path}/bags or {path}/live/bags'
+        raise _InputError(msg)
+
+
 def main(argv: list[str] | None = None) -> int:
-    """Run a campaign and write its report."""
+    """Run a campaign and write its report; 0, 1 when a run fails, 2 on a bad input."""
     parser = argparse.ArgumentParser(prog='experiment', description=__doc__.splitlines()[0])
     parser.add_argument('--scenarios', help='scenarios YAML (default: the thesis matrix)')
     parser.add_argument('--scenario', action='append', help='scenario to run (repeatable)')
@@ -47,19 +77,35 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--report-only', type=Path, metavar='DIR',
                         help='only (re)write the report of an earlier campaign')
     args = parser.parse_args(argv)
+    try:
+        return _run(args)
+    except _InputError as exc:
+        print(f'experiment: {exc}', file=sys.stderr)
+        return 2
+    except RuntimeError as exc:
+        print(f'experiment: {str(exc).splitlines()[0]}', file=sys.stderr)
+        return 1
+
+
+def _run(args: argparse.Namespace) -> int:
     jobs = args.jobs or default_jobs()
 
     from eha_sim.campaign.report import write_report
 
     if args.report_only:
+        _check_report_dir(args.report_only)
         path = write_report(args.report_only, jobs=jobs)
         print(f'report: {path}')
         return 0
+    if unknown := [c for c in args.controller or () if c not in CONTROLLERS]:
+        msg = (f'--controller: unknown {", ".join(map(repr, unknown))} '
+               f'(known: {", ".join(CONTROLLERS)})')
+        raise _InputError(msg)
     try:
         scenarios = load_scenarios(args.scenarios)
     except ValueError as exc:
-        print(f'experiment: {exc}', file=sys.stderr)
-        return 2
+        raise _InputError(str(exc)) from None
+    base = _plant_base(args.plant_config)
     if args.full:
         names = [n for n, s in scenarios.items() if s.table in THESIS_TABLES]
         runs = 10
@@ -78,9 +124,14 @@ def main(argv: list[str] | None = None) -> int:
         live_tasks = [t for name in args.live
                       for t in plan(scenarios, [name], ['fuzzy'] if args.controller is None
                                     else args.controller, 1, out / 'live', live={name})]
+        for task in tasks + live_tasks:
+            scenarios[task.scenario].plant_parameters(base)
     except ValueError as exc:
-        print(f'experiment: {exc}', file=sys.stderr)
-        return 2
+        raise _InputError(str(exc)) from None
+    if not tasks and not live_tasks:
+        msg = (f'no run selected: no scenario of {", ".join(names)} runs controller '
+               f'{", ".join(args.controller or ())}')
+        raise _InputError(msg)
     tasks += live_tasks
     out.mkdir(parents=True, exist_ok=True)
     (out / 'campaign.json').write_text(json.dumps({

@@ -18,7 +18,7 @@ import numpy as np
 from rosbags.highlevel import AnyReaderError
 
 from eha_controller.reference import Sine, Step
-from eha_sim.bags.store import IncompleteBagError, bag_summary
+from eha_sim.bags.store import BagError, bag_summary
 from eha_sim.batch.runner import RunRecord
 from eha_sim.campaign.analysis import ENCODER_INCREMENT, discrete, run_metrics
 from eha_sim.campaign.pool import process_pool
@@ -222,9 +222,11 @@ def analyse_bag(bag: Path | str, keep_trace: bool = False) -> RunMetrics:
     bag = Path(bag)
     try:
         summary = bag_summary(bag)
-    except (FileNotFoundError, ValueError) as exc:
+    except (OSError, ValueError, BagError) as exc:
         return _skipped(bag, f'unreadable: {exc}', {})
     metadata = summary.metadata
+    if summary.in_use:
+        return _skipped(bag, 'incomplete: its recorder is still writing it', metadata)
     if not summary.complete:
         return _skipped(bag, f'incomplete (no metadata.yaml); recover it with: '
                              f'eha_bag recover {bag}', metadata)
@@ -236,7 +238,7 @@ def analyse_bag(bag: Path | str, keep_trace: bool = False) -> RunMetrics:
     try:
         trace = read_trace(bag, metadata)
         _measure(run, metadata, trace)
-    except (ValueError, KeyError, TypeError, AnyReaderError, IncompleteBagError) as exc:
+    except (ValueError, KeyError, TypeError, AnyReaderError, BagError) as exc:
         run.skipped = f'{type(exc).__name__}: {exc}'
         return run
     if keep_trace:

@@ -26,7 +26,12 @@ from eha_sim.campaign.fidelity import (
 )
 from eha_sim.campaign.figures import write_figures
 from eha_sim.campaign.measurement import Log, RunMetrics, analyse_campaign
-from eha_sim.campaign.results import group_runs, results_document, strict_json
+from eha_sim.campaign.results import (
+    SETTLE_COUNTING_UNSETTLED,
+    group_runs,
+    results_document,
+    strict_json,
+)
 
 ROW_LABELS = {'fuzzy': 'Fuzzy', 'switched': 'Switched', 'proportional': 'Proportional'}
 
@@ -43,10 +48,12 @@ def fmt(value: float | None) -> str:
     return f'{value:#.3g}'.rstrip('.')
 
 
-def fmt_pair(pair: Sequence[float | None] | None) -> str:
-    """Format ``[mean, std]`` as 'mean ± std'."""
+def fmt_pair(pair: Sequence[float | None] | float | None) -> str:
+    """Format ``[mean, std]`` as 'mean ± std' (a single number as itself, none as '–')."""
     if pair is None:
         return '–'
+    if isinstance(pair, int | float):
+        return fmt(pair)
     return f'{fmt(pair[0])} ± {fmt(pair[1])}'
 
 
@@ -75,11 +82,14 @@ _NON_FINITE = {'settle_s': 'never settled', 'recovery_s': 'never recovered'}
 
 
 def _cell(entry: Mapping[str, Any], name: str) -> str:
-    text = fmt_pair(entry.get(name))
+    pair = entry.get(name)
     missing = entry.get('non_finite', {}).get(name)
-    if missing and name in _NON_FINITE:
-        text += f' ({missing} {_NON_FINITE[name]})'
-    return text
+    if not missing or name not in _NON_FINITE:
+        return fmt_pair(pair)
+    of = f'{missing} of {entry["runs"]}'
+    if pair is None or pair[0] is None:
+        return f'{_NON_FINITE[name]} ({of})'
+    return f'{fmt_pair(pair)} ({of} {_NON_FINITE[name]})'
 
 
 def _table_markdown(table: str, entry: Mapping[str, Any], spec: Mapping[str, Any]) -> list[str]:
@@ -109,7 +119,7 @@ def _table_markdown(table: str, entry: Mapping[str, Any], spec: Mapping[str, Any
 
 def _scenario_markdown(name: str, entry: Mapping[str, Any]) -> list[str]:
     columns = list(dict.fromkeys(k for v in entry['variants'].values() for k in v
-                                 if k not in ('runs', 'non_finite')))
+                                 if k not in ('runs', 'non_finite', SETTLE_COUNTING_UNSETTLED)))
     window = entry.get('window_s', DEFAULT_WINDOW)
     note = {'step': f'steady-state error over the last {window:g} s',
             'sine': 'error at the sine peaks, first cycle skipped',

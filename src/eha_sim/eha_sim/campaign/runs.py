@@ -51,7 +51,13 @@ def plan(
     first_seed: int = 1,
     live: set[str] | frozenset[str] = frozenset(),
 ) -> list[RunTask]:
-    """List the runs of a campaign: every scenario x controller (x sweep) x run index."""
+    """List the runs of a campaign: every scenario x controller (x sweep) x run index.
+
+    Raises:
+        ValueError: An unknown scenario, or a live run of a hammer or open-loop scenario
+            (those run in batch only).
+
+    """
     tasks = []
     for name in names:
         if name not in scenarios:
@@ -60,6 +66,10 @@ def plan(
         for controller, params in scenarios[name].runs():
             if controller_filter_excludes(controllers, controller):
                 continue
+            if name in live and (scenarios[name].disturbances or controller == 'open_loop'):
+                msg = (f'--live {name}: hammer and open-loop scenarios run in batch only '
+                       f'({controller})')
+                raise ValueError(msg)
             for k in range(runs):
                 bag = out / 'bags' / name / variant_name(controller, params) / f'run{k + 1:02d}'
                 tasks.append(RunTask(name, controller, tuple(sorted(params.items())), k + 1,
@@ -121,9 +131,6 @@ def live_command(task: RunTask, scenario: Scenario, plant_yaml: str | None) -> l
 
 def _run_live(task: RunTask, scenario: Scenario, plant_yaml: str | None) -> dict:
     """Run one task through the live graph (graph.py) with the recorder on."""
-    if scenario.disturbances or task.controller == 'open_loop':
-        msg = f'live run {task.label}: hammer and open-loop scenarios run in batch only'
-        raise ValueError(msg)
     task.bag.parent.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
     result = subprocess.run(live_command(task, scenario, plant_yaml), capture_output=True,

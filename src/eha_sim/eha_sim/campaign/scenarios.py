@@ -6,6 +6,7 @@ the :class:`Scenario` from it.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -21,6 +22,8 @@ METRIC_KINDS = ('step', 'sine', 'drift', 'disturbance')
 """How a scenario's runs are measured (``eha_sim.campaign.measurement``)."""
 THESIS_TABLES = tuple(f'6.{i}' for i in range(1, 15))
 """The thesis's chapter 6 tables, in its order."""
+FORCE_PULSE_KEYS = ('start', 'duration', 'force')
+"""The numbers of a ``force_pulse`` disturbance: start [s], duration [s], force [N]."""
 
 
 def default_scenarios_path() -> Path:
@@ -50,6 +53,13 @@ class Scenario:
     def __post_init__(self) -> None:
         """Check the scenario; a bad entry raises ``ValueError`` naming it."""
         where = f'scenario {self.name!r}'
+        for key in ('reference', 'metrics', 'load', 'plant'):
+            if not isinstance(getattr(self, key), Mapping):
+                msg = f'{where}: {key} must be a mapping, got {getattr(self, key)!r}'
+                raise ValueError(msg)
+        if isinstance(self.duration, bool) or not isinstance(self.duration, int | float):
+            msg = f'{where}: duration must be a number of seconds, got {self.duration!r}'
+            raise ValueError(msg)
         for name in self.controllers:
             if name not in CONTROLLERS:
                 msg = f'{where}: unknown controller {name!r} (known: {", ".join(CONTROLLERS)})'
@@ -63,10 +73,8 @@ class Scenario:
         if self.metrics.get('kind') not in METRIC_KINDS:
             msg = f'{where}: metrics.kind must be one of {METRIC_KINDS}'
             raise ValueError(msg)
-        for pulse in self.disturbances:
-            if pulse.get('kind') != 'force_pulse':
-                msg = f'{where}: disturbance kind must be force_pulse, got {pulse.get("kind")!r}'
-                raise ValueError(msg)
+        for number, pulse in enumerate(self.disturbances, 1):
+            _check_force_pulse(f'{where}: disturbance {number}', pulse)
         # Building the parts validates reference, load and plant overrides.
         self.plant_parameters(PlantParameters())
         self.make_reference()
@@ -123,14 +131,56 @@ class Scenario:
         return out
 
 
+def _check_force_pulse(where: str, pulse: object) -> None:
+    """Check one disturbance entry; a bad one raises ``ValueError`` naming the key."""
+    if not isinstance(pulse, Mapping):
+        msg = f'{where}: must be a mapping {{kind: force_pulse, start, duration, force}}'
+        raise ValueError(msg)
+    if pulse.get('kind') != 'force_pulse':
+        msg = f'{where}: kind must be force_pulse, got {pulse.get("kind")!r}'
+        raise ValueError(msg)
+    if unknown := sorted(set(pulse) - {'kind', *FORCE_PULSE_KEYS}):
+        msg = f'{where}: unknown key(s) {", ".join(map(str, unknown))}'
+        raise ValueError(msg)
+    for key in FORCE_PULSE_KEYS:
+        value = pulse.get(key)
+        if value is None:
+            msg = f'{where}: {key} missing (a force_pulse needs {", ".join(FORCE_PULSE_KEYS)})'
+            raise ValueError(msg)
+        if isinstance(value, bool) or not isinstance(value, int | float) \
+                or not math.isfinite(value):
+            msg = f'{where}: {key} must be a finite number, got {value!r}'
+            raise ValueError(msg)
+    if not pulse['duration'] > 0 or pulse['start'] < 0:
+        msg = (f'{where}: needs start >= 0 s and duration > 0 s, got start {pulse["start"]} '
+               f'and duration {pulse["duration"]}')
+        raise ValueError(msg)
+
+
+def yaml_error_line(path: Path | str, exc: yaml.YAMLError) -> str:
+    """Return a YAML parse error as one line naming the file, line and column."""
+    mark = getattr(exc, 'problem_mark', None)
+    where = f'line {mark.line + 1}, column {mark.column + 1}: ' if mark is not None else ''
+    problem = getattr(exc, 'problem', None) or str(exc).splitlines()[0]
+    return f'{path}: not valid YAML ({where}{problem})'
+
+
 def load_scenarios(path: str | Path | None = None) -> dict[str, Scenario]:
-    """Read scenarios from YAML (default: the thesis's test matrix)."""
+    """Read and check every scenario of a YAML file (default: the thesis's test matrix).
+
+    Raises:
+        ValueError: The file cannot be read, is not YAML, or a scenario is malformed (one
+            line naming the file, the scenario and the key).
+
+    """
     path = Path(path) if path is not None else default_scenarios_path()
     try:
         data = yaml.safe_load(path.read_text())
     except OSError as exc:
         msg = f'cannot read scenarios file {path}: {exc.strerror}'
         raise ValueError(msg) from exc
+    except yaml.YAMLError as exc:
+        raise ValueError(yaml_error_line(path, exc)) from None
     if not isinstance(data, dict) or not isinstance(data.get('scenarios'), dict):
         msg = f'{path}: expected a mapping with a "scenarios" mapping'
         raise ValueError(msg)
@@ -140,13 +190,19 @@ def load_scenarios(path: str | Path | None = None) -> dict[str, Scenario]:
             msg = f'{path}: scenario {name!r} must be a mapping'
             raise ValueError(msg)
         entry = dict(entry)
-        entry['controllers'] = tuple(entry.get('controllers', ()))
-        entry['disturbances'] = tuple(entry.get('disturbances', ()))
+        for key in ('controllers', 'disturbances'):
+            value = entry.get(key, ())
+            if not isinstance(value, list | tuple):
+                msg = f'{path}: scenario {name!r}: {key} must be a list, got {value!r}'
+                raise ValueError(msg)
+            entry[key] = tuple(value)
         try:
             out[name] = Scenario(name=name, **entry)
         except TypeError as exc:
             msg = f'{path}: scenario {name!r}: {exc}'
-            raise ValueError(msg) from exc
+            raise ValueError(msg) from None
+        except ValueError as exc:
+            raise ValueError(f'{path}: {exc}') from None
     return out
 
 

@@ -277,9 +277,16 @@ class PlantParameters:
         try:
             values = yaml.safe_load(text)
         except yaml.YAMLError as exc:
-            msg = f'{path} is not valid YAML: {exc}'
+            mark = getattr(exc, 'problem_mark', None)
+            where = f'line {mark.line + 1}, column {mark.column + 1}: ' if mark else ''
+            problem = getattr(exc, 'problem', None) or str(exc).splitlines()[0]
+            msg = f'{path}: not valid YAML ({where}{problem})'
             raise ValueError(msg) from None
-        return cls.from_mapping({} if values is None else values)
+        try:
+            return cls.from_mapping({} if values is None else values)
+        except (TypeError, ValueError) as exc:
+            msg = f'{path}: {exc}'
+            raise ValueError(msg) from None
 
     def to_mapping(self) -> dict[str, Any]:
         """Return the parameters as a plain mapping (YAML-serialisable)."""
