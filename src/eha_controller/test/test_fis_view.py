@@ -126,3 +126,49 @@ def test_public_systems_are_drawn(tmp_path, capsys, name):
     assert len(written) == 3
     for path in written:
         check_png(Path(path))
+
+
+def one_error_line(capsys) -> str:
+    """Return stderr's error line (after argparse's usage), checked to be the only one."""
+    err = capsys.readouterr().err
+    assert 'Traceback' not in err
+    errors = [line for line in err.splitlines() if 'error' in line]
+    assert len(errors) == 1, err
+    assert not [line for line in err.splitlines() if not line.startswith(('usage', ' '))
+                and line not in errors], err
+    return errors[0]
+
+
+def test_out_pointing_at_a_file_is_one_line(tmp_path, capsys):
+    existing = tmp_path / 'figure.png'
+    existing.write_bytes(b'not a directory')
+    assert main(['--out', str(existing)]) == 2
+    assert one_error_line(capsys) == f'fis_view: error: --out {existing}: not a directory'
+    assert existing.read_bytes() == b'not a directory'
+    assert main(['--out', str(existing / 'below')]) == 2
+    assert 'not a directory' in one_error_line(capsys)
+
+
+@pytest.mark.parametrize(('value', 'message'), [
+    ('nan', 'inputs must be finite numbers'),
+    ('inf', 'inputs must be finite numbers'),
+    ('-inf', 'inputs must be finite numbers'),
+    ('1e-3,x', 'not a list of numbers'),
+    ('1', 'outside its range [0, 0.12]'),  # 1 m of error: the stroke is 0.12 m
+    ('-1e-6', 'outside its range [0, 0.12]'),  # the system reads the error's magnitude
+])
+def test_eval_refuses_non_finite_and_out_of_range_inputs(capsys, value, message):
+    with pytest.raises(SystemExit) as exited:
+        main([f'--eval={value}'])
+    assert exited.value.code == 2
+    assert message in one_error_line(capsys)
+    assert 'Kp=' not in capsys.readouterr().out
+
+
+def test_eval_at_the_ends_of_the_range_is_accepted(capsys):
+    system = load_system(config_path())
+    low, high = system.inputs[0].range
+    for value in (low, high):
+        assert main(['--eval', repr(value)]) == 0
+        kp = float(capsys.readouterr().out.splitlines()[0].removeprefix('Kp='))
+        assert kp == pytest.approx(system.scalar()(value), rel=1e-6)

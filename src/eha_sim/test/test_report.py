@@ -7,12 +7,15 @@ import math
 import re
 import shutil
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 
 from eha_sim.batch.runner import simulate, write_bag
 from eha_sim.campaign.analysis import step_metrics
+from eha_sim.campaign.experiment import main as experiment_main
 from eha_sim.campaign.fidelity import fidelity_summary, load_thesis_results
 from eha_sim.campaign.measurement import RunMetrics, analyse_bag, analyse_campaign, analyse_record
 from eha_sim.campaign.report import fmt, write_report
@@ -201,3 +204,25 @@ def test_fmt_three_significant_figures_as_the_thesis_prints() -> None:
     assert fmt(0.000608) == '0.000608'
     assert fmt(math.nan) == 'n/a'
     assert fmt(None) == 'n/a'
+
+
+def test_a_user_scenario_whose_runs_never_settle_is_reported(
+    tmp_path: Path, capsys: pytest.CaptureFixture
+) -> None:
+    # 5 cm in 0.3 s: faster than the actuator can move, so no run settles before its end
+    step = {'title': 'too fast a step', 'controllers': ['fuzzy'], 'start_position': 0.01,
+            'reference': {'kind': 'step', 'amplitude': 0.05, 'delay': 0.5}, 'duration': 0.8,
+            'metrics': {'kind': 'step', 'window': 0.2}}
+    scenarios = tmp_path / 'mine.yaml'
+    scenarios.write_text(yaml.safe_dump({'scenarios': {'too_fast': step}}))
+    out = tmp_path / 'campaign'
+    assert experiment_main(['--scenarios', str(scenarios), '--scenario', 'too_fast',
+                            '--runs', '2', '--no-live', '--jobs', '1', '--out', str(out)]) == 0
+    assert 'Traceback' not in capsys.readouterr().err
+    text = (out / 'report' / 'report.md').read_text()
+    row = next(line for line in text.splitlines() if line.startswith('| fuzzy (n=2) |'))
+    assert '| never settled (2 of 2) |' in row
+    results = json.loads((out / 'report' / 'results.json').read_text())
+    variant = results['scenarios']['too_fast']['variants']['fuzzy']
+    assert variant['settle_s'] == [None, None]
+    assert variant['non_finite'] == {'settle_s': 2}

@@ -79,8 +79,11 @@ def main(argv: list[str] | None = None) -> int:
                                 else DEFAULT_CONFIG)
     try:
         base = PlantParameters.from_yaml(start_path)
-    except (OSError, ValueError) as exc:
-        print(f'calibrate: --start {start_path}: {exc}', file=sys.stderr)
+    except OSError as exc:
+        print(f'calibrate: --start {start_path}: {exc.strerror}', file=sys.stderr)
+        return 2
+    except ValueError as exc:
+        print(f'calibrate: --start {exc}', file=sys.stderr)
         return 2
     thesis = load_thesis_results()
     seeds = list(range(args.first_seed, args.first_seed + args.seeds))

@@ -35,8 +35,12 @@ def main(argv: list[str] | None = None) -> int:
     try:
         params = (PlantParameters.from_yaml(args.plant_config) if args.plant_config
                   else default_parameters())
-    except (OSError, ValueError) as exc:
-        print(f'fidelity_check: {exc}', file=sys.stderr)
+    except OSError as exc:
+        print(f'fidelity_check: --plant-config {args.plant_config}: {exc.strerror}',
+              file=sys.stderr)
+        return 2
+    except ValueError as exc:
+        print(f'fidelity_check: --plant-config {exc}', file=sys.stderr)
         return 2
     seeds = list(range(args.first_seed, args.first_seed + args.runs))
     print(f'fidelity_check: thesis Tables 6.1-6.14, proportional and switched-gain, '
