@@ -199,6 +199,6 @@ def test_a_malformed_metadata_yaml_is_one_line_everywhere(
             assert code == 2 and 'nothing to recover' in line  # complete, malformed or not
         else:
             assert code == 1, argv
-            assert f'{metapath}: ' in line and expected in line, line
+            assert str(metapath) in line and expected in line, line
     skipped = analyse_bag(path).skipped
     assert skipped.startswith('unreadable: ') and expected in skipped

@@ -50,7 +50,7 @@ def test_a_yaml_syntax_error_names_file_line_and_column(
     path.write_text('\n'.join(text))
     assert run_experiment(tmp_path, '--scenarios', str(path)) == 2
     message = one_error_line(capsys)
-    assert message.startswith(f'experiment: {path}: not valid YAML (line ')
+    assert message.startswith(f'experiment: {path} is not valid YAML (line ')
     assert ', column ' in message
     assert not (tmp_path / 'out').exists()
 
@@ -99,7 +99,7 @@ def test_a_bad_plant_config_is_one_line_before_any_worker_starts(
     assert run_experiment(tmp_path, '--scenario', 'step_1cm', '--plant-config',
                           str(path)) == 2
     message = one_error_line(capsys)
-    assert message.startswith(f'experiment: --plant-config {path}: ')
+    assert message.startswith(f'experiment: --plant-config {path}')
     assert expected in message
     assert not (tmp_path / 'out').exists()
     for command, argv in ((fidelity_check, ['--plant-config', str(path)]),

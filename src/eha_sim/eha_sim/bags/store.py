@@ -801,7 +801,7 @@ def _bag_information(path: Path) -> _BagInformation:
         mark = getattr(exc, 'problem_mark', None)
         where = f'line {mark.line + 1}, column {mark.column + 1}: ' if mark else ''
         problem = getattr(exc, 'problem', None) or type(exc).__name__
-        msg = f'{metapath}: not valid YAML ({where}{problem})'
+        msg = f'{metapath} is not valid YAML ({where}{problem})'
         raise MalformedBagError(msg) from None
     try:
         info = document['rosbag2_bagfile_information']

@@ -162,7 +162,7 @@ def yaml_error_line(path: Path | str, exc: yaml.YAMLError) -> str:
     mark = getattr(exc, 'problem_mark', None)
     where = f'line {mark.line + 1}, column {mark.column + 1}: ' if mark is not None else ''
     problem = getattr(exc, 'problem', None) or str(exc).splitlines()[0]
-    return f'{path}: not valid YAML ({where}{problem})'
+    return f'{path} is not valid YAML ({where}{problem})'
 
 
 def load_scenarios(path: str | Path | None = None) -> dict[str, Scenario]:

@@ -280,7 +280,7 @@ class PlantParameters:
             mark = getattr(exc, 'problem_mark', None)
             where = f'line {mark.line + 1}, column {mark.column + 1}: ' if mark else ''
             problem = getattr(exc, 'problem', None) or str(exc).splitlines()[0]
-            msg = f'{path}: not valid YAML ({where}{problem})'
+            msg = f'{path} is not valid YAML ({where}{problem})'
             raise ValueError(msg) from None
         try:
             return cls.from_mapping({} if values is None else values)
