@@ -65,3 +65,15 @@ def test_a_controller_filter_never_leaves_out_the_open_loop_runs(tmp_path):
     tasks = plan(scenarios, ['drift_digital', 'step_1cm'], ['fuzzy'], 1, tmp_path)
     assert sorted((t.scenario, t.controller) for t in tasks) == [
         ('drift_digital', 'open_loop'), ('step_1cm', 'fuzzy')]
+
+
+def test_a_scenarios_file_without_scenario_names_runs_every_scenario_of_it(tmp_path):
+    step = {'title': 'a user step', 'controllers': ['proportional'], 'start_position': 0.01,
+            'reference': {'kind': 'step', 'amplitude': 1e-4, 'delay': 0.1}, 'duration': 0.3,
+            'metrics': {'kind': 'step', 'window': 0.1}}
+    path = tmp_path / 'mine.yaml'
+    path.write_text(yaml.safe_dump({'scenarios': {'first': step, 'second': step}}))
+    out = tmp_path / 'out'
+    assert main(['--scenarios', str(path), '--runs', '1', '--jobs', '1', '--out', str(out)]) == 0
+    assert sorted(p.name for p in (out / 'bags').iterdir()) == ['first', 'second']
+    assert not (out / 'live').exists()

@@ -58,13 +58,16 @@ def _check_report_dir(path: Path) -> None:
 def main(argv: list[str] | None = None) -> int:
     """Run a campaign and write its report; 0, 1 when a run fails, 2 on a bad input."""
     parser = argparse.ArgumentParser(prog='experiment', description=__doc__.splitlines()[0])
-    parser.add_argument('--scenarios', help='scenarios YAML (default: the thesis matrix)')
-    parser.add_argument('--scenario', action='append', help='scenario to run (repeatable)')
+    parser.add_argument('--scenarios', help='scenarios YAML (default: the thesis matrix); '
+                        'without --scenario, every scenario of the file runs')
+    parser.add_argument('--scenario', action='append',
+                        help='scenario to run (repeatable; with --full, of the thesis tables)')
     parser.add_argument('--controller', action='append', help='controller filter (repeatable)')
     parser.add_argument('--runs', type=arguments.count, default=3,
                         help='runs per scenario and controller')
     parser.add_argument('--full', action='store_true',
-                        help='every scenario of the thesis tables, 10 runs each')
+                        help='every scenario of the thesis tables (or those --scenario '
+                             'names), 10 runs each')
     parser.add_argument('--live', action='append', default=[],
                         help='also run this scenario once through the live ROS graph '
                              '(repeatable; the representative campaign does step_1um)')
@@ -107,10 +110,12 @@ def _run(args: argparse.Namespace) -> int:
         raise _InputError(str(exc)) from None
     base = _plant_base(args.plant_config)
     if args.full:
-        names = [n for n, s in scenarios.items() if s.table in THESIS_TABLES]
+        names = args.scenario or [n for n, s in scenarios.items() if s.table in THESIS_TABLES]
         runs = 10
     elif args.scenario:
         names, runs = args.scenario, args.runs
+    elif args.scenarios:
+        names, runs = list(scenarios), args.runs
     else:
         names, runs = list(REPRESENTATIVE), args.runs
         if not args.live:
