@@ -114,6 +114,19 @@ def _kp() -> Any:
     return _param(585.0, 'proportional gain K_P', 1.0, KP_MAX, 'V/m')
 
 
+def _switched_gain() -> Any:
+    return _param(
+        3000.0, 'gain added to kp while |error| < switched_gain_threshold', 0.0, KP_MAX, 'V/m'
+    )
+
+
+def _switched_gain_threshold() -> Any:
+    return _param(
+        5e-6, 'error magnitude below which switched_gain is added', THRESHOLD_MIN,
+        THRESHOLD_MAX, 'm',
+    )
+
+
 def _motor_speed_threshold(default: float) -> Any:
     return _param(
         default,
@@ -138,13 +151,8 @@ class SwitchedGainParameters:
     """Parameters of the ``switched_gain`` law."""
 
     kp: float = _kp()
-    switched_gain: float = _param(
-        3000.0, 'gain added to kp while |error| < switched_gain_threshold', 0.0, KP_MAX, 'V/m'
-    )
-    switched_gain_threshold: float = _param(
-        5e-6, 'error magnitude below which switched_gain is added', THRESHOLD_MIN,
-        THRESHOLD_MAX, 'm',
-    )
+    switched_gain: float = _switched_gain()
+    switched_gain_threshold: float = _switched_gain_threshold()
     motor_speed_threshold: float = _motor_speed_threshold(0.0)
 
     def __post_init__(self) -> None:
@@ -204,13 +212,8 @@ class LoadCompensatedParameters:
     """Parameters of the ``load_compensated`` law (plant constants: Table 2.1)."""
 
     kp: float = _kp()
-    switched_gain: float = _param(
-        3000.0, 'gain added to kp while |error| < switched_gain_threshold', 0.0, KP_MAX, 'V/m'
-    )
-    switched_gain_threshold: float = _param(
-        5e-6, 'error magnitude below which switched_gain is added', THRESHOLD_MIN,
-        THRESHOLD_MAX, 'm',
-    )
+    switched_gain: float = _switched_gain()
+    switched_gain_threshold: float = _switched_gain_threshold()
     ki: float = _param(
         3000.0, 'integral gain K_I, integrating while |error| < integrator_threshold or the '
         'reference moves',
