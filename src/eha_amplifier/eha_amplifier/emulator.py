@@ -41,6 +41,9 @@ if TYPE_CHECKING:
 REJECT_REPLY = b'?\r\n' + PROMPT
 """Reply to an unknown or malformed command."""
 
+GARBLED_REPLY = b'\xfe#\x8d\r\n'
+"""What a garbled amplifier sends instead of each reply: no prompt, no ``?``."""
+
 MAX_LINE = 32
 """Longest command accepted, in characters."""
 
@@ -127,13 +130,15 @@ class SMTBD1Emulator:
     :meth:`receive` takes bytes the host writes at a time, :meth:`pending_output`
     returns what the amplifier has fully sent by a time, :meth:`speed_rpm` the speed
     demand in effect. Setting :attr:`silent` makes it a hung amplifier: bytes are
-    recorded in :attr:`received` and otherwise ignored.
+    recorded in :attr:`received` and otherwise ignored. Setting :attr:`garbled` makes it
+    a broken line: commands act as before, each reply is ``GARBLED_REPLY``.
     """
 
     def __init__(self, config: SMTBD1Config | None = None) -> None:
         self.config = config or SMTBD1Config()
         self.byte_time = byte_time(self.config.baudrate)
         self.silent = False
+        self.garbled = False
         self.received = bytearray()
         self.commands: list[CommandRecord] = []
         self.overruns = 0
@@ -332,7 +337,7 @@ class SMTBD1Emulator:
         self._drive.append(_Drive(t, mode, enabled, word))
 
     def _reply(self, data: bytes, ready: float) -> None:
-        self._transmit(data, ready)
+        self._transmit(GARBLED_REPLY if self.garbled else data, ready)
         self._reply_done_at = self._tx_free_at
 
     def _transmit(self, data: bytes, ready: float) -> None:

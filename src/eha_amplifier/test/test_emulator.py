@@ -9,12 +9,14 @@ import pytest
 import serial
 
 from eha_amplifier.emulator import (
+    GARBLED_REPLY,
     REJECT_REPLY,
     AmplifierMode,
     PtyServer,
     SMTBD1Config,
     SMTBD1Emulator,
 )
+from eha_amplifier.protocol import PROMPT
 
 BYTE = 10 / 9600  # 8N1: start bit, 8 data bits, stop bit at 9600 bit/s
 RPM_PER_BIT = 4000 / 32767
@@ -209,6 +211,16 @@ def test_silent_amplifier_records_but_never_answers():
     assert emulator.pending_output(1.0) == b''
     assert emulator.received == b'SS\r'
     assert emulator.commands == []
+
+
+def test_garbled_amplifier_acts_but_answers_garbage():
+    emulator = SMTBD1Emulator()
+    emulator.garbled = True
+    emulator.receive(MANUAL + b'CV0333\r', 0.0)
+    assert emulator.pending_output(1.0) == GARBLED_REPLY * 6
+    assert PROMPT not in GARBLED_REPLY
+    assert b'?' not in GARBLED_REPLY
+    assert emulator.speed_rpm(1.0) == pytest.approx(0x333 * RPM_PER_BIT)
 
 
 def test_config_errors():

@@ -74,6 +74,10 @@ MAX_FORCE = 1e4
 MAX_FLOW_DISTURBANCE = 1e-4
 """Largest flow disturbance accepted (m^3/s): above the pump's 7.1e-5 m^3/s at 4000 rpm."""
 
+DEVICE_FAULTS = ('none', 'frozen', 'gone', 'garbage')
+"""Faults ``device_fault`` injects into the emulated SMT-BD1 (fault tests): it stops
+answering, its pty closes, or it answers garbage; each keeps the speed it was running at."""
+
 
 def default_plant_config() -> Path:
     """Return the simulator's default plant file: the calibrated set, else plant.yaml."""
@@ -175,6 +179,10 @@ class PlantNode(Node):
             floating=(-MAX_FORCE, MAX_FORCE), read_only=False))
         self.declare_parameter('hammer_duration', 0.01, _descriptor(
             'duration of a ~/hammer blow [s]', floating=(1e-4, 1.0), read_only=False))
+        self.declare_parameter('device_fault', 'none', _descriptor(
+            f'fault injected into the emulated SMT-BD1 at run time: {", ".join(DEVICE_FAULTS)} '
+            '(frozen: stops answering, gone: its pty closes, garbage: answers garbage); '
+            'once injected it stays', read_only=False))
         diagnostics_period = self.declare_parameter('diagnostics_period', 1.0, _descriptor(
             f'period of the status on {DIAGNOSTICS_TOPIC} [s]', floating=(0.01, 60.0))).value
         self.add_post_set_parameters_callback(self._apply_parameters)
@@ -236,6 +244,14 @@ class PlantNode(Node):
                     _load_config(parameter.value)
                 except ValueError as exc:
                     return SetParametersResult(successful=False, reason=f'plant_config: {exc}')
+            elif parameter.name == 'device_fault' and parameter.value not in DEVICE_FAULTS:
+                return SetParametersResult(successful=False, reason=(
+                    f'device_fault: must be one of {", ".join(DEVICE_FAULTS)}, '
+                    f'got "{parameter.value}"'))
+            elif (parameter.name == 'device_fault' and self.has_parameter('device_fault')
+                  and self.get_parameter('device_fault').value != 'none'):
+                return SetParametersResult(successful=False, reason=(
+                    'device_fault: a fault is already injected'))
             elif parameter.name == 'link' and parameter.value not in INPUT_MODES:
                 return SetParametersResult(successful=False, reason=(
                     f'link: must be "digital" (RS232 speed word) or "analog" (+-10 V line), '
@@ -259,6 +275,21 @@ class PlantNode(Node):
                     self.plant.set_external_force(parameter.value)
                 elif parameter.name == 'flow_disturbance':
                     self.plant.set_flow_disturbance(parameter.value)
+        for parameter in parameters:
+            if parameter.name == 'device_fault' and parameter.value != 'none':
+                self._inject_device_fault(parameter.value)
+
+    def _inject_device_fault(self, fault: str) -> None:
+        """Freeze, close or garble the emulated SMT-BD1 (``DEVICE_FAULTS``)."""
+        if fault == 'gone':
+            self.server.close()
+        else:
+            with self.server.lock:
+                if fault == 'frozen':
+                    self.server.emulator.silent = True
+                else:
+                    self.server.emulator.garbled = True
+        self.get_logger().warning(f'device_fault: the SMT-BD1 is {fault} (injected)')
 
     def hammer(self, force: float, duration: float) -> float:
         """Strike the load with ``force`` [N] for ``duration`` [s] from now; return the start.

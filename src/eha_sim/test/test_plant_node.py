@@ -29,6 +29,7 @@ from rclpy.time import Time
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
+from eha_amplifier.emulator import GARBLED_REPLY
 from eha_amplifier.protocol import sequence_frames
 from eha_common.runtime import SWITCH_INTERVAL
 from eha_common.testing import graph_mismatches
@@ -316,6 +317,32 @@ def test_bad_start_parameters_are_refused(
 
 def test_main_returns_2_on_a_bad_parameter() -> None:
     assert plant_node.main(['plant', '--ros-args', '-p', 'link:=wireless']) == 2
+
+
+@pytest.mark.parametrize('fault', ['frozen', 'gone', 'garbage'])
+def test_an_injected_device_fault_keeps_the_speed_and_breaks_the_link(
+    harness: object, fault: str
+) -> None:
+    h = harness()
+    with open_amplifier(h.node.server.path, 'manual') as port:
+        send(port, b'CV0333\r')
+        assert h.node.set_parameters([Parameter('device_fault', value=fault)])[0].successful
+        if fault == 'gone':
+            with pytest.raises(serial.SerialException):
+                port.write(b'CV0000\r')
+                port.read(1)
+        else:
+            port.write(b'CV0000\r')
+            reply = port.read(8)
+            assert b':' not in reply
+            assert reply == (b'' if fault == 'frozen' else GARBLED_REPLY)
+    # The last word acted and stays (garbage: CV0000 acted too; the line answered badly).
+    rpm = 0.0 if fault == 'garbage' else 0x333 * RPM_PER_COUNT
+    assert h.truth_after(h.now(), 0.05)[-1].motor_speed_demand_rpm == pytest.approx(rpm)
+    again = h.node.set_parameters([Parameter('device_fault', value='frozen')])[0]
+    assert not again.successful
+    assert 'already' in again.reason
+    assert not h.node.set_parameters([Parameter('device_fault', value='melted')])[0].successful
 
 
 def test_shutdown_closes_the_pty(harness: object) -> None:
