@@ -29,12 +29,12 @@ from rcl_interfaces.srv import SetParameters
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.time import Time
 from std_srvs.srv import Trigger
 
 from eha_common.testing import domain_id
 from eha_common.topics import (
-    COMMAND_TOPIC,
     DIAGNOSTICS_TOPIC,
     LOAD_FRAME_ID,
     READING_TOPIC,
@@ -42,14 +42,12 @@ from eha_common.topics import (
     SENSOR_DATA_QOS,
     STATE_TOPIC,
     STATUS_TOPIC,
-    TRUTH_QOS,
     TRUTH_TOPIC,
 )
 from eha_msgs.msg import (
     AmplifierStatus,
     ControllerState,
     EncoderReading,
-    MotorCommand,
     PlantTruth,
 )
 from eha_sim.graph import (
@@ -85,6 +83,14 @@ LOG_LINE = re.compile(r'\[(DEBUG|INFO|WARN|ERROR|FATAL)\] \[(\d+\.\d+)\] \[([^\]
 
 REALTIME = realtime_permitted()
 """Plant, amplifier and recorder start in SCHED_FIFO where permitted, as ``graph`` starts them."""
+
+WATCH_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10_000,
+                       reliability=ReliabilityPolicy.RELIABLE)
+"""The watcher's 1 kHz subscriptions: reliable, and a queue no burst of the graph fills."""
+
+WATCHER_PRIORITY = 50
+"""SCHED_FIFO priority of the watcher's thread where permitted: the nodes in SCHED_FIFO
+(60-80) would otherwise starve it of the 2 kHz it takes."""
 
 START_TIMEOUT = 60.0
 """Longest wait for the graph to run [s]."""
@@ -175,21 +181,17 @@ class Watcher:
     """(stamp, state, last_word, errors, last_error)"""
     diagnostics: list[tuple[float, str, int, str]] = field(default_factory=list)
     """(stamp, status name, level, message)"""
-    commands: list[tuple[float, float]] = field(default_factory=list)
-    """(stamp, demand_volts)"""
 
     def __post_init__(self) -> None:
         self.node = Node('fault_watcher', context=self.context)
         sub = self.node.create_subscription
         sub(PlantTruth, TRUTH_TOPIC, lambda m: self.truth.append(
-            (stamp_s(m), m.motor_speed_demand_rpm, m.position)), TRUTH_QOS)
+            (stamp_s(m), m.motor_speed_demand_rpm, m.position)), WATCH_QOS)
         sub(ControllerState, STATE_TOPIC, lambda m: self.state.append(
-            (stamp_s(m), m.fault, m.fault_reason, m.output)), RELIABLE_QOS)
+            (stamp_s(m), m.fault, m.fault_reason, m.output)), WATCH_QOS)
         sub(AmplifierStatus, STATUS_TOPIC, lambda m: self.status.append(
             (stamp_s(m), m.state, m.last_word, m.errors, m.last_error)), RELIABLE_QOS)
         sub(DiagnosticArray, DIAGNOSTICS_TOPIC, self._on_diagnostics, RELIABLE_QOS)
-        sub(MotorCommand, COMMAND_TOPIC, lambda m: self.commands.append(
-            (stamp_s(m), m.demand_volts)), RELIABLE_QOS)
         self.readings = self.node.create_publisher(EncoderReading, READING_TOPIC,
                                                    SENSOR_DATA_QOS)
         self.executor = SingleThreadedExecutor(context=self.context)
@@ -202,10 +204,6 @@ class Watcher:
         for status in msg.status:
             self.diagnostics.append((stamp_s(msg), status.name, int.from_bytes(status.level),
                                      status.message))
-
-    def _spin(self) -> None:
-        while not self._stopping.is_set():
-            self.executor.spin_once(timeout_sec=0.05)
 
     def publish_reading(self, position: float) -> None:
         """Publish one encoder reading of ``position`` stamped now (a crafted reading)."""
@@ -254,6 +252,27 @@ class Watcher:
             assert time.monotonic() < deadline, f'timed out after {timeout:g} s: {what}'
             time.sleep(0.02)
 
+    def commands(self) -> list[tuple[float, float]]:
+        """(stamp, volts) of the controller's commands (its state's output)."""
+        return [(s[0], s[3]) for s in list(self.state)]
+
+    def caught_up(self, stamp: float, timeout: float = 10.0) -> None:
+        """Wait until truth and controller state (while they flow) have reached ``stamp``."""
+        deadline = time.monotonic() + timeout
+        streams = (self.truth, self.state)
+        while time.monotonic() < deadline:
+            lengths = [len(x) for x in streams]
+            time.sleep(0.05)
+            grown = zip(streams, lengths, strict=True)
+            if all(len(x) == n or x[-1][0] >= stamp for x, n in grown):
+                return
+
+    def _spin(self) -> None:
+        if REALTIME:  # this thread only: below every node, above the host's other work
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(WATCHER_PRIORITY))
+        while not self._stopping.is_set():
+            self.executor.spin_once(timeout_sec=0.05)
+
     def close(self) -> None:
         self._stopping.set()
         self._thread.join()
@@ -301,6 +320,8 @@ class LiveGraph:
         w.wait(lambda: any(s[1] == 'active' for s in w.status), 'the amplifier to be active')
         w.wait(lambda: sum(1 for s in list(w.state) if not s[1] and s[3]) > 200,
                'the controller to command 0.2 s')
+        w.wait(lambda: sum(1 for t in list(w.truth)[-300:] if t[1]) > 200,
+               'the motor to turn 0.2 s')
 
     def __getitem__(self, name: str) -> Process:
         return self.processes[name]
@@ -385,6 +406,7 @@ def measure(graph: LiveGraph, fault: str, injected: float, observe: float = 0.6,
     """
     time.sleep(observe)
     w = graph.watcher
+    w.caught_up(injected + observe)
     candidates = []
     faulted = [s[0] for s in list(w.state) if s[1] and s[0] >= injected]
     if faulted:
@@ -403,7 +425,7 @@ def measure(graph: LiveGraph, fault: str, injected: float, observe: float = 0.6,
         stamp, row.detected_by = min(candidates)
         row.detection = stamp - injected
     samples = ([(t, rpm) for t, rpm, _ in list(w.truth)] if zero_from == 'truth'
-               else list(w.commands))
+               else w.commands())
     zero = first_zero(samples, injected)
     row.zero = None if zero is None else zero - injected
     ROWS.append(row)
