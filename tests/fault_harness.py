@@ -145,12 +145,16 @@ class Process:
 
     def lines(self) -> list[LogLine]:
         """Return the console lines written so far that are ROS log lines."""
-        found = []
+        found: list[LogLine] = []
         for raw in self.log.read_text(errors='replace').splitlines():
             match = LOG_LINE.search(raw)
             if match:
                 level, t, logger, text = match.groups()
                 found.append(LogLine(float(t), level, logger, text))
+            elif found and raw.strip():  # a message of several lines: join them
+                last = found[-1]
+                found[-1] = LogLine(last.time, last.level, last.logger,
+                                    f'{last.text} / {raw.strip()}'.removeprefix(' / '))
         return found
 
     def text(self) -> str:

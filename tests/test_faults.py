@@ -81,6 +81,14 @@ which the plant's demand in effect (what the wire delivered) stays 0, or the con
 command where the plant cannot tell (plant stopped or killed). Goals: 0 V within
 {TO_ZERO * 1e3:g} ms of detection, lost readings detected within {LOST_READINGS * 1e3:g} ms;
 the suite asserts them with {MARGIN * 1e3:g} ms of scheduling margin.
+
+What nothing in the graph can stop: the SMT-BD1 keeps its last speed word when its host
+dies (amplifier SIGKILL) or when it no longer listens (frozen, gone), as the thesis's rig
+would; the controller cannot reach the motor without it. What protects the load then is
+the hardware: the load runs into the end of its travel, where the crossover relief valves
+keep the pressure from building up ("if the actuator reaches the end of its travel, or if a
+fault were to occur": the thesis's appendix paper on the EHA; the plant model's
+`relief_pressure`, an engineering guess of 10 MPa).
 {note}"""
     write_table(Path(target), ROWS, header)
 
@@ -327,9 +335,9 @@ class TestRecorderFaults:
         seen = [t for t, _, _ in list(w.truth) if stamps[0] <= t <= t0]
         lost_tail = sum(1 for t in seen if t > stamps[-1])
         inside = sum(1 for t in seen if t <= stamps[-1])
-        row.data_lost = (f'the last {t0 - stamps[-1]:.2f} s: {lost_tail} of the {len(seen)} '
-                         f'truth messages the watcher saw; {len(stamps)} recovered, '
-                         f'{inside - len(stamps)} missing before them')
+        row.data_lost = (f'the last {t0 - stamps[-1]:.2f} s: {lost_tail} truth messages the '
+                         f'watcher saw; {len(stamps)} recovered before them (the watcher saw '
+                         f'{inside})')
         row.zero_note = 'the loop goes on'
         assert t0 - stamps[-1] <= FLUSH_PERIOD + MARGIN
         assert len(stamps) >= inside - inside // 100
