@@ -371,6 +371,10 @@ def first_zero(samples: Sequence[tuple[float, float]], after: float) -> float | 
     return zero_from
 
 
+CONSOLE_WIDTH = 300
+"""Characters of a console line the table shows (a traceback is cut)."""
+
+
 @dataclass
 class Row:
     """One row of docs/reliability.md, times in seconds after the injection."""
@@ -391,7 +395,9 @@ class Row:
             zero += f' ({(self.zero - self.detection) * 1e3:.1f} ms after detection)'
         if self.zero_note:
             zero += f'; {self.zero_note}'
-        console = self.console.replace('|', '\\|') or 'nothing at ERROR'
+        console = self.console if len(self.console) <= CONSOLE_WIDTH else (
+            self.console[:CONSOLE_WIDTH] + ' ...')
+        console = console.replace('|', '\\|') or 'nothing at ERROR'
         return f'| {self.fault} | {detection} | {zero} | {self.data_lost} | {console} |'
 
 

@@ -12,6 +12,7 @@ writes the table of docs/reliability.md there.
 
 from __future__ import annotations
 
+import contextlib
 import datetime
 import os
 import re
@@ -358,8 +359,11 @@ class TestRecorderFaults:
         w.wait(lambda: any(p.stat().st_size >= limit for p in bag.glob('*.mcap')),
                'the bag to reach RLIMIT_FSIZE', timeout=30.0)
         t0 = max(p.stat().st_mtime for p in bag.glob('*.mcap'))  # the last write that fit
+        with contextlib.suppress(AssertionError):  # measured as it is when nothing is said
+            w.wait(lambda: graph.console(['recorder_full'], after=t0) or recorder.popen.poll(),
+                   'the recorder to say or to exit', timeout=15.0)
         row = measure(graph, 'disk full for the recorder (RLIMIT_FSIZE, EFBIG)', t0,
-                      observe=3.0)
+                      observe=0.2)
         code = recorder.wait(5.0)
         kept = subprocess.run([str(EHA_BAG), 'info', str(bag)], capture_output=True,
                               text=True, timeout=60, check=False)
