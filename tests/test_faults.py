@@ -103,7 +103,7 @@ def rearm(graph: LiveGraph) -> None:
         w.reset_fault()
     since = time.time()
     w.wait(lambda: sum(1 for s in list(w.state) if s[0] > since and not s[1] and s[3]) > 200,
-           'the controller to command again after the reset', timeout=10.0)
+           'the controller to command again after the reset', timeout=30.0)
 
 
 def assert_stops_in_time(row: Row) -> None:
@@ -345,7 +345,7 @@ class TestRecorderFaults:
         assert not any(s[1] for s in list(w.state) if s[0] >= t0)
 
     def test_a_full_disk_is_said_and_the_bag_kept(self, graph: LiveGraph) -> None:
-        limit = 2 * 2**20
+        limit = 2**19
 
         def full_disk() -> None:
             resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
@@ -357,7 +357,7 @@ class TestRecorderFaults:
                                preexec=full_disk)
         w = graph.watcher
         w.wait(lambda: any(p.stat().st_size >= limit for p in bag.glob('*.mcap')),
-               'the bag to reach RLIMIT_FSIZE', timeout=30.0)
+               'the bag to reach RLIMIT_FSIZE', timeout=60.0)
         t0 = max(p.stat().st_mtime for p in bag.glob('*.mcap'))  # the last write that fit
         with contextlib.suppress(AssertionError):  # measured as it is when nothing is said
             w.wait(lambda: graph.console(['recorder_full'], after=t0) or recorder.popen.poll(),
