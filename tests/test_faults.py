@@ -216,7 +216,7 @@ def loop(tmp_path: Path) -> object:
         g.stop()
 
 
-@pytest.mark.parametrize('signum', [signal.SIGSTOP, signal.SIGKILL])
+@pytest.mark.parametrize('signum', [signal.SIGSTOP, signal.SIGKILL], ids=['SIGSTOP', 'SIGKILL'])
 def test_plant_stop_is_caught_by_the_controller(loop: LiveGraph, signum: int) -> None:
     t0 = loop['plant'].signal(signum)
     name = signal.Signals(signum).name
