@@ -20,7 +20,14 @@ from rclpy.lifecycle import LifecycleNode, State, TransitionCallbackReturn
 from rclpy.task import Future
 from std_msgs.msg import String
 
-from eha_common.runtime import descriptor, diagnostics_array, future_failure, run_node
+from eha_common.runtime import (
+    accept_integer_literals,
+    declare_parameter,
+    descriptor,
+    diagnostics_array,
+    future_failure,
+    run_node,
+)
 from eha_common.topics import (
     COMMAND_TOPIC,
     DIAGNOSTICS_TOPIC,
@@ -90,32 +97,33 @@ class AmplifierNode(LifecycleNode):
 
         """
         super().__init__('amplifier', **kwargs)
+        accept_integer_literals(self)
         self.add_on_set_parameters_callback(self._check_parameters)
-        self.declare_parameter('port', '', descriptor(
+        declare_parameter(self, 'port', '', descriptor(
             f'serial device of the SMT-BD1; empty: the pty path from {SERIAL_PORT_TOPIC}'))
-        self.declare_parameter('watchdog_time', 0.020, descriptor(
+        declare_parameter(self, 'watchdog_time', 0.020, descriptor(
             'age of the newest demand after which 0 rpm (CV0000) is sent [s]',
             floating=(0.002, 10.0)))
-        self.declare_parameter('prompt_timeout', 0.1, descriptor(
+        declare_parameter(self, 'prompt_timeout', 0.1, descriptor(
             'wait for the ":" prompt after a frame before resending it [s]',
             floating=(0.02, 10.0)))
-        self.declare_parameter('max_retries', 2, descriptor(
+        declare_parameter(self, 'max_retries', 2, descriptor(
             'resends of a frame without prompt before the link faults', integer=(0, 10)))
-        self.declare_parameter('negative_encoding', NegativeEncoding.ONES_COMPLEMENT.value,
+        declare_parameter(self, 'negative_encoding', NegativeEncoding.ONES_COMPLEMENT.value,
             descriptor('encoding of the speed words of negative demands: ones_complement '
                        "(serial_cstm's ~int_val) or twos_complement"))
-        self.declare_parameter('disconnect_at_cleanup', True, descriptor(
+        declare_parameter(self, 'disconnect_at_cleanup', True, descriptor(
             'send disconnect.txt after stop.txt at cleanup, shutdown and exit'))
-        self.speed_input: str = self.declare_parameter('speed_input', 'serial', descriptor(
+        self.speed_input: str = declare_parameter(self, 'speed_input', 'serial', descriptor(
             'speed demand input: serial (initiate + manual, CV frames from the motor command '
             'topic) or analog (initiate + automatic; the +-10 V line carries the demand, '
             'this node only sets the amplifier up and stops it)', read_only=True)).value
         if self.speed_input not in SPEED_INPUTS:
             msg = f'speed_input: {self.speed_input!r} is not one of {", ".join(SPEED_INPUTS)}'
             raise ParameterException(msg, ('speed_input',))
-        status_rate = self.declare_parameter('status_rate', 10.0, descriptor(
+        status_rate = declare_parameter(self, 'status_rate', 10.0, descriptor(
             f'rate of {STATUS_TOPIC} [Hz]', floating=(0.1, 100.0), read_only=True)).value
-        self.autostart: bool = self.declare_parameter('autostart', True, descriptor(
+        self.autostart: bool = declare_parameter(self, 'autostart', True, descriptor(
             'configure and activate at start-up', read_only=True)).value
 
         self.startup_failure = Future()
@@ -132,6 +140,8 @@ class AmplifierNode(LifecycleNode):
         self._fault_text = ''
         self._last_error = ''
         self._fault_count = 0
+        self._watchdog_trips = 0
+        self._watchdog_tripped = False
         self._rejected_before = 0
         self._rate_mark = (time.monotonic(), 0)
         self._diagnostics_mark = (0, 0)
@@ -206,6 +216,10 @@ class AmplifierNode(LifecycleNode):
             return  # _handle_link_faults reports it
         self._demand_word = word
         self._demand_time = time.monotonic()
+        if self._watchdog_tripped and link.watchdog_trips == self._watchdog_trips:
+            self._watchdog_tripped = False
+            self.get_logger().warning(f'{COMMAND_TOPIC} back: following the demands again')
+            self.publish_status()
 
     # --- lifecycle -----------------------------------------------------------------------
 
@@ -253,6 +267,7 @@ class AmplifierNode(LifecycleNode):
             self._link = None
             return TransitionCallbackReturn.ERROR
         self._encoder = encoder
+        self._watchdog_trips, self._watchdog_tripped = 0, False
         self._demand_word, self._demand_time = 0, -math.inf
         self._fault_text = self._last_error = ''
         self._command_sub = self.create_subscription(
@@ -313,7 +328,11 @@ class AmplifierNode(LifecycleNode):
         if link is None:
             return
         # A faulted link has already sent what it could; close() then only releases the port.
-        link.close()
+        if not link.close():
+            self._record_error(
+                f'the stop frames (CV0000, stop.txt) were not acknowledged by the SMT-BD1 on '
+                f'{link.config.port}: the motor may still be running at its last speed')
+        self._watchdog_tripped = False
         self._stats = link.stats()
         self._rejected_before += self._stats.errors
         self._demand_word, self._demand_time = 0, time.monotonic()
@@ -331,6 +350,7 @@ class AmplifierNode(LifecycleNode):
         self._faults.put((link, fault))
 
     def _handle_link_faults(self) -> None:
+        self._check_watchdog()
         while True:
             try:
                 link, fault = self._faults.get_nowait()
@@ -339,6 +359,7 @@ class AmplifierNode(LifecycleNode):
             if link is not self._link:
                 continue  # that link's configure already failed and reported it
             self._record_fault(fault)
+            self.publish_status()  # now: the transitions below wait for the port to close
             state = self.lifecycle_state
             if state == 'active':
                 self.trigger_deactivate()  # returns ERROR; on_error closes the port
@@ -346,6 +367,24 @@ class AmplifierNode(LifecycleNode):
                 self.trigger_cleanup()
             self.publish_status()
             self.publish_diagnostics()
+
+    def _check_watchdog(self) -> None:
+        """Report a new watchdog trip of the link: ERROR, status ``fault`` until demands return."""
+        link = self._link
+        if link is None or not self._active:
+            return
+        trips = link.watchdog_trips
+        if trips == self._watchdog_trips:
+            return
+        self._watchdog_trips = trips
+        watchdog_time = self._link_config.scheduler.watchdog_time
+        if time.monotonic() - self._demand_time < watchdog_time:
+            return  # demands came again since the trip
+        self._watchdog_tripped = True
+        self.get_logger().error(
+            f'watchdog: no {COMMAND_TOPIC} for {watchdog_time * 1e3:g} ms, CV0000 sent '
+            '(0 rpm); status fault until demands return')
+        self.publish_status()
 
     def _record_fault(self, fault: LinkFault) -> None:
         scheduler = self._link_config.scheduler
@@ -376,7 +415,8 @@ class AmplifierNode(LifecycleNode):
         now = time.monotonic()
         msg.port = self.port if self._link_config is None else self._link_config.port
         state = self.lifecycle_state
-        msg.state = 'fault' if self._fault_text and state != 'finalized' else state
+        faulted = self._fault_text or self._watchdog_tripped
+        msg.state = 'fault' if faulted and state != 'finalized' else state
         msg.last_word = self._last_word()
         msg.errors = self._fault_count + self._rejected_before
         msg.last_error = self._last_error
@@ -417,6 +457,9 @@ class AmplifierNode(LifecycleNode):
         status.hardware_id = self.port if self._link_config is None else self._link_config.port
         if self._last_error:
             status.level, status.message = DiagnosticStatus.ERROR, self._last_error
+        elif self._watchdog_tripped:
+            status.level = DiagnosticStatus.ERROR
+            status.message = f'watchdog tripped: no {COMMAND_TOPIC}, 0 rpm sent'
         elif state == 'unconfigured' and not self.port:
             status.level = DiagnosticStatus.WARN
             status.message = f'waiting for the pty path on {SERIAL_PORT_TOPIC}'
@@ -430,7 +473,7 @@ class AmplifierNode(LifecycleNode):
                 'report')
         else:
             status.level, status.message = DiagnosticStatus.OK, state
-        values = {'state': 'fault' if self._fault_text else state}
+        values = {'state': 'fault' if self._fault_text or self._watchdog_tripped else state}
         if stats is not None:
             values.update({
                 'command_rate [Hz]': f'{stats.command_rate_hz:.1f}',

@@ -140,6 +140,7 @@ class _InFlight:
     is_speed: bool
     sent_at: float
     attempts: int
+    stopping: bool
 
 
 class CommandScheduler:
@@ -147,7 +148,8 @@ class CommandScheduler:
 
     Call :meth:`offer` with demands, :meth:`on_bytes` with received bytes and
     :meth:`poll` whenever time passes; write what :meth:`poll` returns at once
-    (its time is taken as the write time). Times must not decrease.
+    (its time is taken as the write time). Times must not decrease. A stop frame without
+    a prompt ends the stop: the device is not answering, the rest would wait in vain.
     """
 
     def __init__(
@@ -167,6 +169,7 @@ class CommandScheduler:
         self._demand_time = 0.0
         self._demand_fresh = False
         self._rejected = False
+        self._stop_acknowledged = False
         self._latencies: deque[float] = deque(maxlen=self.config.latency_window)
         self._first_speed_time: float | None = None
         self._last_speed_time: float | None = None
@@ -195,6 +198,16 @@ class CommandScheduler:
     def fault(self) -> LinkFault | None:
         """The fault that stopped the link, or None."""
         return self._fault
+
+    @property
+    def stop_acknowledged(self) -> bool:
+        """Every stop frame got its prompt (False until the stop has ended so)."""
+        return self._stop_acknowledged
+
+    @property
+    def watchdog_trips(self) -> int:
+        """Times the watchdog replaced a stale demand by 0 rpm."""
+        return self._counts['watchdog_trips']
 
     @property
     def in_flight(self) -> bytes | None:
@@ -295,7 +308,9 @@ class CommandScheduler:
             self._counts['timeouts'] += 1
             self._rejected = False
             self._in_flight = None
-            if self._state is SchedulerState.RUNNING:
+            if flight.stopping:
+                self._commands.clear()  # the device does not answer: end the stop
+            elif self._state is SchedulerState.RUNNING:
                 if flight.attempts > self.config.max_retries:
                     self._begin_stop(self._stop_frames, LinkFault.NO_PROMPT)
                 elif flight.is_speed:
@@ -309,6 +324,7 @@ class CommandScheduler:
             return self._send(self._commands.popleft(), t, False, 1)
         if self._state is SchedulerState.STOPPING:
             self._state = SchedulerState.STOPPED
+            self._stop_acknowledged = flight is None or not flight.stopping
             return None
         if self._demand_fresh:
             return self._send_demand(t, 1)
@@ -352,7 +368,8 @@ class CommandScheduler:
         return self._send(speed_frame(self._demand), t, True, attempts)
 
     def _send(self, frame: bytes, t: float, is_speed: bool, attempts: int) -> bytes:
-        self._in_flight = _InFlight(frame, is_speed, t, attempts)
+        self._in_flight = _InFlight(frame, is_speed, t, attempts,
+                                    self._state is SchedulerState.STOPPING)
         self._counts['frames'] += 1
         return frame
 
@@ -465,6 +482,11 @@ class SerialLink:
         with self._cond:
             return None if self._scheduler is None else self._scheduler.fault
 
+    @property
+    def watchdog_trips(self) -> int:
+        """Times the watchdog replaced a stale demand by 0 rpm (a cheap read, no lock)."""
+        return 0 if self._scheduler is None else self._scheduler.watchdog_trips
+
     def stats(self) -> LinkStats:
         """Return the scheduler's statistics."""
         with self._cond:
@@ -522,11 +544,16 @@ class SerialLink:
             if scheduler.in_flight is None:
                 self._cond.notify_all()
 
-    def close(self) -> None:
-        """Send ``CV0000`` and the stop sequence, stop the threads, close the port."""
+    def close(self) -> bool:
+        """Send ``CV0000`` and the stop sequence, stop the threads, close the port.
+
+        Returns whether the device acknowledged every stop frame (False: it may still be
+        running). A frame without prompt ends the stop, so that takes at most about two
+        prompt timeouts. A link that was not open returns True.
+        """
         port, scheduler = self._port, self._scheduler
         if port is None or scheduler is None:
-            return
+            return True
         with self._cond:
             scheduler.stop(self._close_frames)
             self._cond.notify_all()
@@ -534,6 +561,7 @@ class SerialLink:
                 lambda: scheduler.state is SchedulerState.STOPPED,
                 timeout=self._bound(len(self._close_frames)),
             )
+            acknowledged = scheduler.stop_acknowledged
             scheduler.abort()
             self._halt = True
             self._cond.notify_all()
@@ -545,6 +573,7 @@ class SerialLink:
         with contextlib.suppress(serial.SerialException, OSError):
             port.close()
         self._port = None
+        return acknowledged
 
     def __enter__(self) -> SerialLink:
         self.open()

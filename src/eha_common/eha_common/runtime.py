@@ -1,8 +1,9 @@
-"""Node runtime: the ``main`` every EHA node runs, and its parameter descriptors.
+"""Node runtime: the ``main`` every EHA node runs, and its parameter declarations.
 
 :func:`run_node` is the life of a node process: rclpy without its signal handlers, the node
 built, an executor spun until a signal, ``done`` or a ``failure``, then the node's safe
-stop. Exit codes and signal handling: docs/nodes.md.
+stop. :func:`declare_parameter` and :func:`accept_integer_literals` let a float parameter
+take an integer literal. Exit codes and signal handling: docs/nodes.md.
 """
 
 from __future__ import annotations
@@ -10,7 +11,7 @@ from __future__ import annotations
 import signal
 import sys
 import traceback
-from typing import TYPE_CHECKING, TypeVar
+from typing import TYPE_CHECKING, Any, TypeVar
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
@@ -19,6 +20,7 @@ from rclpy.exceptions import ParameterException
 from rclpy.executors import Executor, SingleThreadedExecutor
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
 
 from .realtime import freeze_gc, set_process_fifo
@@ -66,6 +68,45 @@ def descriptor(
     if integer is not None:
         result.integer_range = [IntegerRange(from_value=integer[0], to_value=integer[1], step=1)]
     return result
+
+
+def declare_parameter(node: Node, name: str, default: Any,
+                      parameter_descriptor: ParameterDescriptor | None = None) -> Parameter:
+    """``node.declare_parameter``, with an integer override taken for a float parameter.
+
+    ROS types ``-p kp:=585`` as an integer, which a parameter declared with a float default
+    refuses; here such an override becomes the float before the declaration. Run-time
+    changes: :func:`accept_integer_literals`.
+    """
+    if isinstance(default, float):
+        overrides = node._parameter_overrides  # noqa: SLF001 (rclpy has no public setter)
+        override = overrides.get(name)
+        if override is not None and override.type_ is Parameter.Type.INTEGER:
+            overrides[name] = Parameter(name, value=float(override.value))
+    return node.declare_parameter(name, default, parameter_descriptor)
+
+
+def accept_integer_literals(
+    node: Node,
+    then: Callable[[list[Parameter]], list[Parameter]] | None = None,
+) -> None:
+    """Make set_parameters take an integer for a parameter declared as a float.
+
+    Registers the node's pre-set-parameters callback: rclpy concatenates the lists that
+    several such callbacks return, so a node with its own passes it as ``then``, which
+    sees the converted parameters.
+    """
+    def convert(parameters: list[Parameter]) -> list[Parameter]:
+        converted = [
+            Parameter(p.name, value=float(p.value))
+            if p.type_ is Parameter.Type.INTEGER and node.has_parameter(p.name)
+            and node.get_parameter(p.name).type_ is Parameter.Type.DOUBLE
+            else p
+            for p in parameters
+        ]
+        return converted if then is None else then(converted)
+
+    node.add_pre_set_parameters_callback(convert)
 
 
 def diagnostics_array(clock: Clock, status: DiagnosticStatus) -> DiagnosticArray:
@@ -147,7 +188,8 @@ def run_node(
         prepare: Called with the node and logger once its executor holds it.
         done: True when the node has finished its work (exit 0).
         failure: Why the node cannot go on (logged, exit 1), None while it can.
-        finish: The node's safe stop, before ``destroy_node`` (signals ignored).
+        finish: The node's safe stop, before ``destroy_node`` (signals ignored from then
+            until the process ends: launch may forward a second SIGINT).
         start_errors: How an error of ``make`` ends, the first match wins (after a
             signal every error is the requested stop).
         switch_interval: Interpreter switch interval [s] for the whole run, None: unchanged.
@@ -165,7 +207,8 @@ def run_node(
         stop.append(signum)
 
     rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
-    handlers = {signum: signal.signal(signum, interrupt) for signum in SIGNALS}
+    for signum in SIGNALS:
+        signal.signal(signum, interrupt)
     previous_switch_interval = sys.getswitchinterval()
     if switch_interval is not None:
         sys.setswitchinterval(switch_interval)
@@ -208,12 +251,10 @@ def run_node(
             node.destroy_node()
         rclpy.try_shutdown()
         sys.setswitchinterval(previous_switch_interval)
-        for signum, handler in handlers.items():
-            signal.signal(signum, handler)
 
 
 __all__ = [
     'EXECUTORS', 'INVALID_PARAMETER', 'SIGNALS', 'SPIN_TIMEOUT', 'SWITCH_INTERVAL', 'StartError',
-    'descriptor', 'diagnostics_array', 'future_failure', 'loop_failure', 'make_executor',
-    'run_node', 'tune_for_loop',
+    'accept_integer_literals', 'declare_parameter', 'descriptor', 'diagnostics_array',
+    'future_failure', 'loop_failure', 'make_executor', 'run_node', 'tune_for_loop',
 ]

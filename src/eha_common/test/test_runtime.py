@@ -2,15 +2,20 @@
 
 import os
 import signal
+import subprocess
 import sys
 
 import pytest
+import rclpy
 from rclpy.exceptions import ParameterException
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 
 from eha_common.runtime import (
     EXECUTORS,
     INVALID_PARAMETER,
+    accept_integer_literals,
+    declare_parameter,
     descriptor,
     diagnostics_array,
     loop_failure,
@@ -24,6 +29,15 @@ ARGV = ['probe']
 @pytest.fixture(autouse=True)
 def domain(monkeypatch):
     monkeypatch.setenv('ROS_DOMAIN_ID', str(domain_id()))
+
+
+@pytest.fixture(autouse=True)
+def pytest_signal_handlers():
+    """run_node leaves SIGINT and SIGTERM ignored for good; give pytest its own back."""
+    handlers = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+    yield
+    for signum, handler in handlers.items():
+        signal.signal(signum, handler)
 
 
 class Probe(Node):
@@ -79,13 +93,65 @@ def test_descriptor_carries_the_description_ranges_and_read_only():
 @pytest.mark.parametrize('kind', EXECUTORS)
 @pytest.mark.parametrize('signum', [signal.SIGINT, signal.SIGTERM])
 def test_a_signal_while_spinning_stops_safely_and_exits_0(kind, signum):
-    handlers = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
     interval = sys.getswitchinterval()
     events = []
     assert run(events, send(signum), executor=kind, switch_interval=1e-4) == 0
     assert events == ['made', ('finish', True), 'destroyed']
-    assert {s: signal.getsignal(s) for s in handlers} == handlers
+    # Still ignored after main: launch forwards a second SIGINT to a node already stopping.
+    assert all(signal.getsignal(s) is signal.SIG_IGN for s in (signal.SIGINT, signal.SIGTERM))
     assert sys.getswitchinterval() == interval
+
+
+SECOND_SIGNAL_CHILD = """
+import os, signal, sys, time
+from rclpy.node import Node
+from eha_common.runtime import run_node
+
+class Probe(Node):
+    def __init__(self):
+        super().__init__('probe')
+        self.create_timer(0.01, lambda: os.kill(os.getpid(), signal.SIGINT))
+
+code = run_node('probe', ['probe'], Probe)
+os.kill(os.getpid(), signal.SIGINT)  # the second SIGINT, after main has returned
+time.sleep(0.2)
+sys.exit(code)
+"""
+
+
+def test_a_second_sigint_after_the_stop_does_not_kill_the_process():
+    # Before issue 22 run_node restored Python's handler: the second SIGINT raised
+    # KeyboardInterrupt at exit (a traceback; status -2 under launch).
+    done = subprocess.run([sys.executable, '-c', SECOND_SIGNAL_CHILD], capture_output=True,
+                          text=True, timeout=60, check=False)
+    assert done.returncode == 0, done.stderr
+    assert 'Traceback' not in done.stderr
+    assert 'KeyboardInterrupt' not in done.stderr
+
+
+def test_float_parameters_take_integer_literals_at_start_and_at_run_time():
+    rclpy.init(args=['probe', '--ros-args', '-p', 'gain:=585', '-p', 'count:=3'])
+    try:
+        node = Node('probe')
+        seen = []
+        accept_integer_literals(node, lambda parameters: seen.append(parameters) or parameters)
+        gain = declare_parameter(node, 'gain', 1.0, descriptor('gain', (0.0, 1000.0)))
+        count = declare_parameter(node, 'count', 1, descriptor('count', integer=(0, 9)))
+        assert (gain.value, gain.type_) == (585.0, Parameter.Type.DOUBLE)
+        assert (count.value, count.type_) == (3, Parameter.Type.INTEGER)
+        (result,) = node.set_parameters([Parameter('gain', value=600)])
+        assert result.successful, result.reason
+        assert node.get_parameter('gain').value == 600.0
+        assert seen[-1][0].type_ is Parameter.Type.DOUBLE  # ``then`` sees the float
+        # An integer parameter is not turned into a float, and ranges still apply.
+        (result,) = node.set_parameters([Parameter('count', value=4)])
+        assert result.successful and node.get_parameter('count').value == 4
+        (result,) = node.set_parameters([Parameter('gain', value=2000)])
+        assert not result.successful
+        assert node.get_parameter('gain').value == 600.0
+        node.destroy_node()
+    finally:
+        rclpy.shutdown()
 
 
 def test_a_signal_while_the_node_is_made_exits_0_without_a_node():

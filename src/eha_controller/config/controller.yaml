@@ -24,7 +24,14 @@ controller:
     reference_frequency: 0.2         # sine frequency [Hz] (section 6.1)
     stroke_min: 0.0                  # references outside [stroke_min, stroke_max] are refused [m]
     stroke_max: 0.12                 # the 12 cm stroke (section 7.1)
-    # Safety: no encoder reading for longer than this, or a NaN/infinite one, latches a fault
-    # that holds 0 V until ~/reset_fault [s].
-    encoder_timeout: 0.005
+    # Safety. A reading farther than stroke_margin outside [stroke_min, stroke_max], one that
+    # moved faster than max_plausible_speed since the previous one (plus one count) or a
+    # NaN/infinite one latches a fault that holds 0 V until ~/reset_fault.
+    # max_plausible_speed [m/s] defaults to 1.5 x the rod speed at full pump flow
+    # (eha_common.actuator: 4000 rpm x D_p / A = 0.140 m/s), the encoder's rule too.
+    stroke_margin: 0.005             # [m]
+    # No reading for longer than encoder_timeout: 0 V until a fresh one comes; no reading for
+    # longer than encoder_gap_latch: the fault latches.
+    encoder_timeout: 0.01            # ten samples at 1 kHz [s]
+    encoder_gap_latch: 0.1           # [s]
     rate: 1000.0                     # tick rate [Hz] (read-only)

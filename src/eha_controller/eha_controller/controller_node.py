@@ -25,6 +25,8 @@ from eha_common.intake import PolledSubscription, intake_node
 from eha_common.realtime import DeadlineLoop
 from eha_common.runtime import (
     EXECUTORS,
+    accept_integer_literals,
+    declare_parameter,
     descriptor,
     diagnostics_array,
     loop_failure,
@@ -121,9 +123,11 @@ class ControllerNode(Node):
         self._last_tick_ns: int | None = None
         self._periods: list[int] = []
         self._reading_ages: list[int] = []
+        self._logged_fault = ''
+        self._gap_since: float | None = None
 
         self._names = tuple(
-            self.declare_parameter(spec.name, spec.default, parameter_descriptor(spec)).name
+            declare_parameter(self, spec.name, spec.default, parameter_descriptor(spec)).name
             for spec in parameter_specs(controller))
         values = self._values()
         try:
@@ -152,7 +156,7 @@ class ControllerNode(Node):
             self._intake, EncoderReading, READING_TOPIC, NEWEST_READING_QOS)
         self.create_subscription(Reference, REFERENCE_TOPIC, self._on_reference, RELIABLE_QOS)
         self.create_service(Trigger, '~/reset_fault', self._on_reset_fault)
-        self.add_pre_set_parameters_callback(self._follow_law_defaults)
+        accept_integer_literals(self, self._follow_law_defaults)
         self.add_on_set_parameters_callback(self._check_parameters)
         self.create_timer(DIAGNOSTICS_PERIOD, self.publish_diagnostics)
         self._timer = None
@@ -230,8 +234,9 @@ class ControllerNode(Node):
         with self._lock:
             self._position_stamp = stamp
             self._reading_ages.append(received_ns - stamp.sec * 1_000_000_000 - stamp.nanosec)
-            started = self._supervisor.on_reading((received_ns - self._origin_ns) * 1e-9,
-                                                  msg.position)
+            started = self._supervisor.on_reading(
+                (received_ns - self._origin_ns) * 1e-9, msg.position,
+                (stamp.sec * 1_000_000_000 + stamp.nanosec - self._origin_ns) * 1e-9)
         if started:
             self.get_logger().info(f'first encoder reading {msg.position:.9f} m: running')
 
@@ -250,6 +255,7 @@ class ControllerNode(Node):
             latched = self._supervisor.loop.state.fault
             success, text = self._supervisor.reset_fault(self._now())
         if success and latched:
+            self._logged_fault = ''
             self.get_logger().info(text)
         return success, text
 
@@ -313,6 +319,30 @@ class ControllerNode(Node):
             state.position_stamp = self._position_stamp
             self._command_pub.publish(command)
             self._state_pub.publish(state)
+            fault, reason = state.fault, state.fault_reason
+            gap = s is not None and s.gap
+            reading_time = supervisor.loop.reading_time
+        self._log_changes(fault, reason, gap, reading_time)
+
+    def _log_changes(self, fault: bool, reason: str, gap: bool, reading_time: float) -> None:
+        """Log a latched fault once at ERROR, a gap in the readings at WARN, and the ends."""
+        logger = self.get_logger()
+        if fault and reason != self._logged_fault:
+            self._logged_fault = reason
+            self._gap_since = None
+            logger.error(f'fault latched: {reason}; 0 V until ~/reset_fault')
+        elif not fault:
+            self._logged_fault = ''
+        if gap and self._gap_since is None:
+            self._gap_since = reading_time
+            loop = self._supervisor.loop
+            logger.warning(
+                f'no encoder reading for over {loop.encoder_timeout * 1e3:g} ms: 0 V until a '
+                f'fresh one (a fault latches after {loop.encoder_gap_latch * 1e3:g} ms)')
+        elif not gap and not fault and self._gap_since is not None:
+            logger.info(f'encoder readings back after a gap of '
+                        f'{(reading_time - self._gap_since) * 1e3:.1f} ms: control resumed')
+            self._gap_since = None
 
     # --- reports and exit ----------------------------------------------------------------
 

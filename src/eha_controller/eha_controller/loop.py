@@ -8,7 +8,12 @@ the fault latch live here too, so the simulator exercises them as well.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import TYPE_CHECKING
+
+from eha_common.actuator import MAX_PLAUSIBLE_SPEED, SCALE_RESOLUTION
+
+from .reference import STROKE
 
 if TYPE_CHECKING:
     from eha_controller.laws import ControlLaw
@@ -16,8 +21,12 @@ if TYPE_CHECKING:
 
 _INF = math.inf
 
-DEFAULT_ENCODER_TIMEOUT = 0.005
-"""Longest accepted age of the newest encoder reading [s]."""
+DEFAULT_ENCODER_TIMEOUT = 0.01
+"""Age of the newest encoder reading beyond which the output is 0 V [s] (ten 1 kHz samples)."""
+DEFAULT_ENCODER_GAP_LATCH = 0.1
+"""Age of the newest encoder reading beyond which a fault latches [s]; shorter gaps resume."""
+DEFAULT_STROKE_MARGIN = 0.005
+"""How far outside the stroke a reading may be before it is implausible [m]."""
 
 
 def check_encoder_timeout(timeout: float) -> float:
@@ -28,12 +37,63 @@ def check_encoder_timeout(timeout: float) -> float:
     return timeout
 
 
+def check_encoder_gap_latch(gap_latch: float, timeout: float) -> float:
+    """Return ``gap_latch`` [s] if it is in [``timeout``, 1] s, else raise ValueError naming it."""
+    if not timeout <= gap_latch <= 1.0:
+        msg = (f'encoder_gap_latch: {gap_latch} s must be in [encoder_timeout, 1] s '
+               f'= [{timeout:g}, 1] s')
+        raise ValueError(msg)
+    return gap_latch
+
+
+@dataclass(frozen=True)
+class ReadingLimits:
+    """What an encoder reading may be: in the stroke, and no faster than the actuator moves.
+
+    A reading outside ``stroke`` widened by ``margin``, or one that moved farther since the
+    previous reading than ``max_speed`` times the time between their samples plus
+    ``tolerance`` (one count of the scale), is implausible.
+    """
+
+    stroke: tuple[float, float] = STROKE
+    """(lowest, highest) position of the load [m]."""
+    margin: float = DEFAULT_STROKE_MARGIN
+    """Allowance beyond each end of the stroke [m]."""
+    max_speed: float = MAX_PLAUSIBLE_SPEED
+    """Fastest plausible load speed [m/s] (eha_common.actuator, the encoder's rule too)."""
+    tolerance: float = SCALE_RESOLUTION
+    """Quantisation allowed on top of the speed limit [m]."""
+
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.margin <= 1.0:
+            raise ValueError(f'stroke_margin: {self.margin} m must be in [0, 1] m')
+        low, high = self.stroke
+        if not (math.isfinite(low) and math.isfinite(high) and low < high):
+            raise ValueError(f'stroke_min, stroke_max: {low}, {high} m must be finite, '
+                             'stroke_min < stroke_max')
+
+    def implausibility(self, position: float, previous: float, dt: float) -> str:
+        """Why ``position`` [m], ``dt`` [s] after ``previous`` (NaN: none), is implausible; ''."""
+        low, high = self.stroke
+        margin = self.margin
+        if not low - margin <= position <= high + margin:
+            return (f'encoder reading {position:.6f} m is outside the stroke '
+                    f'[{low:g}, {high:g}] m (margin {margin * 1e3:g} mm)')
+        step = abs(position - previous)
+        limit = self.max_speed * max(dt, 0.0) + self.tolerance
+        if step > limit:
+            return (f'encoder reading jumped {(position - previous) * 1e3:+.4f} mm in '
+                    f'{dt * 1e3:.1f} ms (at most {limit * 1e3:.4f} mm at '
+                    f'{self.max_speed:.3f} m/s)')
+        return ''
+
+
 class TickState:
     """What one tick computed (mutable, reused every tick: the loop runs at 1 kHz)."""
 
     __slots__ = (
         'time', 'reference', 'position', 'error', 'gain', 'integral', 'volts', 'clamped',
-        'threshold_raised', 'fault', 'fault_reason',
+        'threshold_raised', 'fault', 'fault_reason', 'gap',
     )
 
     def __init__(self) -> None:
@@ -48,15 +108,23 @@ class TickState:
         self.threshold_raised = False
         self.fault = False
         self.fault_reason = ''
+        self.gap = False
+        """No fresh reading (older than the encoder timeout, not yet latched): 0 V."""
 
 
 class ControllerLoop:
-    """The controller's tick: reference, law, encoder watchdog and fault latch.
+    """The controller's tick: reference, law, encoder watchdog, plausibility and fault latch.
+
+    While the newest reading is older than ``encoder_timeout`` the output is 0 V; a fresh
+    reading resumes the law, unless the gap grew beyond ``encoder_gap_latch``, which latches
+    a fault. A reading that ``limits`` find implausible latches a fault at once.
 
     Args:
         law: The control law (``eha_controller.laws``).
         reference: The reference generator, or None to follow :meth:`set_reference_value`.
-        encoder_timeout: Longest accepted age of the newest reading [s].
+        encoder_timeout: Age of the newest reading beyond which the output is 0 V [s].
+        encoder_gap_latch: Age of the newest reading beyond which a fault latches [s].
+        limits: The plausibility rule of the readings.
 
     """
 
@@ -65,20 +133,42 @@ class ControllerLoop:
         law: ControlLaw,
         reference: Reference | None,
         encoder_timeout: float = DEFAULT_ENCODER_TIMEOUT,
+        encoder_gap_latch: float = DEFAULT_ENCODER_GAP_LATCH,
+        limits: ReadingLimits | None = None,
     ) -> None:
         self.law = law
         self.reference = reference
         self.encoder_timeout = check_encoder_timeout(encoder_timeout)
+        self.encoder_gap_latch = check_encoder_gap_latch(encoder_gap_latch, encoder_timeout)
+        self.limits = limits or ReadingLimits()
         self.state = TickState()
         self._position = math.nan
         self._position_time = -math.inf
+        self._sample_time = -math.inf
         self._reference_value = math.nan
         self._last_time: float | None = None
 
-    def on_position(self, t: float, position: float) -> None:
-        """Take an encoder reading [m] made at time ``t`` [s]."""
+    @property
+    def reading_time(self) -> float:
+        """When the newest reading came [s] (-inf before the first)."""
+        return self._position_time
+
+    def on_position(self, t: float, position: float, sample_time: float | None = None) -> None:
+        """Take an encoder reading [m] that came at ``t`` [s], sampled at ``sample_time``.
+
+        ``sample_time`` (default ``t``) times the jump check against the previous reading.
+        """
+        sampled = t if sample_time is None else sample_time
+        if not self.state.fault and -_INF < position < _INF:
+            previous = self._position
+            reason = self.limits.implausibility(
+                position, previous if -_INF < previous < _INF else position,
+                sampled - self._sample_time)
+            if reason:
+                self.latch_fault(reason)
         self._position = position
         self._position_time = t
+        self._sample_time = sampled
 
     def set_reference_value(self, position: float) -> None:
         """Set the reference [m] when it comes from outside (reference topic, replay)."""
@@ -109,10 +199,11 @@ class ControllerLoop:
         s.reference = ref
         position = self._position
         s.position = position
+        s.gap = False
         if not s.fault and not (-_INF < position < _INF and -_INF < ref < _INF
                                 and t - self._position_time <= self.encoder_timeout):
             self._check_inputs(t, position, ref)
-        if s.fault:
+        if s.fault or s.gap:
             s.error = ref - position if math.isfinite(position) else 0.0
             s.gain = 0.0
             s.integral = 0.0
@@ -125,15 +216,20 @@ class ControllerLoop:
         return s
 
     def _check_inputs(self, t: float, position: float, ref: float) -> None:
-        """Latch the fault of a missing, stale or non-finite reading or reference, if any."""
+        """Latch the fault of a missing, stale or non-finite reading or reference, if any.
+
+        A reading older than the timeout but not than the gap latch sets ``state.gap``.
+        """
+        age = t - self._position_time
         if not math.isfinite(position):
             if self._position_time == -math.inf:
                 self.latch_fault('no encoder reading yet')
             else:
                 self.latch_fault(f'encoder reading is not finite ({position})')
-        elif t - self._position_time > self.encoder_timeout:
-            age = (t - self._position_time) * 1e3
-            self.latch_fault(f'no encoder reading for {age:.1f} ms '
-                             f'(timeout {self.encoder_timeout * 1e3:g} ms)')
+        elif age > self.encoder_gap_latch:
+            self.latch_fault(f'no encoder reading for {age * 1e3:.1f} ms '
+                             f'(encoder_gap_latch {self.encoder_gap_latch * 1e3:g} ms)')
+        elif age > self.encoder_timeout:
+            self.state.gap = True
         elif not math.isfinite(ref):
             self.latch_fault('no reference received')

@@ -11,10 +11,11 @@ import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
+from eha_common.actuator import MAX_PLAUSIBLE_SPEED
 from eha_common.realtime import LoopSettings
 
 from . import laws
-from .loop import DEFAULT_ENCODER_TIMEOUT
+from .loop import DEFAULT_ENCODER_GAP_LATCH, DEFAULT_ENCODER_TIMEOUT, DEFAULT_STROKE_MARGIN
 from .reference import REFERENCE_KINDS, STROKE, Hold, make_reference
 
 if TYPE_CHECKING:
@@ -48,6 +49,7 @@ REFERENCE_PARAMETERS = frozenset(
 """Parameters whose change restarts the reference."""
 STROKE_PARAMETERS = frozenset({'stroke_min', 'stroke_max'})
 """Parameters whose change re-checks the running reference."""
+
 
 
 @dataclass(frozen=True)
@@ -101,9 +103,19 @@ def parameter_specs(controller: str = DEFAULT_CONTROLLER) -> tuple[ParameterSpec
         ParameterSpec('reference_bias', math.nan, f'sine centre [m]; {nan_means}'),
         ParameterSpec('stroke_min', STROKE[0], 'lowest reference allowed [m]'),
         ParameterSpec('stroke_max', STROKE[1], 'highest reference allowed [m]'),
+        ParameterSpec('stroke_margin', DEFAULT_STROKE_MARGIN,
+                      'an encoder reading farther than this outside [stroke_min, stroke_max] '
+                      'latches a fault [m]', (0.0, 1.0)),
+        ParameterSpec('max_plausible_speed', MAX_PLAUSIBLE_SPEED,
+                      'an encoder reading that moved faster than this since the previous one '
+                      '(plus one count) latches a fault [m/s]; default 1.5 x the rod speed at '
+                      "4000 rpm (the encoder's rule too)", (1e-3, 100.0)),
         ParameterSpec('encoder_timeout', DEFAULT_ENCODER_TIMEOUT,
-                      'age of the newest encoder reading beyond which the output is 0 V and '
-                      'a fault latches [s]', (0.0, 1.0)),
+                      'age of the newest encoder reading beyond which the output is 0 V until '
+                      'a fresh reading comes [s]', (0.0, 1.0)),
+        ParameterSpec('encoder_gap_latch', DEFAULT_ENCODER_GAP_LATCH,
+                      'age of the newest encoder reading beyond which a fault latches (0 V '
+                      'until ~/reset_fault); from encoder_timeout to 1 s [s]', (0.0, 1.0)),
         ParameterSpec('rate', 1000.0, 'tick rate [Hz]', (1.0, 10000.0), read_only=True),
         ParameterSpec('scheduler', 'realtime',
                       'what calls the tick: realtime (a thread at absolute deadlines, see '

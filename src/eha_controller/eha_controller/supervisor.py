@@ -14,7 +14,13 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 from .laws import parameter_specs
-from .loop import ControllerLoop, TickState, check_encoder_timeout
+from .loop import (
+    ControllerLoop,
+    ReadingLimits,
+    TickState,
+    check_encoder_gap_latch,
+    check_encoder_timeout,
+)
 from .reference import Hold
 from .settings import (
     REFERENCE_PARAMETERS,
@@ -46,6 +52,8 @@ class Plan:
     law: ControlLaw | None
     """The new law, or None to keep the running one."""
     encoder_timeout: float
+    encoder_gap_latch: float
+    limits: ReadingLimits
     reference: ReferenceSpec
     restart_reference: bool
     """Start the reference again (NaN positions at the newest reading, t = 0 now)."""
@@ -58,7 +66,7 @@ class Supervisor:
 
     Args:
         values: The start-up parameters by name (``controller``, the law's, ``reference*``,
-            ``stroke_*``, ``encoder_timeout``).
+            ``stroke_*``, ``max_plausible_speed``, ``encoder_*``).
         on_refusal: Called with the reason of each refused reference.
 
     Raises:
@@ -92,7 +100,8 @@ class Supervisor:
         self._pending: Plan | None = None
         self._pending_names: set[str] = set()
         plan = self._plan(values, set(values))
-        self.loop = ControllerLoop(plan.law, None, plan.encoder_timeout)
+        self.loop = ControllerLoop(plan.law, None, plan.encoder_timeout,
+                                   plan.encoder_gap_latch, plan.limits)
         self.law_name = plan.law_name
         self.reference = plan.reference
 
@@ -114,7 +123,10 @@ class Supervisor:
         if changed & {'controller', *_law_keys(law_name)}:
             law = make_law_from_parameters(values)
         timeout = check_encoder_timeout(values['encoder_timeout'])
+        gap_latch = check_encoder_gap_latch(values['encoder_gap_latch'], timeout)
         spec = ReferenceSpec.from_parameters(values)
+        limits = ReadingLimits(spec.stroke, values['stroke_margin'],
+                               values['max_plausible_speed'])
         restart = bool(changed & REFERENCE_PARAMETERS)
         generator = None
         if not self.started:
@@ -137,13 +149,15 @@ class Supervisor:
                     Hold(self._topic_value, spec.stroke)
             except ValueError as exc:
                 raise ValueError(f'reference {spec.mode!r}: {exc}') from None
-        return Plan(law_name, law, timeout, spec, restart, generator)
+        return Plan(law_name, law, timeout, gap_latch, limits, spec, restart, generator)
 
     def _apply(self, plan: Plan, t: float) -> None:
         if plan.law is not None:
             self.loop.law = plan.law
             self.law_name = plan.law_name
         self.loop.encoder_timeout = plan.encoder_timeout
+        self.loop.encoder_gap_latch = plan.encoder_gap_latch
+        self.loop.limits = plan.limits
         self.reference = plan.reference
         if plan.restart_reference:
             self._topic_value = math.nan
@@ -154,14 +168,15 @@ class Supervisor:
 
     # --- inputs --------------------------------------------------------------------------
 
-    def on_reading(self, t: float, position: float) -> bool:
-        """Take an encoder reading made at ``t`` [s]; return whether it started the run.
+    def on_reading(self, t: float, position: float, sample_time: float | None = None) -> bool:
+        """Take an encoder reading that came at ``t`` [s]; return whether it started the run.
 
-        The first finite reading starts the reference there; a non-finite one before it
-        latches a fault.
+        ``sample_time`` [s, same clock] is when it was sampled (default ``t``). The first
+        finite reading starts the reference there; a non-finite one before it latches a
+        fault.
         """
         self.position, self.position_time = position, t
-        self.loop.on_position(t, position)
+        self.loop.on_position(t, position, sample_time)
         if self.started:
             return False
         if math.isfinite(position):

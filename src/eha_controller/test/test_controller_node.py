@@ -139,11 +139,16 @@ class Peer:
 
 
 class Harness(Peer):
-    """The node under test (encoder_timeout 1 s unless given) and the peer, one executor."""
+    """The node under test and the peer, one executor.
+
+    Unless given: encoder_timeout and encoder_gap_latch 1 s, max_plausible_speed 100 m/s
+    (the tests feed positions at will).
+    """
 
     def __init__(self, context, controller='proportional', **parameters):
         super().__init__(context)
-        parameters = {'encoder_timeout': 1.0, **parameters}
+        parameters = {'encoder_timeout': 1.0, 'encoder_gap_latch': 1.0,
+                      'max_plausible_speed': 100.0, **parameters}
         self.controller = ControllerNode(
             controller, context=context,
             parameter_overrides=[Parameter(k, value=v) for k, v in parameters.items()])
@@ -426,7 +431,8 @@ def test_a_start_up_reference_outside_the_stroke_at_the_first_reading_latches(
 
 
 def test_encoder_silence_latches_a_fault_until_reset(context):
-    h = Harness(context, reference_position=0.06, encoder_timeout=0.005)
+    h = Harness(context, reference_position=0.06, encoder_timeout=0.005,
+                encoder_gap_latch=0.005)
     try:
         h.feed(0.06)
         h.keep_sending(0.06 - 1e-3, 0.05)
@@ -440,7 +446,7 @@ def test_encoder_silence_latches_a_fault_until_reset(context):
 
         assert h.spin(1.0, until=faulted)
         state = faulted()[0]
-        age = float(re.search(r'no encoder reading for ([0-9.]+) ms \(timeout 5 ms\)',
+        age = float(re.search(r'no encoder reading for ([0-9.]+) ms \(encoder_gap_latch 5 ms\)',
                               state.fault_reason).group(1))
         assert 5.0 <= age < 5.0 + 50.0  # the first tick past the timeout (age to 0.1 ms), slack
         assert_zero(h.command_of(state))
@@ -453,7 +459,9 @@ def test_encoder_silence_latches_a_fault_until_reset(context):
         assert 'old' in response.message
         assert all(c.demand_volts == 0.0 for c in h.commands if stamp_ns(c) >= stamp_ns(state))
         # The rest does not depend on this process keeping readings within 5 ms.
-        assert h.controller.set_parameters([Parameter('encoder_timeout', value=1.0)])[0].successful
+        assert h.controller.set_parameters_atomically([
+            Parameter('encoder_timeout', value=1.0),
+            Parameter('encoder_gap_latch', value=1.0)]).successful
         # Readings resume; the fault holds until the reset.
         resumed = h.now_ns()
         assert h.keep_sending(0.06 - 1e-3, 5.0, until=lambda: len(h.states_after(resumed)) > 5)
@@ -542,7 +550,7 @@ def test_sigterm_publishes_a_zero_command_last_and_exits_0(context):
     command = [sys.executable, '-m', 'eha_controller.controller_node', '--ros-args',
                '--params-file', str(config_path('controller.yaml')),
                '-p', 'controller:=proportional', '-p', 'reference_position:=0.061',
-               '-p', 'encoder_timeout:=1.0']
+               '-p', 'encoder_timeout:=1.0', '-p', 'encoder_gap_latch:=1.0']
     process = subprocess.Popen(command, env={**os.environ, 'ROS_DOMAIN_ID': str(domain)},
                                stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
@@ -587,3 +595,71 @@ def test_an_unacknowledged_zero_command_at_stop_is_reported(harness_factory, cap
     err = capfd.readouterr().err
     assert 'the zero motor command was not acknowledged within 2 s' in err
     assert "watchdog (watchdog_time)" in err
+
+
+# Issue 22: plausibility, gaps, loud faults, integer literals
+
+
+def test_a_jump_faster_than_the_actuator_latches_once_at_error(harness_factory, capfd):
+    # The default speed limit: 1.5 x 4000 rpm x D_p / A = 0.21 m/s (thesis 3.1); -10 mm
+    # within a few ms of the previous reading is far beyond it.
+    h = harness_factory(reference_position=0.06, max_plausible_speed=0.2107)
+    h.feed(0.06)
+    state, command = h.feed(0.05)
+    assert state.fault
+    assert state.fault_reason.startswith('encoder reading jumped -10.0000 mm in ')
+    assert_zero(command)
+    h.keep_sending(0.05, 0.05)
+    err = capfd.readouterr().err
+    assert err.count('fault latched: encoder reading jumped') == 1, err
+    assert '[ERROR]' in err
+
+
+def test_a_reading_outside_the_stroke_latches(harness_factory):
+    h = harness_factory(reference_position=0.06)
+    h.feed(0.06)
+    state, command = h.feed(1.0)  # the issue's 1.0 m reading: 10 V before issue 22
+    assert state.fault
+    assert state.fault_reason == ('encoder reading 1.000000 m is outside the stroke '
+                                  '[0, 0.12] m (margin 5 mm)')
+    assert_zero(command)
+
+
+def test_a_short_gap_holds_0_v_and_resumes_with_the_console_told(harness_factory, capfd):
+    h = harness_factory(reference_position=0.06, encoder_timeout=0.01)
+    h.feed(0.059)
+    h.keep_sending(0.059, 0.05)
+    silent_from = h.now_ns()
+    h.spin(0.1)  # 100 ms without readings, under the 1 s gap latch
+    silent = h.states_after(silent_from)
+    assert not any(s.fault for s in silent)
+    # Every tick well past the 10 ms timeout (50 ms after the reading's stamp: its delivery
+    # delays the timeout's start) commanded 0 V.
+    late = [s for s in silent if stamp_ns(s) - (
+        s.position_stamp.sec * 1_000_000_000 + s.position_stamp.nanosec) > 50_000_000]
+    assert late
+    assert all(s.output == 0.0 and h.command_of(s).demand_volts == 0.0 for s in late)
+    state, command = h.feed(0.059)
+    assert not state.fault
+    assert command.demand_volts == pytest.approx(KP * 1e-3)
+    err = capfd.readouterr().err
+    assert err.count('no encoder reading for over 10 ms: 0 V') == 1, err
+    assert 'encoder readings back after a gap of' in err
+
+
+def test_integer_literals_are_taken_for_float_parameters(context):
+    # `-p kp:=585`: ROS reads the thesis's gain as an integer.
+    node = ControllerNode('proportional', context=context,
+                          parameter_overrides=[Parameter('kp', value=585),
+                                               Parameter('encoder_gap_latch', value=1)])
+    try:
+        assert node.get_parameter('kp').value == 585.0
+        assert node.get_parameter('kp').type_ is Parameter.Type.DOUBLE
+        assert node.get_parameter('encoder_gap_latch').value == 1.0
+        (result,) = node.set_parameters([Parameter('kp', value=600)])
+        assert result.successful, result.reason
+        assert node.get_parameter('kp').value == 600.0
+        # An integer parameter stays one.
+        assert node.get_parameter('realtime_priority').type_ is Parameter.Type.INTEGER
+    finally:
+        node.destroy_node()

@@ -1,7 +1,8 @@
 """The controller's parameter specifications and checks, against the thesis's values.
 
 Thesis 4.1 (Kp = 585 V/m), 4.2 (switched gain +3000 V/m inside 5 um), 5.8 (the fuzzy
-controller's 1 rpm motor-speed threshold), 7.1 (12 cm stroke); 1 kHz, 5 ms encoder timeout.
+controller's 1 rpm motor-speed threshold), 7.1 (12 cm stroke); 1 kHz, 10 ms encoder timeout
+and 100 ms gap latch (issue 22).
 """
 
 import math
@@ -37,7 +38,12 @@ def test_every_law_parameter_is_declared_with_the_thesis_defaults():
     assert specs['kp'].range == (1.0, 5000.0)
     assert 'used by proportional, switched_gain, nonlinear_pi' in specs['kp'].description
     assert (specs['stroke_min'].default, specs['stroke_max'].default) == (0.0, 0.12)
-    assert specs['encoder_timeout'].default == 0.005
+    assert specs['encoder_timeout'].default == 0.01  # ten samples at 1 kHz
+    assert specs['encoder_gap_latch'].default == 0.1
+    # 1.5 x 4000 rpm x D_p / A (thesis 3.1, nomenclature: 1.6925e-7 m^3/rad, 5.05e-4 m^2)
+    top_speed = 4000 * 2 * math.pi / 60 * 1.6925e-7 / 5.05e-4
+    assert specs['max_plausible_speed'].default == pytest.approx(1.5 * top_speed)
+    assert top_speed == pytest.approx(0.140, abs=5e-4)
     assert (specs['rate'].default, specs['rate'].read_only) == (1000.0, True)
     assert specs['realtime_priority'].range == (0, 99)
     assert math.isnan(specs['reference_position'].default)

@@ -124,18 +124,36 @@ def test_topic_values_outside_the_stroke_are_refused_and_the_last_one_kept():
 
 
 def test_a_fault_resets_only_on_a_fresh_finite_reading():
-    sup, _ = supervisor(reference_position=0.06)
+    sup, _ = supervisor(reference_position=0.06, encoder_timeout=0.005,
+                        encoder_gap_latch=0.005)
     tick_at(sup, 0.001, 0.06)
     assert sup.reset_fault(0.001) == (True, 'no fault latched')
     s = sup.tick(0.007)  # 6 ms without a reading
-    assert s.fault_reason == 'no encoder reading for 6.0 ms (timeout 5 ms)'
+    assert s.fault_reason == 'no encoder reading for 6.0 ms (encoder_gap_latch 5 ms)'
     assert sup.reset_fault(0.007) == (
-        False, 'fault kept (no encoder reading for 6.0 ms (timeout 5 ms)): the newest encoder '
-        'reading is 6.0 ms old (timeout 5 ms)')
+        False, 'fault kept (no encoder reading for 6.0 ms (encoder_gap_latch 5 ms)): the '
+        'newest encoder reading is 6.0 ms old (timeout 5 ms)')
     sup.on_reading(0.008, math.inf)
     assert 'not finite (inf)' in sup.reset_fault(0.008)[1]
     sup.on_reading(0.009, 0.059)
     assert tick_at(sup, 0.009, 0.059).fault  # latched until the reset
     assert sup.reset_fault(0.009) == (
-        True, 'fault cleared (was: no encoder reading for 6.0 ms (timeout 5 ms))')
+        True, 'fault cleared (was: no encoder reading for 6.0 ms (encoder_gap_latch 5 ms))')
     assert tick_at(sup, 0.010, 0.059).volts == pytest.approx(0.585)
+
+
+def test_the_watchdog_and_plausibility_parameters_are_checked_and_applied():
+    sup, _ = supervisor(reference_position=0.06)
+    tick_at(sup, 0.001, 0.06)
+    with pytest.raises(ValueError, match=r'^encoder_gap_latch: 0.05 s must be in \[encoder_'):
+        sup.stage(values(reference_position=0.06, encoder_timeout=0.08,
+                         encoder_gap_latch=0.05), {'encoder_timeout'})
+    sup.stage(values(reference_position=0.06, stroke_max=0.07, stroke_margin=0.001),
+              {'stroke_max', 'stroke_margin'})
+    assert not tick_at(sup, 0.002, 0.06).fault
+    # The new stroke is the readings' too: 0.0712 m is beyond 0.07 m + 1 mm.
+    sup.on_reading(0.003, 0.0712, 0.003 - 1.0)  # sampled long ago: no jump
+    s = sup.tick(0.003)
+    assert (s.fault, s.volts) == (True, 0.0)
+    assert s.fault_reason == ('encoder reading 0.071200 m is outside the stroke [0, 0.07] m '
+                              '(margin 1 mm)')

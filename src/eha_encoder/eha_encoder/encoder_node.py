@@ -19,11 +19,14 @@ from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.node import Node
 from rclpy.time import Time
 
+from eha_common.actuator import MAX_PLAUSIBLE_SPEED
 from eha_common.intake import PolledSubscription, intake_node
 from eha_common.realtime import DeadlineLoop, LoopSettings
 from eha_common.runtime import (
     EXECUTORS,
     INVALID_PARAMETER,
+    accept_integer_literals,
+    declare_parameter,
     descriptor,
     diagnostics_array,
     loop_failure,
@@ -44,10 +47,8 @@ from eha_msgs.msg import EncoderCount, EncoderReading
 from .isc3n import (
     CHANNELS,
     DEFAULT_METRES_PER_COUNT,
-    MAX_ACTUATOR_SPEED,
     MAX_BASE_ADDRESS,
     MIN_BASE_ADDRESS,
-    PLAUSIBLE_SPEED_MARGIN,
     DevPortIO,
     ISC3NDriver,
     ISC3NEmulator,
@@ -93,7 +94,7 @@ def _parameter_table() -> list[tuple[str, object, ParameterDescriptor]]:
         ('stale_timeout', 5e-3, _descriptor(
             'age of the newest simulator count beyond which it is stale [s]',
             floating=(1e-4, 10.0))),
-        ('max_plausible_speed', PLAUSIBLE_SPEED_MARGIN * MAX_ACTUATOR_SPEED, _descriptor(
+        ('max_plausible_speed', MAX_PLAUSIBLE_SPEED, _descriptor(
             'load speed beyond which a change of position is a fault [m/s]',
             floating=(1e-3, 100.0))),
         ('diagnostics_period', 1.0, _descriptor(
@@ -138,9 +139,10 @@ class EncoderNode(Node):
 
         """
         super().__init__('encoder', **kwargs)
+        accept_integer_literals(self)
         self.add_on_set_parameters_callback(self._check_parameters)
         par = {
-            name: self.declare_parameter(name, default, descriptor).value
+            name: declare_parameter(self, name, default, descriptor).value
             for name, default, descriptor in _parameter_table()
         }
         self.backend: str = par['backend']

@@ -14,6 +14,9 @@ from dataclasses import dataclass
 from enum import IntEnum
 from typing import TYPE_CHECKING, Protocol
 
+from eha_common.actuator import MAX_ACTUATOR_SPEED as MAX_ACTUATOR_SPEED  # re-exported
+from eha_common.actuator import MAX_PLAUSIBLE_SPEED, SCALE_RESOLUTION
+
 if TYPE_CHECKING:
     from collections.abc import Callable
     from types import TracebackType
@@ -46,24 +49,8 @@ MSW_SELECT = (0x59, 0x5B, 0x5D)
 LSW_SELECT = (0x58, 0x5A, 0x5C)
 """``Port2`` of ``diSelectChannel``: select the least significant word, per channel."""
 
-DEFAULT_METRES_PER_COUNT = 50e-9
+DEFAULT_METRES_PER_COUNT = SCALE_RESOLUTION
 """Resolution of the upgraded linear scale (thesis section 3.2)."""
-
-MOTOR_SPEED_LIMIT_RPM = 4000.0
-"""Maximum speed of the Mavilor MA-30 motor (thesis section 3.1)."""
-
-PUMP_DISPLACEMENT = 1.6925e-7
-"""Pump volumetric displacement ``D_p`` in m^3/rad (thesis nomenclature)."""
-
-ACTUATOR_AREA = 5.05e-4
-"""Actuator pressure area ``A`` in m^2 (thesis nomenclature)."""
-
-MAX_ACTUATOR_SPEED = MOTOR_SPEED_LIMIT_RPM * 2 * math.pi / 60 * PUMP_DISPLACEMENT / ACTUATOR_AREA
-"""Rod speed at full pump flow without leakage, about 0.140 m/s."""
-
-PLAUSIBLE_SPEED_MARGIN = 1.5
-"""Factor on ``MAX_ACTUATOR_SPEED`` before a jump counts as implausible."""
-
 
 class ISC3NError(Exception):
     """Base of all errors of this module."""
@@ -619,14 +606,14 @@ def is_implausible_jump(
     previous_position: float,
     position: float,
     sample_period: float,
-    max_speed: float = PLAUSIBLE_SPEED_MARGIN * MAX_ACTUATOR_SPEED,
+    max_speed: float = MAX_PLAUSIBLE_SPEED,
     metres_per_count: float = DEFAULT_METRES_PER_COUNT,
 ) -> bool:
     """Tell whether the load cannot have moved from previous_position to position.
 
     The limit is max_speed times sample_period plus one count of
-    quantisation; the default speed is ``PLAUSIBLE_SPEED_MARGIN`` times the
-    rod speed at full pump flow (4000 rpm, ``D_p / A``), about 0.21 m/s.
+    quantisation; the default speed is ``eha_common.actuator.MAX_PLAUSIBLE_SPEED``,
+    1.5 times the rod speed at full pump flow (4000 rpm, ``D_p / A``), about 0.21 m/s.
 
     Args:
         previous_position: Position of the previous sample in metres.

@@ -7,10 +7,11 @@
 # and then, at times for tens of ms, rarely for a third of a second (measured on two shared
 # cores: plant tick period p99 2.3 ms, max 12 ms; gaps in the encoder readings over 50 ms in
 # about one 4 s run in three; whole-process stalls of 0.33 s inside a DDS write, which
-# holds the Python interpreter). With the hardware defaults (encoder stale_timeout and
-# controller encoder_timeout 5 ms, amplifier prompt_timeout 0.1 s) the simulated loop
-# latched its safety faults in nearly every run there, for reasons of the host, not of the
-# loop. They are relaxed here, and only here, to 0.5 s.
+# holds the Python interpreter). The controller rides out such a hiccup: no reading for
+# encoder_timeout (10 ms) gives 0 V, a fresh one resumes, and only a gap longer than
+# encoder_gap_latch (100 ms) latches its fault; the encoder and the controller run at their
+# hardware defaults here, so a stopped plant or encoder is at 0 V within 15 ms. The
+# amplifier's prompt_timeout is relaxed here, and only here, to 0.5 s.
 plant:
   ros__parameters:
     # plant_config (default): share/eha_sim/config/plant_calibrated.yaml, the plant's
@@ -29,7 +30,7 @@ encoder:
   ros__parameters:
     backend: sim                 # counter from /eha/sim/encoder_count
     sample_rate: 1000.0          # readings per second [Hz]
-    stale_timeout: 0.5           # a count older than this is stale [s] (hardware: 0.005)
+    stale_timeout: 0.005         # a count older than this is stale: not published [s]
 amplifier:
   ros__parameters:
     port: ''                     # empty: the pty path the plant publishes
@@ -39,4 +40,5 @@ amplifier:
 controller:
   ros__parameters:
     reference: hold              # hold where the load is at the first reading
-    encoder_timeout: 0.5         # no reading for longer latches the fault [s] (default 0.005)
+    encoder_timeout: 0.01        # no reading for longer: 0 V until a fresh one [s]
+    encoder_gap_latch: 0.1       # no reading for longer: the fault latches [s]
