@@ -329,9 +329,11 @@ class AmplifierNode(LifecycleNode):
             return
         # A faulted link has already sent what it could; close() then only releases the port.
         if not link.close():
-            self._record_error(
-                f'the stop frames (CV0000, stop.txt) were not acknowledged by the SMT-BD1 on '
-                f'{link.config.port}: the motor may still be running at its last speed')
+            text = (f'the stop frames (CV0000, stop.txt) were not acknowledged by the SMT-BD1 '
+                    f'on {link.config.port}: the motor may still be running at its last speed')
+            self.get_logger().error(text)
+            if not self._fault_text:  # a link fault's reason stays the status's last error
+                self._last_error = text
         self._watchdog_tripped = False
         self._stats = link.stats()
         self._rejected_before += self._stats.errors

@@ -140,7 +140,6 @@ class _InFlight:
     is_speed: bool
     sent_at: float
     attempts: int
-    stopping: bool
 
 
 class CommandScheduler:
@@ -148,8 +147,10 @@ class CommandScheduler:
 
     Call :meth:`offer` with demands, :meth:`on_bytes` with received bytes and
     :meth:`poll` whenever time passes; write what :meth:`poll` returns at once
-    (its time is taken as the write time). Times must not decrease. A stop frame without
-    a prompt ends the stop: the device is not answering, the rest would wait in vain.
+    (its time is taken as the write time). Times must not decrease. A stop that follows
+    a frame without prompt (a NO_PROMPT fault, or a timeout while stopping) sends its
+    frames at once, unpaced: the device is not answering, and waiting for each prompt
+    would make a stop of n frames take n prompt timeouts instead of at most one.
     """
 
     def __init__(
@@ -170,6 +171,7 @@ class CommandScheduler:
         self._demand_fresh = False
         self._rejected = False
         self._stop_acknowledged = False
+        self._unpaced = False
         self._latencies: deque[float] = deque(maxlen=self.config.latency_window)
         self._first_speed_time: float | None = None
         self._last_speed_time: float | None = None
@@ -308,11 +310,12 @@ class CommandScheduler:
             self._counts['timeouts'] += 1
             self._rejected = False
             self._in_flight = None
-            if flight.stopping:
-                self._commands.clear()  # the device does not answer: end the stop
+            if self._state is SchedulerState.STOPPING:
+                self._unpaced = True
             elif self._state is SchedulerState.RUNNING:
                 if flight.attempts > self.config.max_retries:
                     self._begin_stop(self._stop_frames, LinkFault.NO_PROMPT)
+                    self._unpaced = True
                 elif flight.is_speed:
                     return self._send_demand(t, flight.attempts + 1)
                 else:
@@ -321,10 +324,13 @@ class CommandScheduler:
             return None
         if self._commands:
             self._counts['command_frames'] += 1
+            if self._unpaced:
+                self._counts['frames'] += 1
+                return self._commands.popleft()
             return self._send(self._commands.popleft(), t, False, 1)
         if self._state is SchedulerState.STOPPING:
             self._state = SchedulerState.STOPPED
-            self._stop_acknowledged = flight is None or not flight.stopping
+            self._stop_acknowledged = not self._unpaced
             return None
         if self._demand_fresh:
             return self._send_demand(t, 1)
@@ -368,8 +374,7 @@ class CommandScheduler:
         return self._send(speed_frame(self._demand), t, True, attempts)
 
     def _send(self, frame: bytes, t: float, is_speed: bool, attempts: int) -> bytes:
-        self._in_flight = _InFlight(frame, is_speed, t, attempts,
-                                    self._state is SchedulerState.STOPPING)
+        self._in_flight = _InFlight(frame, is_speed, t, attempts)
         self._counts['frames'] += 1
         return frame
 
@@ -548,8 +553,8 @@ class SerialLink:
         """Send ``CV0000`` and the stop sequence, stop the threads, close the port.
 
         Returns whether the device acknowledged every stop frame (False: it may still be
-        running). A frame without prompt ends the stop, so that takes at most about two
-        prompt timeouts. A link that was not open returns True.
+        running). After a frame without prompt the stop frames go out unpaced, so a
+        stop waits at most about one prompt timeout. A link that was not open returns True.
         """
         port, scheduler = self._port, self._scheduler
         if port is None or scheduler is None:

@@ -30,6 +30,7 @@ from std_msgs.msg import String
 from eha_amplifier import amplifier_node
 from eha_amplifier.amplifier_node import AmplifierNode
 from eha_amplifier.emulator import AmplifierMode, PtyServer, SMTBD1Emulator
+from eha_amplifier.link import SerialLink
 from eha_amplifier.protocol import volts_to_speed_word
 from eha_common import testing
 from eha_common.topics import LATCHED_QOS
@@ -234,7 +235,7 @@ def test_1khz_commands_reach_the_wire_byte_for_byte_newest_first(server, harness
           f'{len(frames)} frames for {sent} demands in {elapsed:.3f} s')
 
 
-def test_watchdog_sends_cv0000_20ms_after_the_last_demand(server, harness):
+def test_watchdog_sends_cv0000_20ms_after_the_last_demand(server, harness, capfd):
     h = harness(port=server.path)  # watchdog_time 20 ms
     h.start()
     h.publish_at_1khz(0.15, lambda k: 0.25)  # 100 rpm, CV0333
@@ -255,9 +256,17 @@ def test_watchdog_sends_cv0000_20ms_after_the_last_demand(server, harness):
     print(f'\nwatchdog: CV0000 complete {(zero.time - last_publish) * 1e3:.1f} ms after the '
           'last demand')
     assert h.spin_until(lambda: server.speed_rpm() == 0.0)
-    assert h.status_where(lambda s: s.last_word == 0).state == 'active'
+    # The trip is a fault of the graph: status fault, said at ERROR, until demands return.
+    since = len(h.statuses)
+    tripped = h.status_where(lambda s: s.last_word == 0 and s.state == 'fault', since=since)
+    assert tripped.errors == 0  # the link itself is fine
     trips = h.diagnostic_where(lambda s: any(v.key == 'watchdog_trips' for v in s.values))
     assert int(next(v.value for v in trips.values if v.key == 'watchdog_trips')) >= 1
+    h.publish(command(0.25))
+    assert h.status_where(lambda s: s.state == 'active', since=len(h.statuses)).last_word
+    err = capfd.readouterr().err
+    assert '[ERROR]' in err and 'watchdog: no /eha/motor_command for 20 ms, CV0000 sent' in err
+    assert '/eha/motor_command back: following the demands again' in err
 
 
 @pytest.mark.parametrize(('encoding', 'word'), [
@@ -407,6 +416,34 @@ def test_garbage_fault_stops_motor_and_reports(server, harness, deactivate):
     assert not server.emulator.enabled
 
 
+def test_the_fault_status_goes_out_before_the_port_is_closed(server, harness, monkeypatch):
+    # Issue 22: after a plant crash the status came 0.45 s late, after the stop frames.
+    h = harness(port=server.path, watchdog_time=5.0)
+    h.start()
+    events = []
+    node = h.node
+    publish = node.publish_status
+    monkeypatch.setattr(node, 'publish_status', lambda: (
+        events.append(('status', node.status().state)), publish()))
+    close = SerialLink.close
+    monkeypatch.setattr(SerialLink, 'close', lambda link: (events.append('close'), close(link))[1])
+    server.inject_output(b'\x00\xff')
+    assert_fault_reported(h, server, 'garbage')
+    assert events.index(('status', 'fault')) < events.index('close')
+
+
+def test_float_parameters_take_integer_literals(context):
+    node = AmplifierNode(context=context, parameter_overrides=[
+        Parameter('watchdog_time', value=1), Parameter('autostart', value=False)])
+    try:
+        assert node.get_parameter('watchdog_time').value == 1.0
+        (result,) = node.set_parameters([Parameter('prompt_timeout', value=2)])
+        assert result.successful, result.reason
+        assert node.get_parameter('prompt_timeout').value == 2.0
+    finally:
+        node.destroy_node()
+
+
 @pytest.mark.parametrize('signum', [signal.SIGTERM, signal.SIGINT])
 def test_signal_sends_cv0000_and_stop_before_exit(server, signum):
     env = dict(os.environ, ROS_DOMAIN_ID=str(testing.domain_id()))
@@ -427,6 +464,42 @@ def test_signal_sends_cv0000_and_stop_before_exit(server, signum):
     assert process.returncode == 0, stderr
     assert texts(server)[len(INITIATE + MANUAL):] == STOP + DISCONNECT
     assert not server.emulator.enabled
+
+
+def test_sigint_with_the_device_frozen_stops_within_a_prompt_timeout_and_says_so(server):
+    # Issue 22: the sim's prompt_timeout 0.5 s made this stop take about 7 of them (4.2 s),
+    # one per stop frame, and nothing said the frames went unanswered.
+    timeout = 0.5
+    env = dict(os.environ, ROS_DOMAIN_ID=str(testing.domain_id()))
+    process = subprocess.Popen(
+        [sys.executable, '-m', 'eha_amplifier.amplifier_node', '--ros-args',
+         '-p', f'port:={server.path}', '-p', f'prompt_timeout:={timeout}'],
+        env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        end = time.monotonic() + 15.0
+        while texts(server) != INITIATE + MANUAL and time.monotonic() < end:
+            time.sleep(0.01)
+        assert texts(server) == INITIATE + MANUAL
+        time.sleep(0.2)  # let it activate
+        with server.lock:
+            server.emulator.silent = True
+            mark = len(server.emulator.received)
+        signalled = time.monotonic()
+        process.send_signal(signal.SIGINT)
+        _, stderr = process.communicate(timeout=10.0)
+        stopped = time.monotonic() - signalled
+    finally:
+        process.kill()
+    print(f'\nSIGINT with the SMT-BD1 frozen: exit {stopped:.2f} s after the signal '
+          f'(prompt_timeout {timeout:g} s)')
+    assert process.returncode == 0, stderr
+    # Every stop frame still went out, once each, unpaced after the first got no prompt.
+    assert received(server)[mark:] == wire(STOP + DISCONNECT)
+    assert 'stop frames (CV0000, stop.txt) were not acknowledged' in stderr
+    assert 'the motor may still be running' in stderr
+    assert 'Traceback' not in stderr
+    # One prompt timeout for the first frame, and the process's own exit: far from 7 x 0.5 s.
+    assert stopped < 3 * timeout
 
 
 def test_exception_sends_cv0000_and_stop_and_returns_1(server, monkeypatch):

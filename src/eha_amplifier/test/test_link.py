@@ -91,12 +91,39 @@ def test_timeout_resends_newest_then_faults_and_stops():
     assert s.fault is LinkFault.NO_PROMPT
     assert s.state is SchedulerState.STOPPING
     s.offer(0x0052, 0.16)  # ignored once faulted
-    assert [s.poll(0.152 + 0.051 * k) for k in (1, 2, 3)] == STOP[1:]
-    assert s.poll(0.41) is None
+    # The device does not answer: the stop frames go out at once, unpaced.
+    assert [s.poll(0.151) for _ in STOP[1:]] == STOP[1:]
+    assert s.poll(0.151) is None
     assert s.state is SchedulerState.STOPPED
+    assert not s.stop_acknowledged
     stats = s.stats()
-    assert stats.timeouts == 3 + len(STOP)
+    assert stats.timeouts == 3
     assert stats.frames == 3 + len(STOP)
+
+
+def test_a_stop_without_prompt_sends_the_rest_unpaced_within_one_prompt_timeout():
+    # A device frozen while a demand is in flight: the stop costs the frame in flight's
+    # timeout and then nothing more (before issue 22: one prompt timeout per stop frame).
+    s = scheduler(prompt_timeout=0.5, watchdog_time=None)
+    s.offer(0x0333, 0.0)
+    assert s.poll(0.0) == b'CV0333\r'
+    s.stop(STOP)
+    assert s.poll(0.499) is None
+    assert [s.poll(0.5) for _ in STOP] == STOP
+    assert s.poll(0.5) is None
+    assert (s.state, s.stop_acknowledged) == (SchedulerState.STOPPED, False)
+    assert s.stats().timeouts == 1
+
+
+def test_an_answered_stop_is_acknowledged_frame_by_frame():
+    s = scheduler(prompt_timeout=0.5, watchdog_time=None)
+    s.stop(STOP)
+    for k, frame in enumerate(STOP):
+        assert s.poll(0.01 * k) == frame
+        assert s.poll(0.01 * k) is None  # paced: one in flight
+        s.on_bytes(b':', 0.01 * k + 0.005)
+    assert s.poll(1.0) is None
+    assert (s.state, s.stop_acknowledged) == (SchedulerState.STOPPED, True)
 
 
 def test_command_retry_resends_same_command():
@@ -287,8 +314,11 @@ def test_frames_byte_for_byte_and_close_sends_stop(server):
 
 def test_close_with_disconnect(server):
     config = LinkConfig(server.path, init_sequence=('manual',), disconnect_at_close=True)
-    with SerialLink(config) as link:
-        link.set_demand(0x0333)
+    link = SerialLink(config)
+    link.open()
+    link.set_demand(0x0333)
+    assert link.close()  # every stop frame acknowledged
+    assert link.close()  # closed: nothing more to acknowledge
     assert texts(server.emulator)[-7:] == ['CV0000', 'SS', 'AR', 'SS', 'MS', 'SS', 'MS0']
     assert server.emulator.mode is AmplifierMode.DISCONNECTED
 
@@ -361,9 +391,9 @@ def test_no_prompt_fault(server):
     with pytest.raises(LinkFaultError):
         link.set_demand(0x0052)
     assert wait_for(lambda: server.emulator.received.endswith(b''.join(STOP)))
-    link.close()
+    assert not link.close()  # the stop frames were not acknowledged
     assert bytes(server.emulator.received[mark:]) == b'CV0333\r' * 2 + b''.join(STOP)
-    assert link.stats().timeouts == 2 + len(STOP)
+    assert link.stats().timeouts == 2
     assert recorder.faults == [LinkFault.NO_PROMPT]
 
 
