@@ -25,7 +25,6 @@ from eha_common.realtime import DeadlineLoop, LoopSettings
 from eha_common.runtime import (
     EXECUTORS,
     INVALID_PARAMETER,
-    accept_integer_literals,
     declare_parameter,
     descriptor,
     diagnostics_array,
@@ -139,7 +138,6 @@ class EncoderNode(Node):
 
         """
         super().__init__('encoder', **kwargs)
-        accept_integer_literals(self)
         self.add_on_set_parameters_callback(self._check_parameters)
         par = {
             name: declare_parameter(self, name, default, descriptor).value

@@ -331,3 +331,25 @@ def test_main_returns_2_on_a_bad_backend(capfd):
     err = capfd.readouterr().err
     assert 'backend: must be "isc3n"' in err
     assert 'Traceback' not in err
+
+
+def test_float_parameters_take_integer_literals(context):
+    # `-p sample_rate:=1000`: ROS reads it as an integer (issue 22).
+    node = EncoderNode(context=context, parameter_overrides=[
+        Parameter('backend', value='sim'), Parameter('sample_rate', value=1000),
+        Parameter('scheduler', value='timer')])
+    try:
+        assert node.get_parameter('sample_rate').value == 1000.0
+        assert node.get_parameter('sample_rate').type_ is Parameter.Type.DOUBLE
+    finally:
+        node.destroy_node()
+
+
+def test_the_plausible_speed_is_the_actuators_top_speed_with_margin(context):
+    # 1.5 x 4000 rpm x D_p / A (thesis 3.1): the controller's default too.
+    node = EncoderNode(context=context, parameter_overrides=[Parameter('backend', value='sim')])
+    try:
+        assert node.get_parameter('max_plausible_speed').value == pytest.approx(
+            1.5 * PUMP_LIMITED_SPEED)
+    finally:
+        node.destroy_node()
