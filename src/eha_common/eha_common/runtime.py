@@ -8,6 +8,7 @@ take an integer literal. Exit codes and signal handling: docs/nodes.md.
 
 from __future__ import annotations
 
+import inspect
 import signal
 import sys
 import traceback
@@ -152,6 +153,19 @@ def loop_failure(loop: DeadlineLoop | None, what: str) -> str | None:
     return f'{what} failed: {loop.error!r}'
 
 
+def warm_caller_lookup() -> None:
+    """Fill the module cache that every rclpy log call walks; the first walk is the slow one.
+
+    rclpy's logger finds its caller with ``inspect.getframeinfo``, whose ``getmodule``
+    resolves the path of every module in ``sys.modules`` once: 0.1 to 0.3 s in a node
+    process, holding the interpreter lock. Done by the first log call of a node, after its
+    1 kHz thread had started, it stalled that thread (issue 22: 335-338 ms gaps after the
+    controller's first reading); done here, before the node is made, later log calls cost
+    about a millisecond.
+    """
+    inspect.getframeinfo(inspect.currentframe())
+
+
 def _ignore_signals() -> None:
     for signum in SIGNALS:
         signal.signal(signum, signal.SIG_IGN)
@@ -213,6 +227,7 @@ def run_node(
     if switch_interval is not None:
         sys.setswitchinterval(switch_interval)
     logger = rclpy.logging.get_logger(name)
+    warm_caller_lookup()
     node = None
     try:
         try:
@@ -257,4 +272,5 @@ __all__ = [
     'EXECUTORS', 'INVALID_PARAMETER', 'SIGNALS', 'SPIN_TIMEOUT', 'SWITCH_INTERVAL', 'StartError',
     'accept_integer_literals', 'declare_parameter', 'descriptor', 'diagnostics_array',
     'future_failure', 'loop_failure', 'make_executor', 'run_node', 'tune_for_loop',
+    'warm_caller_lookup',
 ]

@@ -272,3 +272,23 @@ def test_diagnostics_array_holds_the_status_stamped_now():
     stamp = Time.from_msg(array.header.stamp, clock_type=ClockType.SYSTEM_TIME).nanoseconds
     assert before <= stamp <= clock.now().nanoseconds
     assert list(array.status) == [status]
+
+
+WARM_CHILD = """
+import inspect, sys
+import numpy, rclpy.node  # a node's imports
+from eha_common.runtime import warm_caller_lookup
+warm_caller_lookup()
+print(sum(1 for name, module in list(sys.modules.items())
+          if inspect.ismodule(module) and getattr(module, '__file__', None)
+          and inspect._filesbymodname.get(name) != module.__file__))
+"""
+
+
+def test_warm_caller_lookup_resolves_every_loaded_module_for_rclpys_logger():
+    # rclpy's logger calls inspect.getframeinfo, whose first call in a process resolves the
+    # file of every loaded module (0.1-0.3 s): after the warm-up none is left for a node's
+    # first log call. A fresh process: this one's cache is pytest's.
+    done = subprocess.run([sys.executable, '-c', WARM_CHILD], capture_output=True, text=True,
+                          timeout=60, check=True)
+    assert done.stdout.split() == ['0']
