@@ -108,8 +108,7 @@ class TickState:
         self.threshold_raised = False
         self.fault = False
         self.fault_reason = ''
-        self.gap = False
-        """No fresh reading (older than the encoder timeout, not yet latched): 0 V."""
+        self.gap = False  # no fresh reading (older than the timeout, not latched): 0 V
 
 
 class ControllerLoop:

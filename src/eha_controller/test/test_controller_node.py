@@ -69,11 +69,13 @@ class Peer:
     def now_ns(self):
         return self.node.get_clock().now().nanoseconds
 
-    def send(self, position):
+    def send(self, position, stamp=None):
+        """Publish a reading stamped ``stamp`` (default now); return the stamp."""
         msg = EncoderReading(position=position, resolution=50e-9)
-        msg.header.stamp = self.node.get_clock().now().to_msg()
+        msg.header.stamp = self.node.get_clock().now().to_msg() if stamp is None else stamp
         msg.header.frame_id = 'eha_load'
         self.reading_pub.publish(msg)
+        return msg.header.stamp
 
     def states_after(self, since_ns):
         return [s for s in self.states if stamp_ns(s) > since_ns]
@@ -604,11 +606,17 @@ def test_a_jump_faster_than_the_actuator_latches_once_at_error(harness_factory, 
     # The default speed limit: 1.5 x 4000 rpm x D_p / A = 0.21 m/s (thesis 3.1); -10 mm
     # within a few ms of the previous reading is far beyond it.
     h = harness_factory(reference_position=0.06, max_plausible_speed=0.2107)
-    h.feed(0.06)
-    state, command = h.feed(0.05)
-    assert state.fault
-    assert state.fault_reason.startswith('encoder reading jumped -10.0000 mm in ')
-    assert_zero(command)
+    state, _ = h.feed(0.06)
+    # Sampled 1 ms after that reading (its stamp), whenever this loaded process sends it.
+    stamp = state.position_stamp
+    nanosec = stamp.nanosec + 1_000_000
+    stamp.sec, stamp.nanosec = stamp.sec + nanosec // 1_000_000_000, nanosec % 1_000_000_000
+    since = h.now_ns()
+    h.send(0.05, stamp)
+    assert h.spin(2.0, until=lambda: any(s.fault for s in h.states_after(since)))
+    state = next(s for s in h.states_after(since) if s.fault)
+    assert state.fault_reason.startswith('encoder reading jumped -10.0000 mm in 1.0 ms')
+    assert_zero(h.command_of(state))
     h.keep_sending(0.05, 0.05)
     err = capfd.readouterr().err
     assert err.count('fault latched: encoder reading jumped') == 1, err
@@ -639,15 +647,22 @@ def test_a_short_gap_holds_0_v_and_resumes_with_the_console_told(harness_factory
         s.position_stamp.sec * 1_000_000_000 + s.position_stamp.nanosec) > 50_000_000]
     assert late
     assert all(s.output == 0.0 and h.command_of(s).demand_volts == 0.0 for s in late)
-    state, command = h.feed(0.059)
+    stamp = h.send(0.059)  # fresh: the law again
+
+    def using():
+        return [s for s in h.states if s.position_stamp == stamp]
+
+    assert h.spin(2.0, until=using)
+    state = using()[0]
     assert not state.fault
-    assert command.demand_volts == pytest.approx(KP * 1e-3)
+    assert h.command_of(state).demand_volts == pytest.approx(KP * 1e-3)
     # Each gap (this loaded test process may make more than the one above) is said once at
     # WARN, and its end once.
+    # (the last one may still be going on as the test ends).
     err = capfd.readouterr().err
     gaps = err.count('no encoder reading for over 10 ms: 0 V')
-    assert gaps >= 1, err
-    assert err.count('encoder readings back after a gap of') == gaps, err
+    ends = err.count('encoder readings back after a gap of')
+    assert ends >= 1 and gaps - ends in (0, 1), err
 
 
 def test_integer_literals_are_taken_for_float_parameters(context):
