@@ -159,9 +159,8 @@ def warm_caller_lookup() -> None:
     rclpy's logger finds its caller with ``inspect.getframeinfo``, whose ``getmodule``
     resolves the path of every module in ``sys.modules`` once: 0.1 to 0.3 s in a node
     process, holding the interpreter lock. Done by the first log call of a node, after its
-    1 kHz thread had started, it stalled that thread (issue 22: 335-338 ms gaps after the
-    controller's first reading); done here, before the node is made, later log calls cost
-    about a millisecond.
+    1 kHz thread had started, it stalled that thread (the controller's start-up log, seen
+    with py-spy); done here, before the node is made, later log calls cost about 1-2 ms.
     """
     inspect.getframeinfo(inspect.currentframe())
 
