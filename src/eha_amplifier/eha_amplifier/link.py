@@ -147,7 +147,10 @@ class CommandScheduler:
 
     Call :meth:`offer` with demands, :meth:`on_bytes` with received bytes and
     :meth:`poll` whenever time passes; write what :meth:`poll` returns at once
-    (its time is taken as the write time). Times must not decrease.
+    (its time is taken as the write time). Times must not decrease. A stop that follows
+    a frame without prompt (a NO_PROMPT fault, or a timeout while stopping) sends its
+    frames at once, unpaced: the device is not answering, and waiting for each prompt
+    would make a stop of n frames take n prompt timeouts instead of at most one.
     """
 
     def __init__(
@@ -167,6 +170,8 @@ class CommandScheduler:
         self._demand_time = 0.0
         self._demand_fresh = False
         self._rejected = False
+        self._stop_acknowledged = False
+        self._unpaced = False
         self._latencies: deque[float] = deque(maxlen=self.config.latency_window)
         self._first_speed_time: float | None = None
         self._last_speed_time: float | None = None
@@ -195,6 +200,16 @@ class CommandScheduler:
     def fault(self) -> LinkFault | None:
         """The fault that stopped the link, or None."""
         return self._fault
+
+    @property
+    def stop_acknowledged(self) -> bool:
+        """Every stop frame got its prompt (False until the stop has ended so)."""
+        return self._stop_acknowledged
+
+    @property
+    def watchdog_trips(self) -> int:
+        """Times the watchdog replaced a stale demand by 0 rpm."""
+        return self._counts['watchdog_trips']
 
     @property
     def in_flight(self) -> bytes | None:
@@ -295,9 +310,12 @@ class CommandScheduler:
             self._counts['timeouts'] += 1
             self._rejected = False
             self._in_flight = None
-            if self._state is SchedulerState.RUNNING:
+            if self._state is SchedulerState.STOPPING:
+                self._unpaced = True
+            elif self._state is SchedulerState.RUNNING:
                 if flight.attempts > self.config.max_retries:
                     self._begin_stop(self._stop_frames, LinkFault.NO_PROMPT)
+                    self._unpaced = True
                 elif flight.is_speed:
                     return self._send_demand(t, flight.attempts + 1)
                 else:
@@ -306,9 +324,13 @@ class CommandScheduler:
             return None
         if self._commands:
             self._counts['command_frames'] += 1
+            if self._unpaced:
+                self._counts['frames'] += 1
+                return self._commands.popleft()
             return self._send(self._commands.popleft(), t, False, 1)
         if self._state is SchedulerState.STOPPING:
             self._state = SchedulerState.STOPPED
+            self._stop_acknowledged = not self._unpaced
             return None
         if self._demand_fresh:
             return self._send_demand(t, 1)
@@ -465,6 +487,11 @@ class SerialLink:
         with self._cond:
             return None if self._scheduler is None else self._scheduler.fault
 
+    @property
+    def watchdog_trips(self) -> int:
+        """Times the watchdog replaced a stale demand by 0 rpm (a cheap read, no lock)."""
+        return 0 if self._scheduler is None else self._scheduler.watchdog_trips
+
     def stats(self) -> LinkStats:
         """Return the scheduler's statistics."""
         with self._cond:
@@ -522,11 +549,16 @@ class SerialLink:
             if scheduler.in_flight is None:
                 self._cond.notify_all()
 
-    def close(self) -> None:
-        """Send ``CV0000`` and the stop sequence, stop the threads, close the port."""
+    def close(self) -> bool:
+        """Send ``CV0000`` and the stop sequence, stop the threads, close the port.
+
+        Returns whether the device acknowledged every stop frame (False: it may still be
+        running). After a frame without prompt the stop frames go out unpaced, so a
+        stop waits at most about one prompt timeout. A link that was not open returns True.
+        """
         port, scheduler = self._port, self._scheduler
         if port is None or scheduler is None:
-            return
+            return True
         with self._cond:
             scheduler.stop(self._close_frames)
             self._cond.notify_all()
@@ -534,6 +566,7 @@ class SerialLink:
                 lambda: scheduler.state is SchedulerState.STOPPED,
                 timeout=self._bound(len(self._close_frames)),
             )
+            acknowledged = scheduler.stop_acknowledged
             scheduler.abort()
             self._halt = True
             self._cond.notify_all()
@@ -545,6 +578,7 @@ class SerialLink:
         with contextlib.suppress(serial.SerialException, OSError):
             port.close()
         self._port = None
+        return acknowledged
 
     def __enter__(self) -> SerialLink:
         self.open()
