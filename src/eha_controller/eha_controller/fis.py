@@ -8,9 +8,16 @@ membership functions written ``MF1='large':'gaussmf',[sigma c]`` and rules writt
 2 = OR; index 0 = not used, negative = NOT), their numbers integers or integer-valued
 decimals such as ``1.000``, as MATLAB's ``readfis`` reads them. ``ImpMethod`` and
 ``AggMethod`` do not enter Sugeno inference; for Sugeno systems they are accepted on reading
-and written as ``prod``/``sum``. Methods other than MATLAB's built-in ones (custom function
-names, Octave's ``einstein_product``...) and Octave's hedges (rule indices such as ``1.3``)
-are refused with the file, line and text.
+and written as ``prod``/``sum``.
+
+Beyond MATLAB: Octave's and fuzzylite's t-norms/s-norms (``einstein_product``,
+``hamacher_sum``... see :data:`~eha_controller.fuzzy.T_NORMS`), fuzzylite's membership
+functions (``rampmf``, ``cosinemf``, ``discretemf``...), fuzzylite's Sugeno ``function``
+output (``MF1='f':'function',[sin(x)/x]``, compiled safely by
+:func:`~eha_controller.fuzzy.compile_formula`) and Octave's hedges in premise indices
+(``1.3`` = "extremely" set 1: the fractional part times 10 is the power, ``-2.05`` = not
+somewhat set 2). Custom method names and hedges on consequents are refused with the file,
+line and text.
 
 The YAML form holds the same model with names instead of indices; it can also express rules
 with several terms on one input (the thesis floodlight example), which ``.fis`` cannot.
@@ -19,6 +26,7 @@ A rule's negated Mamdani consequents are listed under ``then_not``.
 
 from __future__ import annotations
 
+import math
 import re
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -27,12 +35,10 @@ from typing import Any, TypeVar
 import yaml
 
 from .fuzzy import (
-    AGG_METHODS,
-    AND_METHODS,
     DEFUZZ_METHODS,
-    IMP_METHODS,
     MAMDANI_DEFUZZ_METHODS,
-    OR_METHODS,
+    S_NORMS,
+    T_NORMS,
     FuzzySystem,
     InputVariable,
     MamdaniSystem,
@@ -42,6 +48,7 @@ from .fuzzy import (
     Rule,
     SugenoSystem,
     Term,
+    compile_formula,
 )
 
 PACKAGE = 'eha_controller'
@@ -150,6 +157,23 @@ def _integer(section: _Section, key: str, source: str) -> int:
     return count
 
 
+def _hedged_index(text: str) -> tuple[int, float]:
+    """Read an Octave premise index ``[-]m[.dd]``: (signed set index, hedge power).
+
+    As Octave's ``get_mf_index_and_hedge``: the set is ``fix(|v|)``, the power
+    ``round(100 (|v| - fix(|v|))) / 10`` (0: none), negative = NOT after the hedge.
+    """
+    value = float(text)
+    if not math.isfinite(value):
+        raise ValueError(text)
+    magnitude = abs(value)
+    whole = math.floor(magnitude)
+    if whole == 0 and magnitude != 0:
+        raise ValueError(text)
+    hedge = round(100 * (magnitude - whole)) / 10
+    return (-whole if value < 0 else whole), float(hedge)
+
+
 def _numbers(text: str, source: str, line: int, what: str) -> tuple[float, ...]:
     try:
         return tuple(float(v) for v in text.replace(',', ' ').split())
@@ -168,7 +192,8 @@ def _vector(section: _Section, key: str, source: str, length: int) -> tuple[floa
 
 
 def _variable_mfs(
-    section: _Section, source: str, build: Callable[[str, str, tuple[float, ...]], T]
+    section: _Section, source: str, build: Callable[[str, str, tuple[float, ...]], T],
+    input_names: list[str] | None = None,
 ) -> tuple[T, ...]:
     count = _integer(section, 'NumMFs', source)
     if len(section.mfs) != count:
@@ -180,6 +205,15 @@ def _variable_mfs(
     for expected, (match, line) in enumerate(section.mfs, start=1):
         if int(match['number']) != expected:
             raise _fail(source, line, f'expected MF{expected}, got MF{match["number"]}')
+        if input_names is not None and match['kind'] == 'function':
+            formula = match['params']
+            try:
+                compile_formula(formula, input_names)
+            except ValueError as error:
+                raise _fail(source, line, f"MF{expected} ('function'): {error}") from None
+            mfs.append(_checked(source, line, lambda m=match, f=formula: OutputFunction(
+                m['name'], 'function', (), f)))
+            continue
         params = _numbers(match['params'], source, line,
                           f"MF{expected} ('{match['kind']}') parameters")
         mfs.append(
@@ -196,12 +230,14 @@ def _rule(
     if not match:
         raise _fail(source, line, f"cannot parse rule {text!r}, expected like '1 2, 1 (1) : 1'")
     try:
-        antecedent = [_as_integer(v) for v in match['antecedent'].split()]
-        consequent = [_as_integer(v) for v in match['consequent'].split()]
+        hedged = [_hedged_index(v) for v in match['antecedent'].split()]
+        antecedent = [index for index, _ in hedged]
+        out_hedged = [_hedged_index(v) for v in match['consequent'].split()]
+        consequent = [index for index, _ in out_hedged]
         connection_number = _as_integer(match['connection'])
     except ValueError as error:
-        raise _fail(source, line, f'rule {text!r}: index {error} is not an integer (MATLAB '
-                    'rules hold set indices; hedges are not supported)') from None
+        raise _fail(source, line, f'rule {text!r}: index {error} is not an integer (set '
+                    'indices; Octave hedges such as 1.3 are read on inputs only)') from None
     try:
         weight = float(match['weight'])
     except ValueError:
@@ -215,6 +251,9 @@ def _rule(
                     f'{len(output_sizes)} outputs')
     if not mamdani and any(index < 0 for index in consequent):
         raise _fail(source, line, 'negated outputs are not defined for Sugeno systems')
+    if mamdani and any(h for _, h in out_hedged):
+        raise _fail(source, line, f'rule {text!r}: hedges on Mamdani consequents are not '
+                    'supported (Octave hedges are read on inputs and Sugeno outputs)')
     for kind, indices, sizes in (('Input', antecedent, input_sizes),
                                  ('Output', consequent, output_sizes)):
         for k, (index, size) in enumerate(zip(indices, sizes, strict=True), start=1):
@@ -228,22 +267,23 @@ def _rule(
     if not any(antecedent):
         raise _fail(source, line, f'rule {text!r} has no premise (every input index is 0)')
     terms = tuple(
-        Term(i, abs(index) - 1, index < 0) for i, index in enumerate(antecedent) if index != 0
+        Term(i, abs(index) - 1, index < 0, hedged[i][1])
+        for i, index in enumerate(antecedent) if index != 0
     )
     negated = tuple(k for k, index in enumerate(consequent) if index < 0)
     return _checked(
         source, line,
         lambda: Rule(terms, tuple(abs(i) - 1 if i else None for i in consequent), weight,
-                     connection, negated),
+                     connection, negated, tuple(h for _, h in out_hedged)),
     )
 
 
 _SUGENO_METHODS = {
-    'AndMethod': AND_METHODS, 'OrMethod': OR_METHODS, 'DefuzzMethod': DEFUZZ_METHODS,
+    'AndMethod': tuple(T_NORMS), 'OrMethod': tuple(S_NORMS), 'DefuzzMethod': DEFUZZ_METHODS,
 }
 _MAMDANI_METHODS = {
-    'AndMethod': AND_METHODS, 'OrMethod': OR_METHODS, 'ImpMethod': IMP_METHODS,
-    'AggMethod': AGG_METHODS, 'DefuzzMethod': MAMDANI_DEFUZZ_METHODS,
+    'AndMethod': tuple(T_NORMS), 'OrMethod': tuple(S_NORMS), 'ImpMethod': tuple(T_NORMS),
+    'AggMethod': tuple(S_NORMS), 'DefuzzMethod': MAMDANI_DEFUZZ_METHODS,
 }
 
 
@@ -255,7 +295,8 @@ def _methods(system: _Section, source: str, allowed: dict[str, tuple[str, ...]]
         if name.lower() not in names:
             raise _fail(source, system.values[key][1],
                         f'{key}={name!r} is not supported, expected one of {list(names)} '
-                        "(MATLAB's built-in methods; custom functions cannot be evaluated)")
+                        "(MATLAB's, Octave's and fuzzylite's built-in methods; custom "
+                        'functions cannot be evaluated)')
         methods[key] = name.lower()
     return methods
 
@@ -291,6 +332,7 @@ def parse_fis(text: str, source: str = '<fis>') -> FuzzySystem:
         )))
     outputs = []
     output_type = MembershipFunction if mamdani else OutputFunction
+    input_names = None if mamdani else [v.name for v in inputs]
     for i in range(1, n_outputs + 1):
         if f'Output{i}' not in sections:
             raise _fail(source, system.values['NumOutputs'][1],
@@ -298,7 +340,7 @@ def parse_fis(text: str, source: str = '<fis>') -> FuzzySystem:
         sec = sections[f'Output{i}']
         outputs.append(_checked(source, sec.line, lambda s=sec: OutputVariable(
             _string(s, 'Name', source), _vector(s, 'Range', source, 2),
-            _variable_mfs(s, source, output_type),
+            _variable_mfs(s, source, output_type, input_names),
         )))
     extra = sorted(set(sections) - {'System', 'Rules'}
                    - {f'Input{i}' for i in range(1, n_inputs + 1)}
@@ -338,6 +380,15 @@ def _quoted(name: str, what: str) -> str:
     return f"'{name}'"
 
 
+def _hedge_text(hedge: float, number: int) -> str:
+    """Return the fractional part of an Octave index for ``hedge`` (``2`` -> ``.20``)."""
+    hundredths = round(hedge * 10)
+    if not 0 < hundredths < 100 or abs(hundredths - hedge * 10) > 1e-9:
+        raise ValueError(f'rule {number}: hedge {hedge} cannot be written in .fis (powers '
+                         '0.1 to 9.9 in steps of 0.1)')
+    return f'.{hundredths:02d}'
+
+
 def format_fis(system: FuzzySystem) -> str:
     """Return MATLAB ``.fis`` text for ``system`` (integers written as integers).
 
@@ -365,12 +416,13 @@ def format_fis(system: FuzzySystem) -> str:
                       f'Range={_vector_text(var.range)}', f'NumMFs={len(var.mfs)}']
             lines += [
                 f'MF{j}={_quoted(mf.name, "set name")}:{_quoted(mf.kind, "type")},'
-                f'{_vector_text(mf.params)}'
+                + (f'[{mf.formula}]' if getattr(mf, 'kind', '') == 'function'
+                   else _vector_text(mf.params))
                 for j, mf in enumerate(var.mfs, start=1)
             ]
     lines += ['', '[Rules]']
     for number, rule in enumerate(system.rules, start=1):
-        indices = [0] * len(system.inputs)
+        indices: list[int | str] = [0] * len(system.inputs)
         for term in rule.antecedent:
             if indices[term.input]:
                 raise ValueError(
@@ -378,10 +430,16 @@ def format_fis(system: FuzzySystem) -> str:
                     f'{system.inputs[term.input].name!r}; .fis holds one per input'
                 )
             indices[term.input] = -(term.mf + 1) if term.negated else term.mf + 1
-        consequent = ' '.join(
-            str(0 if i is None else -(i + 1) if k in rule.negated_outputs else i + 1)
-            for k, i in enumerate(rule.consequent)
-        )
+            if term.hedge:
+                sign = '-' if term.negated else ''
+                indices[term.input] = f'{sign}{term.mf + 1}{_hedge_text(term.hedge, number)}'
+        outputs = []
+        for k, i in enumerate(rule.consequent):
+            index = str(0 if i is None else -(i + 1) if k in rule.negated_outputs else i + 1)
+            if rule.output_hedges and rule.output_hedges[k] and i is not None:
+                index += _hedge_text(rule.output_hedges[k], number)
+            outputs.append(index)
+        consequent = ' '.join(outputs)
         connection = 1 if rule.connection == 'and' else 2
         lines.append(f'{" ".join(map(str, indices))}, {consequent} '
                      f'({_number(rule.weight)}) : {connection}')
@@ -423,8 +481,10 @@ def _yaml_variable(
             _yaml_float(p, f'{at}.params')
             for p in _yaml_list(_yaml_key(mf, 'params', at), f'{at}.params')
         )
-        mfs.append(_checked(at, None, lambda m=mf, a=at, p=params: mf_type(
-            str(_yaml_key(m, 'name', a)), str(_yaml_key(m, 'type', a)), p)))
+        extra = {'formula': str(mf['formula'])} if isinstance(mf, dict) and 'formula' in mf \
+            else {}
+        mfs.append(_checked(at, None, lambda m=mf, a=at, p=params, e=extra: mf_type(
+            str(_yaml_key(m, 'name', a)), str(_yaml_key(m, 'type', a)), p, **e)))
     return _checked(where, None, lambda: var_type(
         name, tuple(_yaml_float(v, f'{where}.range') for v in span), tuple(mfs)))
 
@@ -464,7 +524,9 @@ def parse_yaml(text: str, source: str = '<yaml>') -> FuzzySystem:
             i = _index(input_names, _yaml_key(term, 'input', f'{where}.if'), where, 'input')
             mf_names = [mf.name for mf in inputs[i].mfs]
             j = _index(mf_names, _yaml_key(term, 'mf', f'{where}.if'), where, 'set')
-            terms.append(Term(i, j, bool(term.get('not', False))))
+            hedge = _yaml_float(term.get('hedge', 0.0), f'{where}.hedge')
+            terms.append(_checked(where, None, lambda i=i, j=j, t=term, h=hedge: Term(
+                i, j, bool(t.get('not', False)), h)))
         then = _yaml_key(rule, 'then', where)
         if not isinstance(then, dict):
             raise FisFormatError(f'{where}.then: expected a mapping output: function')
@@ -505,6 +567,7 @@ def format_yaml(system: FuzzySystem) -> str:
             'name': var.name,
             'range': list(var.range),
             'mfs': [{'name': mf.name, 'type': mf.kind, 'params': list(mf.params)}
+                    | ({'formula': mf.formula} if getattr(mf, 'formula', '') else {})
                     for mf in var.mfs],
         }
 
@@ -518,6 +581,8 @@ def format_yaml(system: FuzzySystem) -> str:
             }
             if term.negated:
                 entry['not'] = True
+            if term.hedge:
+                entry['hedge'] = term.hedge
             terms.append(entry)
         then = {
             out.name: out.mfs[index].name

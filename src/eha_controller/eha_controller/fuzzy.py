@@ -49,12 +49,27 @@ MF_PARAMETER_COUNTS: dict[str, int] = {
 }
 """Membership function types (MATLAB's built-in list) and their parameter vector lengths."""
 
-OUTPUT_KINDS = ('constant', 'linear')
+FUZZYLITE_MF_PARAMETER_COUNTS: dict[str, int] = {
+    'rampmf': 2,
+    'cosinemf': 2,
+    'spikemf': 2,
+    'concavemf': 2,
+    'binarymf': 2,
+    'rectmf': 2,
+    'discretemf': -1,
+}
+"""Types that fuzzylite's FIS exporter writes beyond MATLAB's (``-1``: an even count >= 2)."""
+
+ALL_MF_KINDS = tuple(MF_PARAMETER_COUNTS) + tuple(FUZZYLITE_MF_PARAMETER_COUNTS)
+
+OUTPUT_KINDS = ('constant', 'linear', 'function')
 AND_METHODS = ('min', 'prod')
 OR_METHODS = ('max', 'probor')
+"""MATLAB's built-in AND/OR methods; :data:`T_NORMS`/:data:`S_NORMS` are all accepted."""
 DEFUZZ_METHODS = ('wtaver', 'wtsum')
 IMP_METHODS = ('min', 'prod')
 AGG_METHODS = ('max', 'sum', 'probor')
+"""MATLAB's built-in implication/aggregation; any t-norm / s-norm is accepted."""
 MAMDANI_DEFUZZ_METHODS = ('centroid', 'bisector', 'mom', 'lom', 'som')
 CONNECTIONS = ('and', 'or')
 NUM_SAMPLE_POINTS = 101
@@ -62,6 +77,119 @@ NUM_SAMPLE_POINTS = 101
 
 _EXP_LIMIT = 709.0
 """Largest argument of ``math.exp`` that does not overflow (about 709.78)."""
+
+
+def _prod(a: float, b: float) -> float:
+    return a * b
+
+
+def _bounded_difference(a: float, b: float) -> float:
+    return max(0.0, a + b - 1.0)
+
+
+def _drastic_product(a: float, b: float) -> float:
+    return min(a, b) if max(a, b) == 1.0 else 0.0
+
+
+def _einstein_product(a: float, b: float) -> float:
+    return (a * b) / (2.0 - (a + b - a * b))
+
+
+def _hamacher_product(a: float, b: float) -> float:
+    return 0.0 if a + b == 0.0 else (a * b) / (a + b - a * b)
+
+
+def _nilpotent_minimum(a: float, b: float) -> float:
+    return min(a, b) if a + b > 1.0 else 0.0
+
+
+def _probor(a: float, b: float) -> float:
+    return a + b - a * b
+
+
+def _bounded_sum(a: float, b: float) -> float:
+    return min(1.0, a + b)
+
+
+def _drastic_sum(a: float, b: float) -> float:
+    return max(a, b) if min(a, b) == 0.0 else 1.0
+
+
+def _einstein_sum(a: float, b: float) -> float:
+    return (a + b) / (1.0 + a * b)
+
+
+def _hamacher_sum(a: float, b: float) -> float:
+    return 1.0 if a * b == 1.0 else (a + b - 2.0 * a * b) / (1.0 - a * b)
+
+
+def _nilpotent_maximum(a: float, b: float) -> float:
+    return max(a, b) if a + b < 1.0 else 1.0
+
+
+def _normalized_sum(a: float, b: float) -> float:
+    return (a + b) / max(1.0, a + b)
+
+
+def _sum(a: float, b: float) -> float:
+    return a + b
+
+
+T_NORMS: dict[str, Callable[[float, float], float]] = {
+    'min': min,
+    'prod': _prod,
+    'algebraic_product': _prod,
+    'bounded_difference': _bounded_difference,
+    'drastic_product': _drastic_product,
+    'einstein_product': _einstein_product,
+    'hamacher_product': _hamacher_product,
+    'nilpotent_minimum': _nilpotent_minimum,
+}
+"""Fuzzy AND / implication methods: MATLAB's, Octave's and fuzzylite's t-norms (fuzzylite's
+formulas, ``src/norm/t/*.cpp``)."""
+
+S_NORMS: dict[str, Callable[[float, float], float]] = {
+    'max': max,
+    'probor': _probor,
+    'algebraic_sum': _probor,
+    'bounded_sum': _bounded_sum,
+    'drastic_sum': _drastic_sum,
+    'einstein_sum': _einstein_sum,
+    'hamacher_sum': _hamacher_sum,
+    'nilpotent_maximum': _nilpotent_maximum,
+    'normalized_sum': _normalized_sum,
+    'sum': _sum,
+}
+"""Fuzzy OR / aggregation methods: MATLAB's, Octave's and fuzzylite's s-norms (``sum`` is
+fuzzylite's UnboundedSum)."""
+
+
+def _array_norm(method: str) -> Callable[[Any, Any], Any]:
+    """Elementwise numpy form of a t-norm or s-norm (same formulas as the scalar ones)."""
+    where, mini, maxi = np.where, np.minimum, np.maximum
+    table: dict[str, Callable[[Any, Any], Any]] = {
+        'min': mini,
+        'max': maxi,
+        'prod': np.multiply,
+        'algebraic_product': np.multiply,
+        'probor': lambda a, b: a + b - a * b,
+        'algebraic_sum': lambda a, b: a + b - a * b,
+        'bounded_difference': lambda a, b: maxi(0.0, a + b - 1.0),
+        'drastic_product': lambda a, b: where(maxi(a, b) == 1.0, mini(a, b), 0.0),
+        'einstein_product': lambda a, b: (a * b) / (2.0 - (a + b - a * b)),
+        'hamacher_product': lambda a, b: where(
+            a + b == 0.0, 0.0, (a * b) / where(a + b == 0.0, 1.0, a + b - a * b)),
+        'nilpotent_minimum': lambda a, b: where(a + b > 1.0, mini(a, b), 0.0),
+        'bounded_sum': lambda a, b: mini(1.0, a + b),
+        'drastic_sum': lambda a, b: where(mini(a, b) == 0.0, maxi(a, b), 1.0),
+        'einstein_sum': lambda a, b: (a + b) / (1.0 + a * b),
+        'hamacher_sum': lambda a, b: where(
+            a * b == 1.0, 1.0, (a + b - 2.0 * a * b) / where(a * b == 1.0, 1.0, 1.0 - a * b)),
+        'nilpotent_maximum': lambda a, b: where(a + b < 1.0, maxi(a, b), 1.0),
+        'normalized_sum': lambda a, b: (a + b) / maxi(1.0, a + b),
+        'sum': np.add,
+    }
+    return table[method]
 
 
 def _check_finite(owner: str, params: tuple[float, ...]) -> None:
@@ -132,6 +260,19 @@ class MembershipFunction:
     (``sigmf1 * sigmf2``), ``smf [a b]``, ``zmf [a b]`` (quadratic splines; a step at
     ``(a + b) / 2`` when ``a >= b``), ``pimf [a b c d]`` (``smf [a b] * zmf [c d]``).
     Used for inputs and for Mamdani outputs.
+
+    fuzzylite's terms as its FIS exporter writes them, with fuzzylite's formulas
+    (``src/term/*.cpp``; comparisons here are exact where fuzzylite allows 1e-6):
+    ``rampmf [start end]`` (0 at ``start`` rising linearly to 1 at ``end``; falling when
+    ``start > end``), ``cosinemf [center width]`` (``0.5 (1 + cos(2 pi (x - center) /
+    width))`` on ``|x - center| <= width / 2``, else 0), ``spikemf [center width]``
+    (``exp(-|10 (x - center) / width|)``), ``concavemf [inflection end]``
+    (``(end - inflection) / (2 end - inflection - x)`` for ``x < end``, else 1, when
+    ``inflection <= end``; mirrored otherwise), ``binarymf [start direction]`` (1 for
+    ``x >= start`` when ``direction > start``, for ``x <= start`` when ``direction <
+    start``, else 0), ``rectmf [start end]`` (1 on ``[start, end]``) and ``discretemf
+    [x1 y1 x2 y2 ...]`` (linear interpolation, ``y1`` left of ``x1`` and ``yn`` right of
+    ``xn``).
     """
 
     name: str
@@ -141,18 +282,27 @@ class MembershipFunction:
     def __post_init__(self) -> None:
         object.__setattr__(self, 'params', tuple(float(p) for p in self.params))
         owner = f'membership function {self.name!r}'
-        if self.kind not in MF_PARAMETER_COUNTS:
+        if self.kind not in ALL_MF_KINDS:
             raise ValueError(
-                f'{owner}: unknown type {self.kind!r}, expected one of '
-                f'{sorted(MF_PARAMETER_COUNTS)}'
+                f'{owner}: unknown type {self.kind!r}, expected one of {sorted(ALL_MF_KINDS)}'
             )
-        count = MF_PARAMETER_COUNTS[self.kind]
-        if len(self.params) != count:
+        count = MF_PARAMETER_COUNTS.get(self.kind) or FUZZYLITE_MF_PARAMETER_COUNTS[self.kind]
+        p = self.params
+        if count < 0:
+            if len(p) < 2 or len(p) % 2:
+                raise ValueError(f'{owner}: {self.kind} takes pairs x1 y1 x2 y2 ..., got '
+                                 f'{len(p)} numbers')
+            if any(b < a for a, b in zip(p[0:-2:2], p[2::2], strict=True)):
+                raise ValueError(f'{owner}: {self.kind} needs x1 <= x2 <= ..., got {list(p)}')
+        elif len(p) != count:
             raise ValueError(
-                f'{owner}: {self.kind} takes {count} parameters, got {len(self.params)}'
+                f'{owner}: {self.kind} takes {count} parameters, got {len(p)}'
             )
         _check_finite(owner, self.params)
-        p = self.params
+        if self.kind == 'rampmf' and p[0] == p[1]:
+            raise ValueError(f'{owner}: rampmf needs start != end, got {list(p)}')
+        if self.kind in ('cosinemf', 'spikemf') and p[1] == 0:
+            raise ValueError(f'{owner}: {self.kind} needs a non-zero width, got {list(p)}')
         if self.kind == 'gaussmf' and p[0] == 0:
             raise ValueError(f'{owner}: sigma must be non-zero, got {p[0]}')
         if self.kind == 'gauss2mf' and (p[0] == 0 or p[2] == 0):
@@ -169,6 +319,8 @@ class MembershipFunction:
         p = self.params
         exp = math.exp
         kind = self.kind
+        if kind in FUZZYLITE_MF_PARAMETER_COUNTS:
+            return _fuzzylite_scalar(kind, p)
         if kind == 'gaussmf':
             k, c = -0.5 / (p[0] * p[0]), p[1]
 
@@ -245,6 +397,8 @@ class MembershipFunction:
         x = np.asarray(x, dtype=float)
         p = self.params
         kind = self.kind
+        if kind in FUZZYLITE_MF_PARAMETER_COUNTS:
+            return _fuzzylite_array(kind, p, x)
         if kind == 'gaussmf':
             return np.exp(-((x - p[1]) ** 2) / (2.0 * p[0] ** 2))
         if kind == 'gauss2mf':
@@ -280,6 +434,75 @@ class MembershipFunction:
         return _s_array(x, p[0], p[1]) * (1.0 - _s_array(x, p[2], p[3], zmf=True))
 
 
+def _fuzzylite_scalar(kind: str, p: tuple[float, ...]) -> Callable[[float], float]:
+    """Scalar closures of fuzzylite's terms (see :class:`MembershipFunction`)."""
+    if kind == 'rampmf':
+        start, end = p
+        if start < end:
+            span = end - start
+            return lambda x: 0.0 if x <= start else 1.0 if x >= end else (x - start) / span
+        span = start - end
+        return lambda x: 0.0 if x >= start else 1.0 if x <= end else (start - x) / span
+    if kind == 'cosinemf':
+        center, width = p
+        lo, hi, k, cos = center - 0.5 * width, center + 0.5 * width, 2.0 / width * math.pi, \
+            math.cos
+        return lambda x: 0.0 if x < lo or x > hi else 0.5 * (1.0 + cos(k * (x - center)))
+    if kind == 'spikemf':
+        center, width = p
+        k, exp = 10.0 / width, math.exp
+        return lambda x: exp(-abs(k * (x - center)))
+    if kind == 'concavemf':
+        inflection, end = p
+        if inflection <= end:
+            return lambda x: (end - inflection) / (2.0 * end - inflection - x) if x < end \
+                else 1.0
+        return lambda x: (inflection - end) / (inflection - 2.0 * end + x) if x > end else 1.0
+    if kind == 'binarymf':
+        start, direction = p
+        if direction > start:
+            return lambda x: 1.0 if x >= start else 0.0
+        if direction < start:
+            return lambda x: 1.0 if x <= start else 0.0
+        return lambda x: 0.0
+    if kind == 'rectmf':
+        start, end = p
+        return lambda x: 1.0 if start <= x <= end else 0.0
+    xs, ys = list(p[0::2]), list(p[1::2])
+    from bisect import bisect_left
+
+    def discretemf(x: float) -> float:
+        if x <= xs[0]:
+            return ys[0]
+        if x >= xs[-1]:
+            return ys[-1]
+        i = bisect_left(xs, x)
+        if x == xs[i]:
+            return ys[i]
+        x0, x1, y0, y1 = xs[i - 1], xs[i], ys[i - 1], ys[i]
+        return (x - x0) / (x1 - x0) * (y1 - y0) + y0
+
+    return discretemf
+
+
+def _fuzzylite_array(kind: str, p: tuple[float, ...], x: NDArray[np.float64]
+                     ) -> NDArray[np.float64]:
+    """Evaluate fuzzylite's terms on arrays (same results as :func:`_fuzzylite_scalar`)."""
+    if kind == 'discretemf':
+        xs, ys = np.asarray(p[0::2]), np.asarray(p[1::2])
+        f = _fuzzylite_scalar(kind, p)
+        if np.all(np.diff(xs) > 0):
+            return np.interp(x, xs, ys)
+        return np.vectorize(f, otypes=[float])(x)
+    if kind == 'cosinemf':
+        center, width = p
+        inside = (x >= center - 0.5 * width) & (x <= center + 0.5 * width)
+        return np.where(inside, 0.5 * (1.0 + np.cos(2.0 / width * np.pi * (x - center))), 0.0)
+    if kind == 'spikemf':
+        return np.exp(-np.abs(10.0 / p[1] * (x - p[0])))
+    return np.vectorize(_fuzzylite_scalar(kind, p), otypes=[float])(x)
+
+
 def _sigmoid_array(x: NDArray[np.float64], a: float, c: float) -> NDArray[np.float64]:
     with np.errstate(over='ignore'):
         return 1.0 / (1.0 + np.exp(-a * (x - c)))
@@ -299,19 +522,151 @@ def _s_array(
     return np.where(x <= a, 0.0, np.where(x <= m, rise, np.where(x <= b, fall, 1.0)))
 
 
+FORMULA_FUNCTIONS: dict[str, Callable[..., float]] = {
+    'abs': abs, 'fabs': abs, 'acos': math.acos, 'asin': math.asin, 'atan': math.atan,
+    'atan2': math.atan2, 'ceil': math.ceil, 'cos': math.cos, 'cosh': math.cosh,
+    'exp': math.exp, 'floor': math.floor, 'fmod': math.fmod, 'log': math.log,
+    'log10': math.log10, 'log1p': math.log1p, 'expm1': math.expm1, 'max': max, 'min': min,
+    'pow': math.pow, 'round': round, 'sin': math.sin, 'sinh': math.sinh, 'sqrt': math.sqrt,
+    'tan': math.tan, 'tanh': math.tanh, 'acosh': math.acosh, 'asinh': math.asinh,
+    'atanh': math.atanh,
+}
+"""Functions a ``function`` output formula may call (fuzzylite's FunctionFactory math set)."""
+
+_FORMULA_ARITY = {'atan2': 2, 'fmod': 2, 'max': 2, 'min': 2, 'pow': 2}
+
+
+def _ieee(f: Callable[..., float]) -> Callable[..., float]:
+    """``f`` with C-like results: nan on a domain error, inf on overflow."""
+
+    def call(*args: float) -> float:
+        try:
+            return float(f(*args))
+        except (ValueError, ZeroDivisionError):
+            return math.nan
+        except OverflowError:
+            return math.inf
+
+    return call
+
+
+def _divide(a: float, b: float) -> float:
+    if b == 0.0:
+        return math.nan if a == 0.0 or math.isnan(a) else math.copysign(math.inf, a) * \
+            math.copysign(1.0, b)
+    return a / b
+
+
+def compile_formula(formula: str, names: Sequence[str]) -> Callable[[Sequence[float]], float]:
+    """Compile a fuzzylite ``Function`` formula into ``f(inputs) -> float`` without ``eval``.
+
+    The text is parsed with :mod:`ast` (``^`` read as power) and only numbers, the names in
+    ``names`` (the system's input variables, in order), ``+ - * / ^``, unary ``-``/``+``,
+    parentheses and :data:`FORMULA_FUNCTIONS` are allowed; anything else is a ValueError.
+    ``-x^2`` and ``a^b^c`` are refused as ambiguous (fuzzylite and Python read them
+    differently): write ``-(x^2)`` or ``(-x)^2``. Division by zero and domain errors give
+    inf/nan as in C.
+    """
+    import ast
+
+    text = formula.strip()
+    if '**' in text:
+        raise ValueError(f'formula {formula!r}: ** is not an operator, write ^')
+    source = text.replace('^', '**')
+    try:
+        tree = ast.parse(source, mode='eval')
+    except SyntaxError:
+        raise ValueError(f'formula {formula!r}: cannot parse') from None
+    index = {name: i for i, name in enumerate(names)}
+
+    def before(node: ast.AST) -> str:
+        return source[:node.col_offset].rstrip()  # type: ignore[attr-defined]
+
+    def is_pow(node: ast.AST) -> bool:
+        return isinstance(node, ast.BinOp) and isinstance(node.op, ast.Pow)
+
+    def build(node: ast.AST) -> Callable[[Sequence[float]], float]:
+        if isinstance(node, ast.Constant) and type(node.value) in (int, float):
+            value = float(node.value)
+            return lambda x: value
+        if isinstance(node, ast.Name):
+            if node.id not in index:
+                raise ValueError(f'formula {formula!r}: unknown name {node.id!r}, expected an '
+                                 f'input variable {list(names)}')
+            i = index[node.id]
+            return lambda x: x[i]
+        if isinstance(node, ast.UnaryOp) and isinstance(node.op, (ast.USub, ast.UAdd)):
+            if is_pow(node.operand) and not before(node.operand).endswith('('):
+                raise ValueError(f'formula {formula!r}: -a^b is ambiguous, write -(a^b) or '
+                                 '(-a)^b')
+            operand = build(node.operand)
+            if isinstance(node.op, ast.UAdd):
+                return operand
+            return lambda x: -operand(x)
+        if isinstance(node, ast.BinOp) and isinstance(
+                node.op, (ast.Add, ast.Sub, ast.Mult, ast.Div, ast.Pow)):
+            if is_pow(node) and is_pow(node.right) and not before(node.right).endswith('('):
+                raise ValueError(f'formula {formula!r}: a^b^c is ambiguous, add parentheses')
+            left, right = build(node.left), build(node.right)
+            if isinstance(node.op, ast.Add):
+                return lambda x: left(x) + right(x)
+            if isinstance(node.op, ast.Sub):
+                return lambda x: left(x) - right(x)
+            if isinstance(node.op, ast.Mult):
+                return lambda x: left(x) * right(x)
+            if isinstance(node.op, ast.Div):
+                return lambda x: _divide(left(x), right(x))
+            power = _ieee(math.pow)
+            return lambda x: power(left(x), right(x))
+        if isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and not node.keywords:
+            name = node.func.id
+            if name not in FORMULA_FUNCTIONS:
+                raise ValueError(f'formula {formula!r}: unknown function {name!r}, expected '
+                                 f'one of {sorted(FORMULA_FUNCTIONS)}')
+            arity = _FORMULA_ARITY.get(name, 1)
+            if len(node.args) != arity:
+                raise ValueError(f'formula {formula!r}: {name} takes {arity} argument(s)')
+            args = [build(a) for a in node.args]
+            f = _ieee(FORMULA_FUNCTIONS[name])
+            if arity == 1:
+                (a,) = args
+                return lambda x: f(a(x))
+            a, b = args
+            return lambda x: f(a(x), b(x))
+        raise ValueError(f'formula {formula!r}: {type(node).__name__} is not allowed (only '
+                         'numbers, input names, + - * / ^, parentheses and math functions)')
+
+    return build(tree.body)
+
+
 @dataclass(frozen=True)
 class OutputFunction:
-    """Sugeno output function: ``constant [c]`` or ``linear [a1 ... an c]``."""
+    """Sugeno output function: ``constant [c]``, ``linear [a1 ... an c]`` or ``function``.
+
+    ``function`` is fuzzylite's Function term: a ``formula`` of the inputs (see
+    :func:`compile_formula`) and no parameters.
+    """
 
     name: str
     kind: str
     params: tuple[float, ...]
+    formula: str = ''
+
+    def compiled(self, names: Sequence[str]) -> Callable[[Sequence[float]], float]:
+        """Compile the formula of a ``function`` output into ``f(inputs) -> float``."""
+        return compile_formula(self.formula, names)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, 'params', tuple(float(p) for p in self.params))
         owner = f'output function {self.name!r}'
         if self.kind not in OUTPUT_KINDS:
             raise ValueError(f'{owner}: unknown type {self.kind!r}, expected {OUTPUT_KINDS}')
+        if self.kind == 'function':
+            if self.params or not self.formula.strip():
+                raise ValueError(f'{owner}: function takes a formula and no parameters')
+            return
+        if self.formula:
+            raise ValueError(f'{owner}: only a function output has a formula')
         if self.kind == 'constant' and len(self.params) != 1:
             raise ValueError(f'{owner}: constant takes 1 parameter, got {len(self.params)}')
         if self.kind == 'linear' and len(self.params) < 2:
@@ -362,11 +717,21 @@ def _check_range(owner: str, span: tuple[float, float]) -> None:
 
 @dataclass(frozen=True)
 class Term:
-    """Rule premise term ``input is mf`` (0-based indices), or ``input is not mf``."""
+    """Rule premise term ``input is mf`` (0-based indices), or ``input is not mf``.
+
+    ``hedge`` is Octave's hedge exponent (``0``: none): the membership is ``mu ** hedge``,
+    then ``1 - that`` when negated (0.5 somewhat, 2 very, 3 extremely, 4 very very).
+    """
 
     input: int
     mf: int
     negated: bool = False
+    hedge: float = 0.0
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, 'hedge', float(self.hedge))
+        if not (math.isfinite(self.hedge) and self.hedge >= 0.0):
+            raise ValueError(f'rule term: hedge must be a finite power >= 0, got {self.hedge}')
 
 
 @dataclass(frozen=True)
@@ -384,8 +749,17 @@ class Rule:
     weight: float = 1.0
     connection: str = 'and'
     negated_outputs: tuple[int, ...] = ()
+    output_hedges: tuple[float, ...] = ()
+    """Octave's consequent hedge power per output (empty or 0: none). Sugeno only: as
+    Octave's ``eval_rules_sugeno``, that output's weight is ``strength ** (1 / hedge)``."""
 
     def __post_init__(self) -> None:
+        object.__setattr__(self, 'output_hedges', tuple(float(h) for h in self.output_hedges))
+        if self.output_hedges and (len(self.output_hedges) != len(self.consequent) or not all(
+                math.isfinite(h) and h >= 0.0 for h in self.output_hedges)):
+            raise ValueError('rule: output_hedges needs one power >= 0 per output')
+        if not any(self.output_hedges):
+            object.__setattr__(self, 'output_hedges', ())
         object.__setattr__(self, 'antecedent', tuple(self.antecedent))
         object.__setattr__(self, 'consequent', tuple(self.consequent))
         object.__setattr__(self, 'weight', float(self.weight))
@@ -404,25 +778,7 @@ class Rule:
 
 
 def _and_or(method: str) -> Callable[[float, float], float]:
-    if method == 'min':
-        return min
-    if method == 'max':
-        return max
-    if method == 'prod':
-        return lambda a, b: a * b
-    return lambda a, b: a + b - a * b
-
-
-def _probor(a: float, b: float) -> float:
-    return a + b - a * b
-
-
-_ARRAY_OPS: dict[str, Callable[[Any, Any], Any]] = {
-    'min': np.minimum,
-    'max': np.maximum,
-    'prod': np.multiply,
-    'probor': lambda a, b: a + b - a * b,
-}
+    return T_NORMS[method] if method in T_NORMS else S_NORMS[method]
 
 
 @dataclass(frozen=True)
@@ -447,10 +803,10 @@ class FuzzySystem:
 
     def _validate(self) -> None:
         owner = f'fuzzy system {self.name!r}'
-        if self.and_method not in AND_METHODS:
-            raise ValueError(f'{owner}: and_method must be one of {AND_METHODS}')
-        if self.or_method not in OR_METHODS:
-            raise ValueError(f'{owner}: or_method must be one of {OR_METHODS}')
+        if self.and_method not in T_NORMS:
+            raise ValueError(f'{owner}: and_method must be one of {list(T_NORMS)}')
+        if self.or_method not in S_NORMS:
+            raise ValueError(f'{owner}: or_method must be one of {list(S_NORMS)}')
         if not self.inputs or not self.outputs:
             raise ValueError(f'{owner}: needs at least one input and one output')
         n_in = len(self.inputs)
@@ -484,7 +840,8 @@ class FuzzySystem:
         The source is made only of indices and float literals: each membership is computed
         once into a local, each rule's strength is one expression of them.
         """
-        namespace: dict[str, Any] = {'_probor': _probor}
+        namespace: dict[str, Any] = {'_and': T_NORMS[self.and_method],
+                                     '_or': S_NORMS[self.or_method]}
         lines = ['def strengths(x):']
         lines += [f'    x{i} = x[{i}]' for i in range(len(self.inputs))]
         offsets = np.cumsum([0] + [len(v.mfs) for v in self.inputs]).tolist()
@@ -496,15 +853,19 @@ class FuzzySystem:
             'min': lambda a, b: f'min({a}, {b})',
             'max': lambda a, b: f'max({a}, {b})',
             'prod': lambda a, b: f'{a} * {b}',
-            'probor': lambda a, b: f'_probor({a}, {b})',
         }
         expressions = []
         for rule in self.rules:
-            join = joins[self.and_method if rule.connection == 'and' else self.or_method]
+            method = self.and_method if rule.connection == 'and' else self.or_method
+            fallback = '_and' if rule.connection == 'and' else '_or'
+            join = joins.get(method, lambda a, b, f=fallback: f'{f}({a}, {b})')
             expression = ''
             for t in rule.antecedent:
-                term = f'(1.0 - m{offsets[t.input] + t.mf})' if t.negated else \
-                    f'm{offsets[t.input] + t.mf}'
+                term = f'm{offsets[t.input] + t.mf}'
+                if t.hedge:
+                    term = f'{term} ** {t.hedge!r}'
+                if t.negated:
+                    term = f'(1.0 - {term})'
                 expression = join(expression, term) if expression else term
             if rule.weight != 1.0:
                 expression = f'({expression}) * {rule.weight!r}'
@@ -539,10 +900,12 @@ class FuzzySystem:
         mu = [[mf(xi) for mf in var.mfs] for var, xi in zip(self.inputs, x, strict=True)]
         strengths = []
         for rule in self.rules:
-            join = _ARRAY_OPS[self.and_method if rule.connection == 'and' else self.or_method]
+            join = _array_norm(self.and_method if rule.connection == 'and' else self.or_method)
             w = None
             for term in rule.antecedent:
                 m = mu[term.input][term.mf]
+                if term.hedge:
+                    m = m ** term.hedge
                 m = 1.0 - m if term.negated else m
                 w = m if w is None else join(w, m)
             strengths.append(w * rule.weight)
@@ -582,9 +945,15 @@ class SugenoSystem(FuzzySystem):
             for fn in out.mfs:
                 if not isinstance(fn, OutputFunction):
                     raise ValueError(
-                        f'{owner}: output {out.name!r} function {fn.name!r} must be constant '
-                        f'or linear in a Sugeno system, got {fn.kind!r}'
+                        f'{owner}: output {out.name!r} function {fn.name!r} must be constant, '
+                        f'linear or function in a Sugeno system, got {fn.kind!r}'
                     )
+                if fn.kind == 'function':
+                    try:
+                        fn.compiled([v.name for v in self.inputs])
+                    except ValueError as error:
+                        raise ValueError(f'{owner}: output function {fn.name!r}: '
+                                         f'{error}') from None
                 if fn.kind == 'linear' and len(fn.params) != n_in + 1:
                     raise ValueError(
                         f'{owner}: linear output function {fn.name!r} needs {n_in + 1} '
@@ -599,7 +968,7 @@ class SugenoSystem(FuzzySystem):
     def order(self) -> int:
         """Sugeno order: 0 if every output function is constant, else 1."""
         kinds = {fn.kind for out in self.outputs for fn in out.mfs}
-        return 1 if 'linear' in kinds else 0
+        return 0 if kinds <= {'constant'} else 1
 
     def _compile(self) -> Callable[[Sequence[float]], tuple[float, ...]]:
         """Build the scalar kernel: flat membership closures and per-rule tuples."""
@@ -611,15 +980,21 @@ class SugenoSystem(FuzzySystem):
         n_out = len(self.outputs)
         defaults = tuple(0.5 * (o.range[0] + o.range[1]) for o in self.outputs)
         wtaver = self.defuzz_method == 'wtaver'
+        names = tuple(v.name for v in self.inputs)
         rules = []
         for rule in self.rules:
-            terms = [(offsets[t.input] + t.mf, t.negated) for t in rule.antecedent]
+            terms = [(offsets[t.input] + t.mf, t.negated, t.hedge) for t in rule.antecedent]
             outs = []
             for k, index in enumerate(rule.consequent):
                 if index is not None:
                     fn = self.outputs[k].mfs[index]
+                    h = rule.output_hedges[k] if rule.output_hedges else 0.0
+                    power = 1.0 / h if h else None
+                    if fn.kind == 'function':
+                        outs.append((k, fn.compiled(names), None, power))
+                        continue
                     coeffs = tuple(fn.params[:-1]) if fn.kind == 'linear' else None
-                    outs.append((k, coeffs, fn.params[-1]))
+                    outs.append((k, coeffs, fn.params[-1], power))
             join = and_fn if rule.connection == 'and' else or_fn
             rules.append((terms[0], tuple(terms[1:]), join, rule.weight, tuple(outs)))
         compiled = tuple(rules)
@@ -628,18 +1003,25 @@ class SugenoSystem(FuzzySystem):
             mu = [f(x[i]) for i, f in mf_fns]
             num = [0.0] * n_out
             den = [0.0] * n_out
-            for (first, negated), rest, join, weight, outs in compiled:
-                w = 1.0 - mu[first] if negated else mu[first]
-                for index, neg in rest:
-                    w = join(w, 1.0 - mu[index] if neg else mu[index])
+            for (first, negated, hedge), rest, join, weight, outs in compiled:
+                w = mu[first] ** hedge if hedge else mu[first]
+                if negated:
+                    w = 1.0 - w
+                for index, neg, h in rest:
+                    m = mu[index] ** h if h else mu[index]
+                    w = join(w, 1.0 - m if neg else m)
                 w *= weight
-                for k, coeffs, const in outs:
-                    z = const
-                    if coeffs is not None:
-                        for a, xi in zip(coeffs, x, strict=True):
-                            z += a * xi
-                    num[k] += w * z
-                    den[k] += w
+                for k, coeffs, const, power in outs:
+                    wk = w if power is None else w ** power
+                    if const is None:
+                        z = coeffs(x)
+                    else:
+                        z = const
+                        if coeffs is not None:
+                            for a, xi in zip(coeffs, x, strict=True):
+                                z += a * xi
+                    num[k] += wk * z
+                    den[k] += wk
             return tuple(
                 defaults[k] if den[k] == 0.0 else (num[k] / den[k] if wtaver else num[k])
                 for k in range(n_out)
@@ -660,7 +1042,8 @@ class SugenoSystem(FuzzySystem):
         if not 0 <= output < len(self.outputs):
             raise ValueError(f'output index {output} out of range')
         simple = self.order == 0 and all(
-            len(r.antecedent) == 1 and not r.antecedent[0].negated for r in self.rules
+            len(r.antecedent) == 1 and not r.antecedent[0].negated
+            and not r.antecedent[0].hedge and not r.output_hedges for r in self.rules
         )
         if not simple:
             kernel = self._kernel
@@ -708,8 +1091,15 @@ class SugenoSystem(FuzzySystem):
             index = rule.consequent[output]
             if index is None:
                 continue
+            if rule.output_hedges and rule.output_hedges[output]:
+                w = w ** (1.0 / rule.output_hedges[output])
             fn = self.outputs[output].mfs[index]
-            z = fn.params[-1] + sum(a * xi for a, xi in zip(fn.params[:-1], arrays, strict=False))
+            if fn.kind == 'function':
+                f = fn.compiled(tuple(v.name for v in self.inputs))
+                z = np.vectorize(lambda *p, f=f: f(p), otypes=[float])(*arrays)
+            else:
+                z = fn.params[-1] + sum(a * xi for a, xi in
+                                        zip(fn.params[:-1], arrays, strict=False))
             num = num + w * z
             den = den + w
         default = 0.5 * sum(self.outputs[output].range)
@@ -765,10 +1155,14 @@ class MamdaniSystem(FuzzySystem):
     def _validate(self) -> None:
         super()._validate()
         owner = f'fuzzy system {self.name!r}'
-        for attr, allowed in (('imp_method', IMP_METHODS), ('agg_method', AGG_METHODS),
+        for number, rule in enumerate(self.rules, start=1):
+            if rule.output_hedges:
+                raise ValueError(f'{owner}: rule {number}: consequent hedges are only read for '
+                                 'Sugeno systems')
+        for attr, allowed in (('imp_method', tuple(T_NORMS)), ('agg_method', tuple(S_NORMS)),
                               ('defuzz_method', MAMDANI_DEFUZZ_METHODS)):
             if getattr(self, attr) not in allowed:
-                raise ValueError(f'{owner}: {attr} must be one of {allowed}, got '
+                raise ValueError(f'{owner}: {attr} must be one of {list(allowed)}, got '
                                  f'{getattr(self, attr)!r}')
         for out in self.outputs:
             if not out.range[0] < out.range[1]:
@@ -802,14 +1196,15 @@ class MamdaniSystem(FuzzySystem):
         rows = self.rule_sets(output)
         acting = np.array([r.consequent[output] is not None for r in self.rules], dtype=bool)
         rows, strengths = rows[acting], strengths[acting]
-        implied = np.minimum(rows, strengths) if self.imp_method == 'min' else rows * strengths
+        implied = _array_norm(self.imp_method)(rows, strengths)
         if self.agg_method == 'max':
             return implied.max(axis=0, initial=0.0)
         if self.agg_method == 'sum':
             return implied.sum(axis=0)
+        join = _array_norm(self.agg_method)
         total = np.zeros(rows.shape[1])
         for row in implied:
-            total = total + row - total * row
+            total = join(total, row)
         return total
 
     def _compile(self) -> Callable[[Sequence[float]], tuple[float, ...]]:
@@ -822,7 +1217,10 @@ class MamdaniSystem(FuzzySystem):
         strengths = self._strength_kernel()
         imp_min = self.imp_method == 'min'
         agg = self.agg_method
-        merge = agg == 'max' or (agg == 'sum' and not imp_min)
+        builtin = self.imp_method in ('min', 'prod')
+        merge = builtin and (agg == 'max' or (agg == 'sum' and not imp_min))
+        imp_fn = _array_norm(self.imp_method)
+        agg_fn = _array_norm(agg)
         plans = []
         for k, out in enumerate(self.outputs):
             grid = self.output_grid(k)
@@ -853,7 +1251,7 @@ class MamdaniSystem(FuzzySystem):
             w = strengths(x)
             result = []
             for grid, matrix, members, default, n_rows, moments in plans:
-                if agg == 'max':
+                if merge and agg == 'max':
                     s = [max([w[r] for r in g]) if len(g) > 1 else w[g[0]] for g in members]
                 elif merge:
                     s = [sum([w[r] for r in g]) for g in members]
@@ -867,15 +1265,22 @@ class MamdaniSystem(FuzzySystem):
                     mu = col @ matrix
                 else:
                     col.shape = (n_rows, 1)
-                    implied = minimum(matrix, col) if imp_min else matrix * col
+                    if not builtin:
+                        implied = imp_fn(matrix, col)
+                    else:
+                        implied = minimum(matrix, col) if imp_min else matrix * col
                     if agg == 'max':
                         mu = maximum(implied)
                     elif agg == 'sum':
                         mu = implied.sum(axis=0)
-                    else:
+                    elif agg == 'probor':
                         mu = implied[0]
                         for row in implied[1:]:
                             mu = mu + row - mu * row
+                    else:
+                        mu = implied[0]
+                        for row in implied[1:]:
+                            mu = agg_fn(mu, row)
                 if centroid:
                     area, moment = (mu @ moments).tolist()
                     result.append(moment / area if area > 0.0 else default)
