@@ -16,6 +16,7 @@ pyfuzzylite's bisector takes the point nearest half the area), to one grid step
 from __future__ import annotations
 
 import math
+import re
 from pathlib import Path
 
 import fuzzylite as fl
@@ -27,9 +28,12 @@ from hypothesis import strategies as st
 from eha_controller.fis import FisFormatError, format_fis, load_system, parse_fis
 from eha_controller.fuzzy import (
     AGG_METHODS,
+    FUZZYLITE_MF_PARAMETER_COUNTS,
     IMP_METHODS,
     MAMDANI_DEFUZZ_METHODS,
     MF_PARAMETER_COUNTS,
+    S_NORMS,
+    T_NORMS,
     InputVariable,
     MamdaniSystem,
     MembershipFunction,
@@ -38,29 +42,39 @@ from eha_controller.fuzzy import (
     Rule,
     SugenoSystem,
     Term,
+    _array_norm,
+    compile_formula,
     defuzzify,
 )
 from eha_controller.fuzzy_benchmark import fuzzylite_engine, skfuzzy_evaluator, skfuzzy_mf
 
 DATA = Path(__file__).parent / 'data' / 'fis'
 REFUSED = {
-    'octave/sugeno_tip_calculator.fis': ("AndMethod='einstein_product' is not supported",
-                                         'AndMethod'),
-    'octave/investment_portfolio.fis': ("AndMethod='einstein_product' is not supported",
-                                        'AndMethod'),
+    # Octave's demo names a custom defuzzification function, which cannot be evaluated.
+    'octave/investment_portfolio.fis': ("DefuzzMethod='centroid_integral' is not supported",
+                                        'DefuzzMethod'),
 }
+EXTENDED = [  # beyond MATLAB: fuzzylite's terms, Octave's norms and hedges
+    'fuzzylite/AllTerms.fis', 'fuzzylite/ObstacleAvoidance-mamdani.fis',
+    'fuzzylite/ObstacleAvoidance-takagi-sugeno.fis', 'fuzzylite/investment_portfolio.fis',
+    'fuzzylite/sugeno_tip_calculator.fis', 'octave/sugeno_tip_calculator.fis',
+]
+HEDGED = ['fuzzylite/investment_portfolio.fis', 'fuzzylite/sugeno_tip_calculator.fis',
+          'octave/sugeno_tip_calculator.fis']
 PUBLIC = sorted(str(p.relative_to(DATA)) for p in DATA.rglob('*.fis'))
-LOADABLE = [name for name in PUBLIC if name not in REFUSED]
+ALL_LOADABLE = [name for name in PUBLIC if name not in REFUSED]
+LOADABLE = [name for name in ALL_LOADABLE if name not in EXTENDED]
 
 SETTINGS = settings(max_examples=60, derandomize=True, deadline=None, database=None)
 
 
 def test_public_corpus_loads_and_round_trips():
-    assert len(PUBLIC) == 19
+    assert len(PUBLIC) == 24
+    assert len(ALL_LOADABLE) == 23
     assert len(LOADABLE) == 17
     kinds = {name: load_system(DATA / name).kind for name in LOADABLE}
     assert sum(kind == 'mamdani' for kind in kinds.values()) == 7
-    for name in LOADABLE:
+    for name in ALL_LOADABLE:
         system = load_system(DATA / name)
         text = format_fis(system)
         assert parse_fis(text) == system, name
@@ -395,3 +409,299 @@ def test_fuzzylite_twin_is_the_system():
     assert rules[1] == 'if in1 is m2 then out1 is m2'
     weighted = fuzzylite_engine(WRITTEN['sg_min_max_wtaver']).rule_blocks[0].rules[4]
     assert weighted.text == 'if in1 is not m2 or in2 is m2 then out1 is m3 with 0.600'
+
+
+# Beyond MATLAB: fuzzylite's terms, Octave's and fuzzylite's norms, functions, hedges -------
+
+FL_MF_CASES = [
+    ('rampmf', (-1.0, 2.0)), ('rampmf', (2.0, -1.0)),
+    ('cosinemf', (0.5, 3.0)), ('spikemf', (0.2, 1.5)),
+    ('concavemf', (-1.0, 1.0)), ('concavemf', (1.0, -1.0)),
+    ('binarymf', (0.3, 1.0)), ('binarymf', (0.3, -1.0)),
+    ('rectmf', (-1.0, 1.5)),
+    ('discretemf', (-2.0, 0.0, -1.0, 1.0, 0.5, 0.25, 2.0, 1.0)),
+]
+
+
+def _fl_term(kind, params, name='m'):
+    p = params
+    return {
+        'rampmf': lambda: fl.Ramp(name, *p), 'cosinemf': lambda: fl.Cosine(name, *p),
+        'spikemf': lambda: fl.Spike(name, *p), 'concavemf': lambda: fl.Concave(name, *p),
+        'binarymf': lambda: fl.Binary(name, *p), 'rectmf': lambda: fl.Rectangle(name, *p),
+        'discretemf': lambda: fl.Discrete(name, list(p)),
+    }[kind]()
+
+
+def test_every_fuzzylite_membership_function_is_covered():
+    assert {kind for kind, _ in FL_MF_CASES} == set(FUZZYLITE_MF_PARAMETER_COUNTS)
+
+
+@pytest.mark.parametrize(('kind', 'params'), FL_MF_CASES)
+@SETTINGS
+@given(x=st.floats(-3.0, 3.0))
+def test_fuzzylite_membership_functions_match_pyfuzzylite(kind, params, x):
+    mf = MembershipFunction('m', kind, params)
+    ours = mf.scalar()(x)
+    assert float(mf(np.array([x]))[0]) == pytest.approx(ours, rel=1e-12, abs=1e-15)
+    reference = float(_fl_term(kind, params).membership(x))
+    assert ours == pytest.approx(reference, rel=1e-9, abs=1e-15)
+
+
+FL_NORMS = {
+    'min': fl.Minimum, 'prod': fl.AlgebraicProduct, 'algebraic_product': fl.AlgebraicProduct,
+    'bounded_difference': fl.BoundedDifference, 'drastic_product': fl.DrasticProduct,
+    'einstein_product': fl.EinsteinProduct, 'hamacher_product': fl.HamacherProduct,
+    'nilpotent_minimum': fl.NilpotentMinimum,
+    'max': fl.Maximum, 'probor': fl.AlgebraicSum, 'algebraic_sum': fl.AlgebraicSum,
+    'bounded_sum': fl.BoundedSum, 'drastic_sum': fl.DrasticSum, 'einstein_sum': fl.EinsteinSum,
+    'hamacher_sum': fl.HamacherSum, 'nilpotent_maximum': fl.NilpotentMaximum,
+    'normalized_sum': fl.NormalizedSum, 'sum': fl.UnboundedSum,
+}
+
+
+def test_every_norm_has_a_pyfuzzylite_twin():
+    assert set(FL_NORMS) == set(T_NORMS) | set(S_NORMS)
+
+
+@pytest.mark.parametrize('method', sorted(FL_NORMS))
+@SETTINGS
+@given(a=st.sampled_from([0.0, 1.0]) | st.floats(0.0, 1.0),
+       b=st.sampled_from([0.0, 1.0]) | st.floats(0.0, 1.0))
+def test_norms_match_pyfuzzylite(method, a, b):
+    fl.lib.abs_tolerance = 0.0
+    ours = (T_NORMS.get(method) or S_NORMS[method])(a, b)
+    reference = float(FL_NORMS[method]().compute(a, b))
+    assert ours == pytest.approx(reference, rel=1e-12, abs=1e-15)
+    array = _array_norm(method)(np.array([a]), np.array([b]))
+    assert float(array[0]) == pytest.approx(ours, rel=1e-12, abs=1e-15)
+
+
+def _extended_twin(system):
+    """pyfuzzylite twin of a system with fuzzylite terms, norms and function outputs: the
+    benchmark's twin of a MATLAB-only proxy, its terms and norms then swapped in code."""
+    def proxy_mf(mf):
+        if isinstance(mf, OutputFunction):
+            return OutputFunction(mf.name, 'constant', (0.0,)) if mf.kind == 'function' else mf
+        if mf.kind in FUZZYLITE_MF_PARAMETER_COUNTS:
+            return MembershipFunction(mf.name, 'trimf', (0.0, 0.5, 1.0))
+        return mf
+
+    def proxy_var(var, kind):
+        return kind(var.name, var.range, tuple(proxy_mf(mf) for mf in var.mfs))
+
+    mamdani = isinstance(system, MamdaniSystem)
+    inputs = tuple(proxy_var(v, InputVariable) for v in system.inputs)
+    outputs = tuple(proxy_var(v, OutputVariable) for v in system.outputs)
+    if mamdani:
+        proxy = MamdaniSystem(system.name, inputs, outputs, system.rules, 'min', 'max', 'min',
+                              'max', system.defuzz_method)
+    else:
+        proxy = SugenoSystem(system.name, inputs, outputs, system.rules, 'min', 'max',
+                             system.defuzz_method)
+    engine = fuzzylite_engine(proxy)
+    names = {v.name: f'in{i}' for i, v in enumerate(system.inputs, start=1)}
+    pairs = list(zip(system.inputs, engine.input_variables, strict=True)) + list(
+        zip(system.outputs, engine.output_variables, strict=True))
+    for var, twin in pairs:
+        for j, mf in enumerate(var.mfs):
+            if getattr(mf, 'kind', '') in FUZZYLITE_MF_PARAMETER_COUNTS:
+                twin.terms[j] = _fl_term(mf.kind, mf.params, f'm{j + 1}')
+            elif mf.kind == 'function':
+                formula = mf.formula
+                for name, renamed in names.items():
+                    formula = re.sub(rf'\b{re.escape(name)}\b', renamed, formula)
+                twin.terms[j] = fl.Function(f'm{j + 1}', formula, engine, load=True)
+    block = engine.rule_blocks[0]
+    block.conjunction = FL_NORMS[system.and_method]()
+    block.disjunction = FL_NORMS[system.or_method]()
+    if mamdani:
+        block.implication = FL_NORMS[system.imp_method]()
+        for twin in engine.output_variables:
+            twin.aggregation = FL_NORMS[system.agg_method]()
+    block.reload_rules(engine)
+    return engine
+
+
+def _function_system():
+    x = _input('x', -2.0, 3.0, ['trimf', 'gaussmf', 'sigmf'])
+    y = InputVariable('y', (0.0, 10.0), (
+        MembershipFunction('r', 'rampmf', (0.0, 10.0)),
+        MembershipFunction('c', 'cosinemf', (5.0, 8.0)),
+        MembershipFunction('d', 'discretemf', (0.0, 1.0, 4.0, 0.2, 10.0, 0.0)),
+    ))
+    u = OutputVariable('u', (-20.0, 20.0), (
+        OutputFunction('f', 'function', (), 'sin(x) * y + exp(0 - x^2) - sqrt(abs(y)) / 3'),
+        OutputFunction('b', 'constant', (-4.0,)),
+        OutputFunction('c', 'linear', (-0.5, 0.8, -1.0)),
+    ))
+    return SugenoSystem('sg_function', (x, y), (u,), _rules((3, 3), 3), 'einstein_product',
+                        'hamacher_sum')
+
+
+def _extended_mamdani():
+    x = _input('x', -2.0, 3.0, ['trimf', 'gaussmf', 'trapmf'])
+    y = InputVariable('y', (0.0, 10.0), (
+        MembershipFunction('s', 'spikemf', (2.0, 4.0)),
+        MembershipFunction('k', 'concavemf', (8.0, 5.0)),
+        MembershipFunction('q', 'rectmf', (3.0, 7.0)),
+    ))
+    u = OutputVariable('u', (-5.0, 5.0), (
+        MembershipFunction('a', 'rampmf', (0.0, -5.0)),
+        MembershipFunction('b', 'cosinemf', (0.0, 4.0)),
+        MembershipFunction('c', 'trimf', (0.0, 2.5, 5.0)),
+    ))
+    # Drastic and nilpotent norms jump where a value reaches 1 (or a + b reaches 1): as
+    # implication or aggregation they would compare grid rounding, so they join premises here.
+    return [MamdaniSystem(f'mam_{t}_{s}_{i}_{a}', (x, y), (u,), _rules((3, 3), 3), t, s, i, a)
+            for t, s, i, a in (
+                ('einstein_product', 'einstein_sum', 'einstein_product', 'einstein_sum'),
+                ('hamacher_product', 'bounded_sum', 'hamacher_product', 'hamacher_sum'),
+                ('bounded_difference', 'normalized_sum', 'prod', 'normalized_sum'),
+                ('drastic_product', 'drastic_sum', 'min', 'bounded_sum'),
+                ('nilpotent_minimum', 'nilpotent_maximum', 'bounded_difference', 'sum'))]
+
+
+EXTENDED_WRITTEN = {s.name: s for s in [_function_system(), *_extended_mamdani()]}
+FL_EXTENDED = [n for n in EXTENDED if n not in HEDGED] + sorted(EXTENDED_WRITTEN)
+"""Octave's hedges have no pyfuzzylite twin (its Extremely is not mu^3): those files are
+checked against Octave's algorithm written out below."""
+
+
+def _extended_system(name):
+    return EXTENDED_WRITTEN[name] if name in EXTENDED_WRITTEN else load_system(DATA / name)
+
+
+@pytest.mark.parametrize('name', FL_EXTENDED)
+@SETTINGS
+@given(data=st.data())
+def test_extended_systems_match_pyfuzzylite(name, data):
+    system = _extended_system(name)
+    key = f'flx:{name}'
+    if key not in _TWINS:
+        _TWINS[key] = _extended_twin(system)
+    x = _points(data.draw, system)
+    ours = system.evaluate(x)
+    for k, reference in enumerate(_fuzzylite_outputs(_TWINS[key], x)):
+        if math.isnan(reference):
+            continue  # pyfuzzylite: no rule fired (we give the middle of the range)
+        _check(system, ours[k], reference, 'pyfuzzylite', k)
+
+
+_OCTAVE_NORMS = {
+    'min': min, 'max': max, 'prod': lambda a, b: a * b,
+    'einstein_product': lambda a, b: a * b / (2 - (a + b - a * b)),
+    'einstein_sum': lambda a, b: (a + b) / (1 + a * b),
+    'sum': lambda a, b: a + b,
+}
+
+
+def _octave_evalfis(system, x):
+    """Octave's evalfis written out (fuzzify_input, eval_firing_strength, eval_rules_*):
+    hedged membership ``mu ** h`` then NOT; Sugeno consequent height ``w ** (1 / h)``."""
+    strengths = []
+    for rule in system.rules:
+        mus = []
+        for t in rule.antecedent:
+            mu = system.inputs[t.input].mfs[t.mf].scalar()(x[t.input])
+            mu = mu ** t.hedge if t.hedge else mu
+            mus.append(1 - mu if t.negated else mu)
+        join = _OCTAVE_NORMS[system.and_method if rule.connection == 'and' else
+                             system.or_method]
+        w = mus[0]
+        for mu in mus[1:]:
+            w = join(w, mu)
+        strengths.append(rule.weight * w)
+    result = []
+    for k, out in enumerate(system.outputs):
+        if isinstance(system, SugenoSystem):
+            num = den = 0.0
+            for rule, w in zip(system.rules, strengths, strict=True):
+                if rule.consequent[k] is None or w == 0:
+                    continue
+                h = rule.output_hedges[k] if rule.output_hedges else 0
+                height = w ** (1 / h) if h else w
+                fn = out.mfs[rule.consequent[k]]
+                z = fn.params[-1] + sum(a * v for a, v in zip(fn.params[:-1], x, strict=False))
+                num += height * z
+                den += height
+            result.append(num / den if den else 0.5 * sum(out.range))
+            continue
+        grid = np.linspace(*out.range, 101)
+        mu = np.zeros(101)
+        imp, agg = _OCTAVE_NORMS[system.imp_method], _OCTAVE_NORMS[system.agg_method]
+        for rule, w in zip(system.rules, strengths, strict=True):
+            if rule.consequent[k] is not None:
+                sets = out.mfs[rule.consequent[k]](grid)
+                mu = np.array([agg(m, imp(w, s)) for m, s in zip(mu, sets, strict=True)])
+        result.append(float(mu @ grid / mu.sum()) if mu.sum() > 0 else 0.5 * sum(out.range))
+    return result
+
+
+def test_hedged_files_read_octaves_hedges():
+    system = load_system(DATA / 'octave' / 'sugeno_tip_calculator.fis')
+    assert system.and_method == 'einstein_product'
+    assert system.rules[0].antecedent[0].hedge == 3.0  # 1.30: extremely
+    assert system.rules[0].output_hedges[:2] == (3.0, 2.0)
+    portfolio = load_system(DATA / 'fuzzylite' / 'investment_portfolio.fis')
+    negated = [t for r in portfolio.rules for t in r.antecedent if t.hedge]
+    assert negated and all(t.negated and t.hedge == 3.0 for t in negated)  # -2.3, -1.3
+
+
+@pytest.mark.parametrize('name', HEDGED)
+@SETTINGS
+@given(data=st.data())
+def test_hedged_files_match_octaves_algorithm(name, data):
+    system = load_system(DATA / name)
+    x = _points(data.draw, system)
+    for k, (ours, reference) in enumerate(zip(system.evaluate(x), _octave_evalfis(system, x),
+                                              strict=True)):
+        _check(system, ours, reference, 'octave', k)
+
+
+@pytest.mark.parametrize(('formula', 'x', 'expected'), [
+    ('sin(inputX)/inputX', (2.0,), math.sin(2.0) / 2.0),
+    ('2^3^0', None, None),
+    ('-inputX^2', None, None),
+    ('-(inputX^2) + 1', (3.0,), -8.0),
+    ('(-inputX)^2', (3.0,), 9.0),
+    ('atan2(inputX, 1) * 2 - fabs(-3)', (1.0,), 2 * math.atan2(1.0, 1) - 3),
+    ('sqrt(inputX)', (-1.0,), math.nan),
+    ('1/inputX', (0.0,), math.inf),
+])
+def test_formulas_compile_safely(formula, x, expected):
+    if x is None:
+        with pytest.raises(ValueError, match='ambiguous'):
+            compile_formula(formula, ['inputX'])
+        return
+    value = compile_formula(formula, ['inputX'])(x)
+    if math.isnan(expected):
+        assert math.isnan(value)
+    else:
+        assert value == pytest.approx(expected, rel=1e-15)
+
+
+@pytest.mark.parametrize('formula', [
+    '__import__("os").system("true")', 'inputX.real', 'open("f")', 'lambda: 1', '[1][0]',
+    'inputX if 1 else 2', 'inputX ** 2', 'other + 1', 'sin(inputX, 2)', 'inputX % 2', '"a"',
+    'inputX == 1', 'sin(x=1)',
+])
+def test_formulas_refuse_anything_else(formula):
+    with pytest.raises(ValueError, match='formula'):
+        compile_formula(formula, ['inputX'])
+
+
+def test_function_output_is_read_and_refused_naming_file_line_and_text():
+    text = (DATA / 'fuzzylite' / 'tippersg.fis').read_text()
+    system = parse_fis(text.replace("'linear',[0.000 0.000 5.000]",
+                                    "'function',[sin(service)/service + food^2]"))
+    fn = next(f for f in system.outputs[0].mfs if f.kind == 'function')
+    assert fn.formula == 'sin(service)/service + food^2'
+    assert parse_fis(format_fis(system)) == system
+    bad = text.replace("'linear',[0.000 0.000 5.000]", "'function',[__import__('os')]")
+    if bad == text:
+        pytest.skip('tippersg.fis changed')
+    line = next(n for n, t in enumerate(bad.splitlines(), 1) if '__import__' in t)
+    with pytest.raises(FisFormatError, match=rf"^bad\.fis:{line}: MF\d \('function'\): "
+                       r"formula .*__import__"):
+        parse_fis(bad, 'bad.fis')
