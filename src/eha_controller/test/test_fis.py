@@ -128,7 +128,7 @@ def replace_line(text, old, new):
 @pytest.mark.parametrize(('old', 'new', 'message', 'fragment'), [
     ("MF1='low':'trimf',[-5 0 5]", "MF1='low':'trimf',[-5 0 5", 'cannot parse line', "MF1='low'"),
     ("MF1='low':'trimf',[-5 0 5]", "MF1='low':'trimf',[5 0 -5]", 'a <= b <= c', "MF1='low'"),
-    ("MF1='low':'trimf',[-5 0 5]", "MF1='low':'rampmf',[1 0]", 'unknown type', "MF1='low'"),
+    ("MF1='low':'trimf',[-5 0 5]", "MF1='low':'custommf',[1 0]", 'unknown type', "MF1='low'"),
     ("MF1='low':'trimf',[-5 0 5]", "MF1='low':'sigmf',[1 0 2]", 'sigmf takes 2', "MF1='low'"),
     ("MF1='low':'trimf',[-5 0 5]", "MF1='low':'trimf',[-5 a 5]", 'not a list of numbers',
      "MF1='low'"),
@@ -145,10 +145,11 @@ def replace_line(text, old, new):
     ("Type='sugeno'", "Type='tsukamoto'", "Type must be 'mamdani' or 'sugeno'", 'Type='),
     ("Type='sugeno'", "Type='mamdani'", "DefuzzMethod='wtaver' is not supported",
      'DefuzzMethod'),
-    ('-2 0, 1 0 (0.5) : 1', '-2.3 0, 1 0 (0.5) : 1', 'index -2.3 is not an integer', '-2.3'),
+    ('-2 0, 1 0 (0.5) : 1', '-2 0, 1 0 (0.5) : 1.5', 'index 1.5 is not an integer', ': 1.5'),
+    ('-2 0, 1 0 (0.5) : 1', '-2.3 0, 0.2 0 (0.5) : 1', 'index 0.2 is not an integer', '-2.3'),
     ('-2 0, 1 0 (0.5) : 1', '0 0, 1 0 (0.5) : 1', 'has no premise', '0 0, 1 0'),
     ('-2 0, 1 0 (0.5) : 1', '-2 0, -1 0 (0.5) : 1', 'negated outputs are not defined', '-1 0'),
-    ("OrMethod='probor'", "OrMethod='einstein_sum'", "OrMethod='einstein_sum' is not supp",
+    ("OrMethod='probor'", "OrMethod='my_or'", "OrMethod='my_or' is not supp",
      'OrMethod'),
     ('NumRules=3', 'NumRules=4', 'NumRules=4 but 3 rule lines', 'NumRules'),
     ('NumInputs=2', 'NumInputs=3', r'\[Input3\] is missing', 'NumInputs'),
@@ -263,3 +264,20 @@ MF2='generous':'dsigmf',[1 15 1 28]
 1 -1, 1 (1) : 2
 2 0, -2 (0.5) : 1
 """
+
+
+def test_octave_hedges_are_read_written_and_evaluated():
+    text = replace_line(MATLAB_FIS, '-2 0, 1 0 (0.5) : 1', '-2.3 0, 1 0 (0.5) : 1')
+    system = parse_fis(text, 'hedged.fis')
+    term = system.rules[[i for i, r in enumerate(system.rules)
+                         if r.antecedent[0].hedge][0]].antecedent[0]
+    assert (term.mf, term.negated, term.hedge) == (1, True, 3.0)  # not extremely set 2
+    assert parse_fis(format_fis(system)) == system
+    assert parse_yaml(format_yaml(system)) == system
+    assert '-2.30 ' in format_fis(system)
+    plain = parse_fis(MATLAB_FIS)
+    x = [0.5 * (lo + hi) + 0.3 for lo, hi in (v.range for v in plain.inputs)]
+    mu = plain.inputs[term.input].mfs[term.mf].scalar()(x[term.input])
+    rule = next(r for r in system.rules if r.antecedent[0].hedge)
+    strengths = dict(zip(system.rules, system.firing_strengths(x), strict=True))
+    assert strengths[rule] == pytest.approx((1 - mu ** 3) * rule.weight, rel=1e-12)

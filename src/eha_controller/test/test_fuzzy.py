@@ -97,7 +97,7 @@ def test_membership_functions_match_scikit_fuzzy(mf):
     ('trimf', (0.0, 2.0, 1.0), 'a <= b <= c'),
     ('trapmf', (0.0, 1.0, 0.5, 2.0), 'a <= b <= c <= d'),
     ('gbellmf', (0.0, 2.0, 0.0), 'gbellmf'),
-    ('rampmf', (1.0, 0.0), 'unknown type'),
+    ('custommf', (1.0, 0.0), 'unknown type'),
     ('gbellmf', (1.0, 0.0, 0.0), 'gbellmf'),
     ('gaussmf', (math.nan, 0.0), 'finite'),
 ])
