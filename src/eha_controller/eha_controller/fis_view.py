@@ -27,7 +27,7 @@ from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
 from .fis import config_path, load_system
-from .fuzzy import FuzzySystem, InputVariable, MamdaniSystem, MembershipFunction
+from .fuzzy import FuzzySystem, InputVariable, MamdaniSystem, MembershipFunction, _array_norm
 
 LOG_SPAN = 1000.0
 """Range / narrowest-set ratio above which an axis is drawn symmetric-logarithmic."""
@@ -143,9 +143,14 @@ def draw_outputs(system: FuzzySystem, path: Path, xscale: str) -> None:
         else:
             inputs = np.tile(np.array(_mid(system))[:, None], (1, x.size))
             inputs[0] = x
+            names = [v.name for v in system.inputs]
             for fn in out.mfs:
-                value = fn.params[-1] + (np.dot(fn.params[:-1], inputs)
-                                         if fn.kind == 'linear' else 0.0)
+                if fn.kind == 'function':
+                    f = fn.compiled(names)
+                    value = np.array([f(column) for column in inputs.T.tolist()])
+                else:
+                    value = fn.params[-1] + (np.dot(fn.params[:-1], inputs)
+                                             if fn.kind == 'linear' else 0.0)
                 ax.plot(x, np.broadcast_to(value, x.shape), label=f'{fn.name} ({fn.kind})')
             _set_scale(ax, threshold)
             ax.set(xlabel=f'{first.name} (other inputs at mid-range)', ylabel=out.name)
@@ -218,14 +223,16 @@ def draw_rules(system: FuzzySystem, x: Sequence[float], path: Path, xscale: str)
         if isinstance(system, MamdaniSystem):
             grid = system.output_grid()
             row = system.rule_sets()[r]
-            implied = (np.minimum(row, strengths[r]) if system.imp_method == 'min'
-                       else row * strengths[r])
+            implied = _array_norm(system.imp_method)(row, strengths[r])
             ax.plot(grid, row, color='0.7')
             ax.fill_between(grid, implied, alpha=0.5, color='C1')
         elif index is not None:
             value = out.mfs[index]
-            z = value.params[-1] + (float(np.dot(value.params[:-1], x))
-                                    if value.kind == 'linear' else 0.0)
+            if value.kind == 'function':
+                z = value.compiled([v.name for v in system.inputs])(list(x))
+            else:
+                z = value.params[-1] + (float(np.dot(value.params[:-1], x))
+                                        if value.kind == 'linear' else 0.0)
             ax.vlines(z, 0.0, 1.0, color='0.7', linewidth=3)
             ax.vlines(z, 0.0, strengths[r], color='C1', linewidth=3)
         ax.axvline(outputs[0], color='C3')

@@ -119,7 +119,9 @@ def test_mamdani_system_figures_and_rule_viewer(tmp_path, capsys):
 
 
 @pytest.mark.parametrize('name', ['octave/heart_disease_risk.fis', 'fuzzylite/shower.fis',
-                                  'fuzzylite/sltbu_fl.fis', 'fuzzylite/slcpp1.fis'])
+                                  'fuzzylite/sltbu_fl.fis', 'fuzzylite/slcpp1.fis',
+                                  'fuzzylite/AllTerms.fis', 'fuzzylite/investment_portfolio.fis',
+                                  'octave/sugeno_tip_calculator.fis'])
 def test_public_systems_are_drawn(tmp_path, capsys, name):
     assert main([str(DATA / name), '--out', str(tmp_path)]) == 0
     written = [line.removeprefix('wrote ') for line in capsys.readouterr().out.splitlines()]
@@ -172,3 +174,16 @@ def test_eval_at_the_ends_of_the_range_is_accepted(capsys):
         assert main(['--eval', repr(value)]) == 0
         kp = float(capsys.readouterr().out.splitlines()[0].removeprefix('Kp='))
         assert kp == pytest.approx(system.scalar()(value), rel=1e-6)
+
+
+def test_function_outputs_are_drawn(tmp_path, capsys):
+    text = (DATA / 'fuzzylite' / 'tippersg.fis').read_text()
+    text = text.replace("'linear',[0.000 0.000 5.000]", "'function',[sin(service) + food/2]")
+    assert "'function'" in text
+    path = tmp_path / 'function.fis'
+    path.write_text(text)
+    assert main([str(path), '--out', str(tmp_path), '--eval', '5,5']) == 0
+    out = capsys.readouterr().out
+    assert f'tip={load_system(path).evaluate((5.0, 5.0))[0]:.9g}' in out
+    for kind in ('inputs', 'outputs', 'surface', 'rules'):
+        check_png(tmp_path / f'function_{kind}.png')
