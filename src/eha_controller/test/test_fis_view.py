@@ -185,5 +185,8 @@ def test_function_outputs_are_drawn(tmp_path, capsys):
     assert main([str(path), '--out', str(tmp_path), '--eval', '5,5']) == 0
     out = capsys.readouterr().out
     assert f'tip={load_system(path).evaluate((5.0, 5.0))[0]:.9g}' in out
-    for kind in ('inputs', 'outputs', 'surface', 'rules'):
-        check_png(tmp_path / f'function_{kind}.png')
+    written = [line.removeprefix('wrote ') for line in out.splitlines()
+               if line.startswith('wrote ')]
+    assert len(written) == 4, out
+    for png in written:
+        check_png(Path(png))
