@@ -410,7 +410,8 @@ def measure(graph: LiveGraph, fault: str, injected: float, observe: float = 0.6,
     """Watch ``observe`` s after a fault injected at ``injected``; record and return its row.
 
     Detection is the earliest of: a faulted controller state, an amplifier status ``fault``,
-    an ERROR diagnostic, an ERROR or FATAL console line. To 0 V is the stamp from which the
+    an ERROR diagnostic, an ERROR or FATAL console line, the controller's WARN that readings
+    stopped (it commands 0 V from then on). To 0 V is the stamp from which the
     plant's demand in effect (``zero_from='truth'``) or the controller's command
     (``'command'``) stays 0 to the end of the observation.
     """
@@ -430,6 +431,10 @@ def measure(graph: LiveGraph, fault: str, injected: float, observe: float = 0.6,
     lines = graph.console(after=injected)
     if lines:
         candidates.append((lines[0].time, f'{lines[0].logger} log'))
+    gaps = [x for x in graph.console(['controller'], after=injected, levels=('WARN',))
+            if x.text.startswith('no encoder reading for over')]
+    if gaps:  # lost readings: 0 V at once, the latch only after encoder_gap_latch
+        candidates.append((gaps[0].time, 'controller gap (0 V)'))
     row = Row(fault, console=str(lines[0]) if lines else '')
     if candidates:
         stamp, row.detected_by = min(candidates)

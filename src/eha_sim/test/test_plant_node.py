@@ -176,11 +176,14 @@ def test_counts_at_1khz_track_the_truth(harness: object) -> None:
     assert spread > 0.5 * 100.0 / OIL_SPRING / RESOLUTION  # moved along +x
     assert truths[-1].position > PARAMS.initial_position
 
+    overruns_before = h.node.tick_loop.overruns
     status = h.node.diagnostic_status()
+    overruns_after = h.node.tick_loop.overruns  # the tick thread goes on meanwhile
     values = {x.key: x.value for x in status.values}
     assert values['serial_port'] == h.node.server.path
     assert int(values['ticks (period/total)'].split('/')[1]) >= len(truths)
-    assert values['overruns (period/total)'].split('/')[1] == str(h.node.tick_loop.overruns)
+    reported = int(values['overruns (period/total)'].split('/')[1])
+    assert overruns_before <= reported <= overruns_after
     assert 'period p50/p99/max [ms]' in values
 
 
