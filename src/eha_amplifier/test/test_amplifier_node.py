@@ -417,7 +417,7 @@ def test_garbage_fault_stops_motor_and_reports(server, harness, deactivate):
 
 
 def test_the_fault_status_goes_out_before_the_port_is_closed(server, harness, monkeypatch):
-    # Issue 22: after a plant crash the status came 0.45 s late, after the stop frames.
+    # The fault status goes out before the stop frames, not after them.
     h = harness(port=server.path, watchdog_time=5.0)
     h.start()
     events = []
@@ -444,19 +444,27 @@ def test_float_parameters_take_integer_literals(context):
         node.destroy_node()
 
 
-@pytest.mark.parametrize('signum', [signal.SIGTERM, signal.SIGINT])
-def test_signal_sends_cv0000_and_stop_before_exit(server, signum):
+def start_active_amplifier(server, prompt_timeout):
+    """Start the amplifier node as a process on ``server``; return it once it is active."""
     env = dict(os.environ, ROS_DOMAIN_ID=str(testing.domain_id()))
     process = subprocess.Popen(
         [sys.executable, '-m', 'eha_amplifier.amplifier_node', '--ros-args',
-         '-p', f'port:={server.path}', '-p', f'prompt_timeout:={PROMPT_TIMEOUT}'],
+         '-p', f'port:={server.path}', '-p', f'prompt_timeout:={prompt_timeout}'],
         env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    end = time.monotonic() + 15.0
+    while texts(server) != INITIATE + MANUAL and time.monotonic() < end:
+        time.sleep(0.01)
+    if texts(server) != INITIATE + MANUAL:
+        process.kill()
+        pytest.fail(f'the amplifier did not configure: {texts(server)}')
+    time.sleep(0.2)  # let it activate
+    return process
+
+
+@pytest.mark.parametrize('signum', [signal.SIGTERM, signal.SIGINT])
+def test_signal_sends_cv0000_and_stop_before_exit(server, signum):
+    process = start_active_amplifier(server, PROMPT_TIMEOUT)
     try:
-        end = time.monotonic() + 15.0
-        while texts(server) != INITIATE + MANUAL and time.monotonic() < end:
-            time.sleep(0.01)
-        assert texts(server) == INITIATE + MANUAL
-        time.sleep(0.2)  # let it activate
         process.send_signal(signum)
         _, stderr = process.communicate(timeout=10.0)
     finally:
@@ -467,20 +475,10 @@ def test_signal_sends_cv0000_and_stop_before_exit(server, signum):
 
 
 def test_sigint_with_the_device_frozen_stops_within_a_prompt_timeout_and_says_so(server):
-    # Issue 22: the sim's prompt_timeout 0.5 s made this stop take about 7 of them (4.2 s),
-    # one per stop frame, and nothing said the frames went unanswered.
+    # One stop frame per prompt_timeout would take about 7 of them (4.2 s at the sim's 0.5 s).
     timeout = 0.5
-    env = dict(os.environ, ROS_DOMAIN_ID=str(testing.domain_id()))
-    process = subprocess.Popen(
-        [sys.executable, '-m', 'eha_amplifier.amplifier_node', '--ros-args',
-         '-p', f'port:={server.path}', '-p', f'prompt_timeout:={timeout}'],
-        env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    process = start_active_amplifier(server, timeout)
     try:
-        end = time.monotonic() + 15.0
-        while texts(server) != INITIATE + MANUAL and time.monotonic() < end:
-            time.sleep(0.01)
-        assert texts(server) == INITIATE + MANUAL
-        time.sleep(0.2)  # let it activate
         with server.lock:
             server.emulator.silent = True
             mark = len(server.emulator.received)

@@ -103,7 +103,7 @@ def test_timeout_resends_newest_then_faults_and_stops():
 
 def test_a_stop_without_prompt_sends_the_rest_unpaced_within_one_prompt_timeout():
     # A device frozen while a demand is in flight: the stop costs the frame in flight's
-    # timeout and then nothing more (before issue 22: one prompt timeout per stop frame).
+    # timeout and then nothing more.
     s = scheduler(prompt_timeout=0.5, watchdog_time=None)
     s.offer(0x0333, 0.0)
     assert s.poll(0.0) == b'CV0333\r'

@@ -120,7 +120,7 @@ sys.exit(code)
 
 
 def test_a_second_sigint_after_the_stop_does_not_kill_the_process():
-    # Before issue 22 run_node restored Python's handler: the second SIGINT raised
+    # A restored Python handler would make the second SIGINT raise KeyboardInterrupt at exit
     # KeyboardInterrupt at exit (a traceback; status -2 under launch).
     done = subprocess.run([sys.executable, '-c', SECOND_SIGNAL_CHILD], capture_output=True,
                           text=True, timeout=60, check=False)

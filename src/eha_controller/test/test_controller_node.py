@@ -647,7 +647,7 @@ def test_a_jump_faster_than_the_actuator_latches_once_at_error(harness_factory, 
 def test_a_reading_outside_the_stroke_latches(harness_factory):
     h = harness_factory(reference_position=0.06)
     h.feed(0.06)
-    state, command = h.feed(1.0)  # the issue's 1.0 m reading: 10 V before issue 22
+    state, command = h.feed(1.0)  # a 1.0 m reading, beyond the 0.12 m stroke
     assert state.fault
     assert state.fault_reason == ('encoder reading 1.000000 m is outside the stroke '
                                   '[0, 0.12] m (margin 5 mm)')

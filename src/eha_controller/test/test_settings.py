@@ -2,7 +2,7 @@
 
 Thesis 4.1 (Kp = 585 V/m), 4.2 (switched gain +3000 V/m inside 5 um), 5.8 (the fuzzy
 controller's 1 rpm motor-speed threshold), 7.1 (12 cm stroke); 1 kHz, 10 ms encoder timeout
-and 100 ms gap latch (issue 22).
+and 100 ms gap latch.
 """
 
 import math

@@ -334,7 +334,7 @@ def test_main_returns_2_on_a_bad_backend(capfd):
 
 
 def test_float_parameters_take_integer_literals(context):
-    # `-p sample_rate:=1000`: ROS reads it as an integer (issue 22).
+    # `-p sample_rate:=1000`: ROS reads it as an integer.
     node = EncoderNode(context=context, parameter_overrides=[
         Parameter('backend', value='sim'), Parameter('sample_rate', value=1000),
         Parameter('scheduler', value='timer')])
