@@ -28,7 +28,7 @@ from eha_sim.campaign.calibration import (
     write_best,
 )
 from eha_sim.campaign.fidelity import judge, load_thesis_results, simulate_runs
-from eha_sim.campaign.pool import process_pool
+from eha_sim.campaign.pool import SchedulerError, process_pool
 from eha_sim.campaign.scenarios import load_scenarios
 from eha_sim.plant.model import (
     CALIBRATED_CONFIG,
@@ -61,8 +61,9 @@ def main(argv: list[str] | None = None) -> int:
         / CALIBRATED_CONFIG.name,
         help="output YAML (default: the source tree's config/plant_calibrated.yaml, "
              "else the installed one)")
-    parser.add_argument('--jobs', type=arguments.count, default=1,
+    parser.add_argument('--jobs', type=arguments.count,
                         help='parallel simulation processes (default 1: in this process)')
+    arguments.add_scheduler(parser)
     parser.add_argument('--simplex', type=float, default=0.25,
                         help='start simplex edge (nelder-mead) or spread of the first '
                              'population (differential-evolution) as a fraction of each log '
@@ -71,6 +72,7 @@ def main(argv: list[str] | None = None) -> int:
                         help='search: nelder-mead (local, from the start; default) or '
                              'differential-evolution (population search, seeded)')
     args = parser.parse_args(argv)
+    arguments.refuse_scheduler_with_jobs(parser, args)
     if not 0 < args.simplex <= 1:
         print(f'calibrate: --simplex must lie in (0, 1] (a fraction of each log range), got '
               f'{args.simplex}', file=sys.stderr)
@@ -95,39 +97,44 @@ def main(argv: list[str] | None = None) -> int:
     best: dict = {'cost': math.inf}
     count = 0
     started = time.perf_counter()
-    with process_pool(args.jobs) as pool:
-        scenarios = load_scenarios()
+    try:
+        with process_pool(args.jobs or 1, args.scheduler) as pool:
+            scenarios = load_scenarios()
 
-        def objective(x: np.ndarray) -> float:
-            nonlocal count
-            count += 1
-            params = with_free_parameters(base, x)
-            _, cells, orderings = judge(simulate_runs(params, seeds, pool, None, scenarios),
-                                        thesis)
-            tables = table_cost(cells, orderings)
-            identified, summaries = identification_cost(params)
-            cost = tables + identified
-            if cost < best['cost']:
-                best.update(cost=cost, tables=tables, identified=identified, params=params,
-                            summaries=summaries)
-                write_best(args.out, best, args.seeds, count)
-            print(f'[{count:3d}/{args.evaluations}] cost {cost:7.3f} = {tables:.3f} tables '
-                  f'({len(cells)} cells) + {identified:.3f} appendix E (best {best["cost"]:.3f}) '
-                  f'{time.perf_counter() - started:5.0f} s  ' + ' '.join(
-                      f'{p.name}={getattr(params, p.name):.3g}' for p in FREE_PARAMETERS),
-                  flush=True)
-            return cost
+            def objective(x: np.ndarray) -> float:
+                nonlocal count
+                count += 1
+                params = with_free_parameters(base, x)
+                _, cells, orderings = judge(simulate_runs(params, seeds, pool, None, scenarios),
+                                            thesis)
+                tables = table_cost(cells, orderings)
+                identified, summaries = identification_cost(params)
+                cost = tables + identified
+                if cost < best['cost']:
+                    best.update(cost=cost, tables=tables, identified=identified, params=params,
+                                summaries=summaries)
+                    write_best(args.out, best, args.seeds, count)
+                print(f'[{count:3d}/{args.evaluations}] cost {cost:7.3f} = {tables:.3f} tables '
+                      f'({len(cells)} cells) + {identified:.3f} appendix E '
+                      f'(best {best["cost"]:.3f}) '
+                      f'{time.perf_counter() - started:5.0f} s  ' + ' '.join(
+                          f'{p.name}={getattr(params, p.name):.3g}' for p in FREE_PARAMETERS),
+                      flush=True)
+                return cost
 
-        if args.method == 'differential-evolution':
-            members = DE_MEMBERS_PER_PARAMETER * len(bounds)
-            differential_evolution(objective, bounds,
-                                   maxiter=max(1, args.evaluations // members - 1),
-                                   init=initial_population(x0, bounds, args.simplex, members),
-                                   polish=False, tol=0.0, seed=0)
-        else:
-            minimize(objective, x0, method='Nelder-Mead', bounds=bounds,
-                     options={'maxfev': args.evaluations, 'xatol': 0.02, 'fatol': 0.01,
-                              'initial_simplex': initial_simplex(x0, bounds, args.simplex)})
+            if args.method == 'differential-evolution':
+                members = DE_MEMBERS_PER_PARAMETER * len(bounds)
+                differential_evolution(objective, bounds,
+                                       maxiter=max(1, args.evaluations // members - 1),
+                                       init=initial_population(x0, bounds, args.simplex, members),
+                                       polish=False, tol=0.0, seed=0)
+            else:
+                minimize(objective, x0, method='Nelder-Mead', bounds=bounds,
+                         options={'maxfev': args.evaluations, 'xatol': 0.02, 'fatol': 0.01,
+                                  'initial_simplex': initial_simplex(x0, bounds, args.simplex)})
+    except SchedulerError as exc:
+        print(f'calibrate: {exc}', file=sys.stderr)
+        return 2
     params = best['params']
     print(f'cost {best["cost"]:.3f} ({best["tables"]:.3f} tables + {best["identified"]:.3f} '
           'appendix E); appendix E:')

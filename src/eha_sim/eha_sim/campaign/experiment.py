@@ -1,6 +1,7 @@
 """Experiment campaigns: scenarios run N times per controller, one bag per run, a report.
 
-Batch runs go to ``<out>/bags/<scenario>/<variant>/runNN`` in parallel processes, live runs
+Batch runs go to ``<out>/bags/<scenario>/<variant>/runNN`` in parallel processes (or on a
+Dask cluster), live runs
 one at a time through the node graph to ``<out>/live/bags``, the report to ``<out>/report``
 (:func:`~eha_sim.campaign.report.write_report`). Usage: docs/campaign.md.
 """
@@ -16,7 +17,7 @@ from pathlib import Path
 
 from eha_sim.batch.runner import CONTROLLERS
 from eha_sim.campaign import arguments
-from eha_sim.campaign.pool import default_jobs
+from eha_sim.campaign.pool import SchedulerError, default_jobs, process_pool
 from eha_sim.campaign.runs import plan, run_campaign
 from eha_sim.campaign.scenarios import THESIS_TABLES, load_scenarios
 from eha_sim.campaign.traces import find_bags
@@ -77,12 +78,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--jobs', type=arguments.count,
                         help='parallel processes for the batch runs and the report (default: '
                              '2, or 1 on a single core)')
+    arguments.add_scheduler(parser)
     parser.add_argument('--report-only', type=Path, metavar='DIR',
                         help='only (re)write the report of an earlier campaign')
     args = parser.parse_args(argv)
+    arguments.refuse_scheduler_with_jobs(parser, args)
     try:
         return _run(args)
-    except _InputError as exc:
+    except (_InputError, SchedulerError) as exc:
         print(f'experiment: {exc}', file=sys.stderr)
         return 2
     except RuntimeError as exc:
@@ -96,6 +99,9 @@ def _run(args: argparse.Namespace) -> int:
     from eha_sim.campaign.report import write_report
 
     if args.report_only:
+        if args.scheduler:
+            msg = '--scheduler: --report-only reads the bags here, in --jobs processes'
+            raise _InputError(msg)
         _check_report_dir(args.report_only)
         path = write_report(args.report_only, jobs=jobs)
         print(f'report: {path}')
@@ -138,15 +144,21 @@ def _run(args: argparse.Namespace) -> int:
                f'{", ".join(args.controller or ())}')
         raise _InputError(msg)
     tasks += live_tasks
-    out.mkdir(parents=True, exist_ok=True)
-    (out / 'campaign.json').write_text(json.dumps({
-        'scenarios_file': args.scenarios, 'plant_config': args.plant_config,
-        'scenarios': names, 'runs': runs, 'live': args.live,
-        'started': stamp}, indent=2))
-    print(f'campaign: {len(tasks)} runs ({len(live_tasks)} live) of {len(names)} scenarios '
-          f'-> {out}', flush=True)
-    started = time.perf_counter()
-    run_campaign(tasks, args.scenarios, args.plant_config, jobs)
+    if existing := next((t.bag for t in tasks if t.bag.exists()), None):
+        msg = f'--out {out}: {existing} exists (a bag is never overwritten)'
+        raise _InputError(msg)
+    # Connected before anything is written: a scheduler that does not answer is an input error.
+    with process_pool(jobs, args.scheduler) as pool:
+        out.mkdir(parents=True, exist_ok=True)
+        (out / 'campaign.json').write_text(json.dumps({
+            'scenarios_file': args.scenarios, 'plant_config': args.plant_config,
+            'scenarios': names, 'runs': runs, 'live': args.live,
+            'started': stamp}, indent=2))
+        where = f' (batch runs on the Dask cluster at {args.scheduler})' if args.scheduler else ''
+        print(f'campaign: {len(tasks)} runs ({len(live_tasks)} live) of {len(names)} scenarios '
+              f'-> {out}{where}', flush=True)
+        started = time.perf_counter()
+        run_campaign(tasks, args.scenarios, args.plant_config, pool)
     campaign = json.loads((out / 'campaign.json').read_text())
     campaign['wall_time_s'] = round(time.perf_counter() - started, 1)
     (out / 'campaign.json').write_text(json.dumps(campaign, indent=2))

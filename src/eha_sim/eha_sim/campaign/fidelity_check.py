@@ -15,7 +15,7 @@ from pathlib import Path
 from eha_sim.campaign import arguments
 from eha_sim.campaign.fidelity import load_thesis_results, simulate_runs
 from eha_sim.campaign.held_out import check, format_check
-from eha_sim.campaign.pool import default_jobs, process_pool
+from eha_sim.campaign.pool import SchedulerError, default_jobs, process_pool
 from eha_sim.plant.model import PlantParameters, default_parameters
 
 
@@ -29,9 +29,11 @@ def main(argv: list[str] | None = None) -> int:
                              'shipped fit and its choices used)')
     parser.add_argument('--plant-config', type=Path,
                         help='plant parameters YAML (default: the shipped calibrated set)')
-    parser.add_argument('--jobs', type=arguments.count, default=default_jobs(),
+    parser.add_argument('--jobs', type=arguments.count,
                         help='parallel processes (default: 2, or 1 on a single core)')
+    arguments.add_scheduler(parser)
     args = parser.parse_args(argv)
+    arguments.refuse_scheduler_with_jobs(parser, args)
     try:
         params = (PlantParameters.from_yaml(args.plant_config) if args.plant_config
                   else default_parameters())
@@ -46,8 +48,12 @@ def main(argv: list[str] | None = None) -> int:
     print(f'fidelity_check: thesis Tables 6.1-6.14, proportional and switched-gain, '
           f'{args.runs} runs per cell on seeds {seeds[0]}-{seeds[-1]}, plant '
           f'{args.plant_config or "shipped default"}', flush=True)
-    with process_pool(args.jobs) as pool:
-        runs = simulate_runs(params, seeds, pool)
+    try:
+        with process_pool(args.jobs or default_jobs(), args.scheduler) as pool:
+            runs = simulate_runs(params, seeds, pool)
+    except SchedulerError as exc:
+        print(f'fidelity_check: {exc}', file=sys.stderr)
+        return 2
     result = check(runs, load_thesis_results())
     print('\n'.join(format_check(result)))
     return 0 if result.passed else 1

@@ -1,11 +1,25 @@
-"""Where a campaign's runs execute: a local process pool, or this process for one job."""
+"""Where a campaign's runs execute: local processes, this process, or a Dask cluster.
+
+Usage and what a cluster's workers must share: docs/campaign.md ("Running on a cluster").
+"""
 
 from __future__ import annotations
 
 import contextlib
 import os
-from concurrent.futures import ProcessPoolExecutor
-from contextlib import AbstractContextManager
+from collections.abc import Iterator
+from concurrent.futures import Executor, ProcessPoolExecutor
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from distributed import Client
+
+CONNECT_TIMEOUT_S = 10.0
+"""How long a ``--scheduler`` may take to answer before the command gives up [s]."""
+
+
+class SchedulerError(Exception):
+    """A Dask scheduler that cannot be used, said in one line."""
 
 
 def default_jobs() -> int:
@@ -13,6 +27,43 @@ def default_jobs() -> int:
     return min(2, os.cpu_count() or 1)
 
 
-def process_pool(jobs: int) -> AbstractContextManager[ProcessPoolExecutor | None]:
-    """Return a pool of ``jobs`` processes to work in, or None (work in this one) for 1."""
-    return ProcessPoolExecutor(max_workers=jobs) if jobs > 1 else contextlib.nullcontext()
+@contextlib.contextmanager
+def process_pool(jobs: int, scheduler: str | None = None) -> Iterator[Executor | None]:
+    """Yield where to submit a campaign's jobs; None means work in this process.
+
+    Without ``scheduler``: a pool of ``jobs`` local processes, or None for 1. With it (a
+    ``tcp://host:port`` address): the executor of a Dask client connected to that
+    scheduler, the cluster's workers in place of the local processes (``jobs`` unused).
+
+    Raises:
+        SchedulerError: dask.distributed missing, or no scheduler answering at the address.
+
+    """
+    if scheduler is None:
+        if jobs > 1:
+            with ProcessPoolExecutor(max_workers=jobs) as pool:
+                yield pool
+        else:
+            yield None
+        return
+    client = _connect(scheduler)
+    try:
+        # Not pure: every job is a run of its own, even two with equal arguments.
+        yield client.get_executor(pure=False)
+    finally:
+        client.close()
+
+
+def _connect(scheduler: str) -> Client:
+    try:
+        from distributed import Client
+    except ImportError:
+        msg = ('--scheduler needs dask.distributed, which is not installed in this Python '
+               '(scripts/setup installs the pinned version)')
+        raise SchedulerError(msg) from None
+    try:
+        return Client(scheduler, timeout=CONNECT_TIMEOUT_S, set_as_default=False)
+    except (OSError, TimeoutError) as exc:
+        msg = (f'--scheduler {scheduler}: no Dask scheduler answered within '
+               f'{CONNECT_TIMEOUT_S:g} s ({type(exc).__name__})')
+        raise SchedulerError(msg) from None

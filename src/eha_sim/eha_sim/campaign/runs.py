@@ -1,7 +1,8 @@
 """A campaign's runs: planned per scenario, controller variant and seed, then run.
 
-Batch runs go through the batch simulator in parallel processes, live runs one at a time
-through the node graph (``eha_sim.graph``) with the recorder on; each run leaves one bag.
+Batch runs go through the batch simulator in parallel (local processes or a Dask cluster),
+live runs one at a time through the node graph (``eha_sim.graph``) with the recorder on; each
+run leaves one bag.
 """
 
 from __future__ import annotations
@@ -9,16 +10,16 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+import tempfile
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import Executor, as_completed
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
 from eha_sim.batch.runner import simulate, write_bag
-from eha_sim.campaign.pool import default_jobs
 from eha_sim.campaign.scenarios import Scenario, load_scenarios, variant_name
-from eha_sim.plant.model import PlantParameters
+from eha_sim.plant.model import PlantParameters, default_parameters
 
 
 @dataclass(frozen=True)
@@ -82,13 +83,26 @@ def controller_filter_excludes(controllers: list[str] | None, controller: str) -
     return controllers is not None and controller != 'open_loop' and controller not in controllers
 
 
-def _run_batch(task: RunTask, scenarios_path: str | None, plant_yaml: str | None) -> dict:
-    scenario = load_scenarios(scenarios_path)[task.scenario]
-    params = PlantParameters.from_yaml(plant_yaml) if plant_yaml else None
+def _run_batch(task: RunTask, scenario: Scenario, params: PlantParameters
+               ) -> tuple[dict, dict[str, bytes]]:
+    """Run one batch task; return its figures and its bag's files (name: bytes).
+
+    Everything the run needs comes as data and its bag goes back as bytes, so a worker
+    needs no file of this machine (a Dask worker may be on another one).
+    """
     record = simulate(scenario, task.controller, task.seed, dict(task.parameters), params)
-    write_bag(record, task.bag)
-    return {'wall_time': record.wall_time, 'duration': scenario.duration,
-            'command_rate_hz': record.link['command_rate_hz']}
+    with tempfile.TemporaryDirectory(prefix='eha-run-') as tmp:
+        bag = write_bag(record, Path(tmp) / task.bag.name)
+        files = {p.name: p.read_bytes() for p in sorted(bag.iterdir())}
+    return ({'wall_time': record.wall_time, 'duration': scenario.duration,
+             'command_rate_hz': record.link['command_rate_hz']}, files)
+
+
+def _store_bag(bag: Path, files: dict[str, bytes]) -> None:
+    bag.parent.mkdir(parents=True, exist_ok=True)
+    bag.mkdir()  # a bag is never overwritten (experiment refuses an existing one at the start)
+    for name, data in files.items():
+        (bag / name).write_bytes(data)
 
 
 def live_command(task: RunTask, scenario: Scenario, plant_yaml: str | None) -> list[str]:
@@ -146,10 +160,16 @@ def run_campaign(
     tasks: list[RunTask],
     scenarios_path: str | None,
     plant_yaml: str | None = None,
-    jobs: int | None = None,
+    pool: Executor | None = None,
 ) -> dict[str, dict]:
-    """Run every task (batch ones in parallel), print progress; return per-bag figures."""
+    """Run every task, print progress; return per-bag figures.
+
+    Batch tasks go to ``pool`` (:func:`~eha_sim.campaign.pool.process_pool`: local processes
+    or a Dask cluster), or run in this process without one; live tasks run here, one at a
+    time.
+    """
     scenarios = load_scenarios(scenarios_path)
+    params = PlantParameters.from_yaml(plant_yaml) if plant_yaml else default_parameters()
     done: dict[str, dict] = {}
     total = len(tasks)
     start = time.perf_counter()
@@ -165,7 +185,6 @@ def run_campaign(
 
     batch = [t for t in tasks if not t.live]
     live = [t for t in tasks if t.live]
-    workers = jobs or default_jobs()
     if batch:
         # The plant's numba kernel compiles once into its cache; do it here, not in every
         # worker at the same time.
@@ -173,10 +192,15 @@ def run_campaign(
               flush=True)
         first = batch[0]
         simulate(replace(scenarios[first.scenario], duration=0.01), 'proportional', 0)
-        with ProcessPoolExecutor(max_workers=workers) as pool:
-            futures = {pool.submit(_run_batch, t, scenarios_path, plant_yaml): t for t in batch}
-            for future in as_completed(futures):
-                report(futures[future], future.result())
+        if pool is None:
+            finished = ((t, _run_batch(t, scenarios[t.scenario], params)) for t in batch)
+        else:
+            futures = {pool.submit(_run_batch, t, scenarios[t.scenario], params): t
+                       for t in batch}
+            finished = ((futures[f], f.result()) for f in as_completed(futures))
+        for task, (info, files) in finished:
+            _store_bag(task.bag, files)
+            report(task, info)
     for task in live:
         report(task, _run_live(task, scenarios[task.scenario], plant_yaml))
     return done
