@@ -47,6 +47,10 @@ KI_MAX = 5000.0
 """Largest integral gain [V/(m s)], above the 500 to 1500 tried in appendix D 7.2."""
 LEAKAGE_MAX = 1.5e-12
 """Largest cross-port leakage coefficient [m^3/(s Pa)], ten times Table 2.1's."""
+ON_TARGET_ERROR = 1e-12
+"""Largest error [m] the fuzzy law takes as zero: the floating-point rounding of an on-target
+``reference - count * 50 nm`` (a few 1e-18 m over the stroke), not a position error, so the
+motor-speed threshold keeps its zero demand zero (section 5.8)."""
 
 
 class ControlOutput(NamedTuple):
@@ -386,7 +390,8 @@ class FuzzyLaw(_GainLaw):
       ``Kp * e``; ``'control'``: the output is the demand itself [V] (``gain`` reports
       ``u / e``, 0 at ``e = 0``).
 
-    The motor-speed threshold and the +-10 V clamp apply in both modes.
+    The motor-speed threshold and the +-10 V clamp apply in both modes; an error within
+    :data:`ON_TARGET_ERROR` of zero is zero.
     """
 
     name = 'fuzzy'
@@ -433,6 +438,8 @@ class FuzzyLaw(_GainLaw):
 
     def update(self, error: float, dt: float) -> ControlOutput:
         """Return the demand for ``error`` [m] after ``dt`` [s]."""
+        if -ON_TARGET_ERROR <= error <= ON_TARGET_ERROR:
+            error = 0.0
         if self._memoryless:
             return super().update(error, dt)
         if not (-_INF < error < _INF and 0.0 <= dt < _INF):
