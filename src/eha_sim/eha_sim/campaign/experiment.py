@@ -1,9 +1,9 @@
 """Experiment campaigns: scenarios run N times per controller, one bag per run, a report.
 
-Batch runs go to ``<out>/bags/<scenario>/<variant>/runNN`` in parallel processes (or on a
-Dask cluster), live runs
-one at a time through the node graph to ``<out>/live/bags``, the report to ``<out>/report``
-(:func:`~eha_sim.campaign.report.write_report`). Usage: docs/campaign.md.
+Batch runs go to ``<out>/bags/<scenario>/<variant>/runNN`` in parallel processes or on a
+Dask cluster, live runs one at a time through the node graph to ``<out>/live/bags``, the
+report to ``<out>/report`` (:func:`~eha_sim.campaign.report.write_report`). Usage:
+docs/campaign.md.
 """
 
 from __future__ import annotations
