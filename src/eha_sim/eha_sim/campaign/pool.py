@@ -33,7 +33,8 @@ def process_pool(jobs: int, scheduler: str | None = None) -> Iterator[Executor |
 
     Without ``scheduler``: a pool of ``jobs`` local processes, or None for 1. With it (a
     ``tcp://host:port`` address): the executor of a Dask client connected to that
-    scheduler, the cluster's workers in place of the local processes (``jobs`` unused).
+    scheduler, the cluster's workers in place of the local processes (``jobs`` unused); its
+    ``map`` keeps the order of its inputs and takes (and ignores) ``chunksize``.
 
     Raises:
         SchedulerError: dask.distributed missing, or no scheduler answering at the address.
