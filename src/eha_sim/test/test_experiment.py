@@ -77,3 +77,15 @@ def test_a_scenarios_file_without_scenario_names_runs_every_scenario_of_it(tmp_p
     assert main(['--scenarios', str(path), '--runs', '1', '--jobs', '1', '--out', str(out)]) == 0
     assert sorted(p.name for p in (out / 'bags').iterdir()) == ['first', 'second']
     assert not (out / 'live').exists()
+
+
+def test_a_campaign_into_an_out_that_holds_its_bag_is_refused_before_it_runs(
+        capsys, tmp_path) -> None:
+    # Its bags are written here, whichever pool ran them: an existing one is said at once.
+    bag = tmp_path / 'bags' / 'step_1um' / 'fuzzy' / 'run01'
+    bag.mkdir(parents=True)
+    assert main(['--scenario', 'step_1um', '--controller', 'fuzzy', '--runs', '1',
+                 '--no-live', '--out', str(tmp_path)]) == 2
+    assert capsys.readouterr().err.strip() == (
+        f'experiment: --out {tmp_path}: {bag} exists (a bag is never overwritten)')
+    assert not (tmp_path / 'campaign.json').exists()

@@ -115,15 +115,3 @@ def test_without_dask_the_scheduler_option_says_so(monkeypatch: pytest.MonkeyPat
     (line,) = capsys.readouterr().err.splitlines()[-1:]
     assert line.startswith('calibrate: --scheduler needs dask.distributed')
     assert not (tmp_path / 'fit.yaml').exists()
-
-
-def test_a_campaign_into_an_out_that_holds_its_bag_is_refused_before_it_runs(
-        capsys: pytest.CaptureFixture, tmp_path: Path) -> None:
-    # Its bags are written here, whichever pool ran them: an existing one is said at once.
-    bag = tmp_path / 'bags' / 'step_1um' / 'fuzzy' / 'run01'
-    bag.mkdir(parents=True)
-    assert experiment_main(['--scenario', 'step_1um', '--controller', 'fuzzy', '--runs', '1',
-                            '--no-live', '--out', str(tmp_path)]) == 2
-    assert capsys.readouterr().err.strip() == (
-        f'experiment: --out {tmp_path}: {bag} exists (a bag is never overwritten)')
-    assert not (tmp_path / 'campaign.json').exists()
