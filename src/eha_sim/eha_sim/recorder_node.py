@@ -36,7 +36,7 @@ from eha_common.topics import (
     message_class,
     with_depth,
 )
-from eha_sim.bags.store import BagRecorder, bag_qos
+from eha_sim.bags.store import BagError, BagRecorder, BagWriteError, bag_qos
 
 if TYPE_CHECKING:
     from collections.abc import Sequence
@@ -55,7 +55,7 @@ class TopicCounters:
         received: Taken from the recorder's polled subscription.
         written: Written to the bag.
         lost: Lost before delivery (gaps in the publisher's sequence numbers).
-        write_errors: Received but not written (storage error).
+        write_errors: Received but not written (the storage refused a write).
 
     """
 
@@ -75,6 +75,8 @@ class RecorderNode(Node):
     Attributes:
         recorder: The bag being written.
         counters: Counters per topic.
+        write_error: Why the bag was closed early (the storage refused a write), None
+            while it records: the node stops then.
 
     """
 
@@ -116,6 +118,7 @@ class RecorderNode(Node):
         self.recorder = BagRecorder(path, json.loads(metadata_json), flush_period)
         self.counters = {topic: TopicCounters() for topic in topics}
         self._last_error = ''
+        self.write_error: str | None = None
         self._received_at_last_report = 0
         self._intake = intake_node(self)
         self._polled: dict[str, PolledSubscription[bytes]] = {}
@@ -133,7 +136,7 @@ class RecorderNode(Node):
         self._diagnostics_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC,
                                                       RELIABLE_QOS)
         self.create_timer(poll_period, self.poll)
-        self.create_timer(flush_period / 2, self.recorder.flush_if_due)
+        self.create_timer(flush_period / 2, self.flush_if_due)
         self.create_timer(diagnostics_period, self.publish_diagnostics)
         self.get_logger().info(f'recording {len(topics)} topics into {path}')
 
@@ -174,13 +177,29 @@ class RecorderNode(Node):
         """Write one serialized message received at ``received_ns`` [ns]."""
         counters = self.counters[topic]
         counters.received += 1
+        if self.write_error is not None:
+            counters.write_errors += 1
+            return
         try:
             self.recorder.write(topic, received_ns, data)
-        except OSError as exc:
+        except BagWriteError as exc:
+            self._closed_by(exc, topic)
             counters.write_errors += 1
-            self._last_error = f'{topic}: {exc}'
             return
         counters.written += 1
+
+    def flush_if_due(self) -> None:
+        """Flush the bag when its flush period has passed (nothing after a write error)."""
+        if self.write_error is not None:
+            return
+        try:
+            self.recorder.flush_if_due()
+        except BagWriteError as exc:
+            self._closed_by(exc, '')
+
+    def _closed_by(self, error: BagWriteError, topic: str) -> None:
+        self.write_error = str(error)
+        self._last_error = f'{topic}: {error.error}' if topic else str(error.error)
 
     def diagnostic_status(self) -> DiagnosticStatus:
         """Summarise the recording; lost messages or failed writes make it an error."""
@@ -215,16 +234,23 @@ class RecorderNode(Node):
 
     def destroy_node(self) -> None:
         """Write what is still queued, close the bag (summary, footer, metadata.yaml), destroy."""
-        self.poll()
-        self.recorder.close()
-        self._intake.destroy_node()
-        super().destroy_node()
+        try:
+            self.poll()
+            self.recorder.close()
+        except BagWriteError as exc:  # the last chunk or the summary did not fit
+            self.get_logger().error(str(exc))
+        finally:
+            self._intake.destroy_node()
+            super().destroy_node()
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run the recorder; return 0, 1 on an unexpected error, 2 on a bad parameter."""
-    return run_node('recorder', argv, RecorderNode,
-                    start_errors=(((ParameterException, ValueError), 2, 'invalid parameter'),))
+    """Run the recorder; return 0, 1 when the bag cannot be written, 2 on a bad parameter."""
+    return run_node(
+        'recorder', argv, RecorderNode,
+        failure=lambda node: node.write_error,
+        start_errors=(((ParameterException, ValueError), 2, 'invalid parameter'),
+                      ((OSError, BagError), 1, 'cannot record')))
 
 
 __all__ = ['RecorderNode', 'TopicCounters', 'main']

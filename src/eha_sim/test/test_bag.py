@@ -363,6 +363,68 @@ def test_sigkill_loses_at_most_the_last_second(tmp_path: Path) -> None:
     assert json.loads(read_topic(path, METADATA_TOPIC)[0][1].data)['seed'] == 7
 
 
+FULL_CHILD = textwrap.dedent('''
+    import os, resource, sys
+    from pathlib import Path
+    from eha_sim.bags.store import BagRecorder, BagWriteError
+    from rclpy.serialization import serialize_message
+    from eha_msgs.msg import EncoderReading
+    path, room = Path(sys.argv[1]), int(sys.argv[2])
+    recorder = BagRecorder(path, {'scenario': 'full'}, flush_period=0.5, start_time_ns=0)
+    recorder.add_topic('/eha/encoder/reading', 'eha_msgs/msg/EncoderReading')
+    recorder.flush()
+    recorder.add_topic('/eha/controller/state', 'eha_msgs/msg/ControllerState')  # unflushed
+    limit = (path / 'full.mcap').stat().st_size + room
+    resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))  # SIGXFSZ: python ignores it
+    written = 0
+    try:
+        while True:
+            message = serialize_message(EncoderReading(raw_count=written))
+            recorder.write('/eha/encoder/reading', (written + 1) * 1_000_000, message)
+            written += 1
+    except BagWriteError as exc:
+        print(written, limit, flush=True)
+        print(exc, file=sys.stderr)
+        sys.exit(3)
+''')
+
+
+@pytest.mark.parametrize('room', [200_000, 16], ids=['room_for_the_summary', 'no_room'])
+def test_a_full_file_leaves_the_bag_of_every_flush(tmp_path: Path, room: int) -> None:
+    """RLIMIT_FSIZE (EFBIG) as a full disk: the bag keeps the flushes before the refused one."""
+    path = tmp_path / 'full'
+    env = {**os.environ, 'PYTHONPATH': os.pathsep.join(
+        [str(Path(eha_sim.__file__).parents[1]), os.environ.get('PYTHONPATH', '')])}
+    done = subprocess.run([sys.executable, '-c', FULL_CHILD, str(path), str(room)],
+                          capture_output=True, text=True, env=env, timeout=120, check=False)
+    assert done.returncode == 3, done.stderr
+    written, limit = map(int, done.stdout.split())
+    said = done.stderr.strip()
+    assert said.startswith(f'bag {path} could not be written: [Errno 27] File too large')
+    assert (path / 'full.mcap').stat().st_size <= limit
+    if room == 16:  # the summary does not fit: the file ends at the last flush
+        assert 'without its summary (eha_bag recover' in said
+        assert not (path / 'metadata.yaml').exists()
+        recover_bag(path)
+    else:
+        assert 'closed with the' in said
+    kept = [x.raw_count for _, x in read_topic(path, '/eha/encoder/reading')]
+    assert kept == list(range(len(kept)))  # a gap-free prefix: whole flushes, nothing torn
+    assert written - 502 <= len(kept) <= written  # at most the refused 0.5 s is lost
+    assert (room == 16) == (len(kept) == 0)
+    assert f'{1 + len(kept)} messages' in said or room == 16
+    with (path / 'full.mcap').open('rb') as stream:
+        statistics = make_reader(stream).get_summary().statistics
+    assert statistics.message_count == 1 + len(kept)  # the metadata message and the kept
+    info = yaml.safe_load((path / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    assert info['message_count'] == 1 + len(kept)
+    counts = {x['topic_metadata']['name']: x['message_count']
+              for x in info['topics_with_message_count']}
+    assert counts == {METADATA_TOPIC: 1, '/eha/encoder/reading': len(kept),
+                      '/eha/controller/state': 0}
+    assert bag_summary(path).metadata['scenario'] == 'full'
+
+
 def test_cli_info_export_plot_recover(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     killed, _ = _killed_copy(tmp_path, b'')
     assert eha_bag(['info', str(killed)]) == 0

@@ -124,3 +124,32 @@ def test_sigterm_closes_the_bag(tmp_path: Path) -> None:
     with open_bag(path) as reader:
         offered = {x.topic: x.ext.offered_qos_profiles for x in reader.connections}
     assert offered == {name: [spec.qos] for name, spec in BAG_TOPICS.items()}
+
+
+def test_a_full_disk_is_one_error_line_and_the_bag_stays_readable(tmp_path: Path) -> None:
+    """RLIMIT_FSIZE as a full disk: one ERROR line, exit 1, the bag closed as flushed."""
+    path, limit = tmp_path / 'run', 64 * 1024
+    env = {**os.environ, 'ROS_DOMAIN_ID': str(domain_id()), 'PYTHONPATH': os.pathsep.join(
+        [str(Path(eha_sim.__file__).parents[1]), os.environ.get('PYTHONPATH', '')])}
+
+    def full_disk() -> None:  # python ignores SIGXFSZ: a write past the limit is EFBIG
+        import resource  # noqa: PLC0415 (in the child only)
+        resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
+
+    # its own 100 Hz diagnostics fill the first second's chunk past the limit
+    done = subprocess.run([
+        sys.executable, '-c', 'import sys; from eha_sim.recorder_node import main; '
+        'sys.exit(main(sys.argv))', '--ros-args', '-p', f'bag_path:={path}',
+        '-p', 'diagnostics_period:=0.01', '-p', 'metadata_json:=\'{"seed": 6}\'',
+    ], env=env, capture_output=True, text=True, timeout=60, preexec_fn=full_disk, check=False)
+    assert done.returncode == 1, done.stderr
+    said = [x for x in done.stderr.splitlines() if '[ERROR]' in x or '[FATAL]' in x]
+    assert len(said) == 1, done.stderr
+    assert f'bag {path} could not be written: [Errno 27] File too large' in said[0]
+    assert 'Traceback' not in done.stderr
+    assert (path / 'run.mcap').stat().st_size <= limit
+    summary = bag_summary(path)
+    assert summary.complete
+    assert summary.metadata['seed'] == 6
+    with open_bag(path) as reader:
+        assert reader.message_count == sum(x.message_count for x in summary.topics) >= 1

@@ -10,19 +10,21 @@ which recovery respects. Topics and their offered QoS come from
 
 from __future__ import annotations
 
+import contextlib
 import fcntl
 import io
 import json
 import os
 import struct
 import time
+from collections import defaultdict
 from dataclasses import dataclass, field
 from functools import cache
 from importlib.metadata import PackageNotFoundError as DistributionNotFoundError
 from importlib.metadata import version as distribution_version
 from operator import attrgetter
 from pathlib import Path
-from typing import TYPE_CHECKING, NamedTuple
+from typing import TYPE_CHECKING, NamedTuple, NoReturn
 
 import numpy as np
 import yaml
@@ -48,7 +50,7 @@ from rosbags.interfaces import (
 )
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.rosbag2.metadata import dump_qos_v9, parse_qos
-from rosbags.rosbag2.storage_mcap import McapWriter
+from rosbags.rosbag2.storage_mcap import McapWriter, PendingChunk
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from rosbags.typesys.base import Nodetype
 
@@ -139,6 +141,19 @@ class MalformedBagError(BagError):
     """The bag's metadata.yaml is not rosbag2 bag metadata."""
 
 
+class BagWriteError(BagError):
+    """The storage refused a write (disk full, file too large, I/O error).
+
+    Attributes:
+        error: The OSError of the storage.
+
+    """
+
+    def __init__(self, message: str, error: OSError) -> None:
+        super().__init__(message)
+        self.error = error
+
+
 def _locked_by_other(file: Path) -> bool:
     """Tell whether another open file holds an flock on ``file`` (a live writer)."""
     with file.open('rb') as stream:
@@ -196,28 +211,83 @@ def software_version() -> str:
         return 'source'
 
 
-def _close_chunk_and_sync(writer: Writer) -> None:
-    """Write rosbags' pending MCAP chunk to the file, flush it and fsync it.
+def _mcap_storage(writer: Writer) -> McapWriter:
+    """Return rosbags' MCAP storage of ``writer``, checking the internals used here.
 
-    rosbags 0.11 has no public flush: the pending chunk lives in ``Writer.storage`` (an
-    McapWriter), ``McapWriter.close_chunk()`` appends it to ``McapWriter.bio``. This is the
-    one place that relies on those internals; test_bag checks it, so a rosbags release that
-    changes them fails loudly there.
+    rosbags 0.11 has no public flush or rewind: the pending chunk lives in
+    ``Writer.storage`` (an McapWriter), ``McapWriter.close_chunk()`` appends it to
+    ``McapWriter.bio``. This function, :func:`_close_chunk_and_sync`, :class:`_Checkpoint`
+    and :func:`_rewind` are the one place that relies on those internals; test_bag checks
+    them, so a rosbags release that changes them fails loudly there.
     """
     storage = writer.storage
     if not (
         isinstance(storage, McapWriter)
         and callable(getattr(storage, 'close_chunk', None))
         and isinstance(getattr(storage, 'bio', None), io.BufferedIOBase)
+        and isinstance(getattr(storage, 'chunks', None), list)
+        and isinstance(getattr(storage, 'channel_stats', None), dict)
     ):
         msg = (
-            'rosbags internals changed: Writer.storage is no McapWriter with close_chunk() '
-            'and bio; update eha_sim.bags.store._close_chunk_and_sync for this rosbags version'
+            'rosbags internals changed: Writer.storage is no McapWriter with close_chunk(), '
+            'bio, chunks and channel_stats; update eha_sim.bags.store for this rosbags version'
         )
         raise RuntimeError(msg)
+    return storage
+
+
+def _close_chunk_and_sync(writer: Writer) -> None:
+    """Write rosbags' pending MCAP chunk to the file, flush it and fsync it."""
+    storage = _mcap_storage(writer)
     storage.close_chunk()
     storage.bio.flush()
     os.fsync(storage.bio.fileno())
+
+
+@dataclass(frozen=True)
+class _Checkpoint:
+    """What a writer has on disk after a flush: the state a failed write rewinds to."""
+
+    offset: int
+    chunks: int
+    channel_stats: dict[int, int]
+    message_times: tuple[int, int]
+    writer_counts: dict[int, int]
+    writer_times: tuple[int, int]
+
+    @classmethod
+    def take(cls, writer: Writer) -> _Checkpoint:
+        storage = _mcap_storage(writer)
+        return cls(storage.bio.tell(), len(storage.chunks), dict(storage.channel_stats),
+                   (storage.message_start_time, storage.message_end_time),
+                   dict(writer.counts), (writer.min_timestamp, writer.max_timestamp))
+
+
+def _rewind(writer: Writer, checkpoint: _Checkpoint) -> None:
+    """Make ``writer`` hold what it held at ``checkpoint``: later messages are dropped.
+
+    The file is cut back to the checkpoint's offset (what a failed write left after it is
+    dropped, the bytes still buffered too) and the statistics of the summary and of
+    metadata.yaml are those of the messages on disk, so closing afterwards writes a
+    complete bag of what was flushed.
+    """
+    storage = _mcap_storage(writer)
+    stale = storage.bio
+    with contextlib.suppress(OSError, ValueError):
+        stale.raw.close()  # first, so that closing the buffer cannot write what it holds
+    with contextlib.suppress(OSError, ValueError):
+        stale.close()
+    bio = storage.path.open('r+b')
+    bio.truncate(checkpoint.offset)
+    bio.seek(checkpoint.offset)
+    storage.bio = bio
+    del storage.chunks[checkpoint.chunks:]
+    storage.channel_stats = {cid: checkpoint.channel_stats.get(cid, 0)
+                             for cid in storage.channel_stats}  # topics added since: 0
+    storage.message_start_time, storage.message_end_time = checkpoint.message_times
+    storage.chunk = PendingChunk(2**63 - 1, 0, io.BytesIO(), defaultdict(list))
+    writer.counts = {cid: checkpoint.writer_counts.get(cid, 0) for cid in writer.counts}
+    writer.min_timestamp, writer.max_timestamp = checkpoint.writer_times
 
 
 def _write_json_atomically(path: Path, document: object) -> None:
@@ -309,14 +379,17 @@ class BagRecorder:
     """Writes one crash-safe rosbag2 (MCAP) bag of an experiment run.
 
     Use as a context manager or call ``close()``; an exception inside the ``with`` block
-    still closes the bag, so everything written stays readable.
+    still closes the bag, so everything written stays readable. When the storage refuses a
+    write (disk full, RLIMIT_FSIZE), the bag is cut back to its last flush and closed:
+    :class:`BagWriteError` says so, and the bag holds every message flushed before.
 
     Attributes:
         path: Bag directory.
         metadata: Run metadata as stored (``software_version`` filled in when absent).
         flush_period: Longest message or wall time between two flushes [s].
-        counts: Messages written per topic.
+        counts: Messages written per topic (after a write error: those in the bag).
         typestore: Types the recorder can serialize.
+        error: The write error that closed the bag, None while it records.
 
     """
 
@@ -340,6 +413,8 @@ class BagRecorder:
 
         Raises:
             ValueError: A bad argument (named in the message).
+            OSError: The bag directory or its files cannot be created.
+            BagWriteError: The first flush failed (the bag is left incomplete).
 
         """
         if not flush_period > 0:
@@ -358,12 +433,15 @@ class BagRecorder:
         self.flush_period = float(flush_period)
         self.typestore = eha_typestore()
         self.counts: dict[str, int] = {}
+        self.error: OSError | None = None
         self._connections: dict[str, Connection] = {}
         self._period_ns = round(flush_period * 1e9) if np.isfinite(flush_period) else 2**63
         self._pending = 0
         self._pending_first_ns = 0
         self._last_flush = time.monotonic()
         self._start_time_ns = time.time_ns() if start_time_ns is None else int(start_time_ns)
+        self._checkpoint: _Checkpoint | None = None
+        self._flushed_counts: dict[str, int] = {}
 
         self._writer = Writer(
             self.path, version=ROSBAG2_VERSION, storage_plugin=StoragePlugin.MCAP
@@ -445,7 +523,12 @@ class BagRecorder:
         self._write(connection, timestamp_ns, message)
 
     def _write(self, connection: Connection, timestamp_ns: int, data: bytes | memoryview) -> None:
-        self._writer.write(connection, timestamp_ns, data)
+        if self.error is not None:
+            raise self._closed_error()
+        try:
+            self._writer.write(connection, timestamp_ns, data)
+        except OSError as exc:
+            self._fail(exc)
         self.counts[connection.topic] += 1
         if not self._pending:
             self._pending_first_ns = timestamp_ns
@@ -502,10 +585,23 @@ class BagRecorder:
         return len(times)
 
     def flush(self) -> None:
-        """Put every message written so far into a complete chunk on disk (flushed, fsynced)."""
+        """Put every message written so far into a complete chunk on disk (flushed, fsynced).
+
+        Raises:
+            BagWriteError: The storage refused the chunk; the bag is closed with every
+                message of the flushes before.
+
+        """
+        if self.error is not None:
+            raise self._closed_error()
         if self._pending:
-            _close_chunk_and_sync(self._writer)
+            try:
+                _close_chunk_and_sync(self._writer)
+            except OSError as exc:
+                self._fail(exc)
             self._pending = 0
+        self._checkpoint = _Checkpoint.take(self._writer)
+        self._flushed_counts = dict(self.counts)
         self._last_flush = time.monotonic()
 
     def flush_if_due(self) -> None:
@@ -514,15 +610,55 @@ class BagRecorder:
             self.flush()
 
     def close(self) -> None:
-        """Write the MCAP summary and footer and metadata.yaml (with custom_data)."""
+        """Write the MCAP summary and footer and metadata.yaml (with custom_data).
+
+        Raises:
+            BagWriteError: The storage refused the last chunk or the summary; the bag is
+                closed with every message of the flushes before where there is room.
+
+        """
         if self._writer.storage is None:
             return
+        try:
+            self._close_writer()
+        except OSError as exc:
+            self._fail(exc)
+        self._lock.close()
+
+    def _close_writer(self) -> None:
         for key, value in _custom_data(self.metadata).items():
             self._writer.set_custom_data(key, value)
+        self._writer.close()
+
+    def _fail(self, error: OSError) -> NoReturn:
+        """Cut the bag back to its last flush, close it and raise BagWriteError."""
+        self.error = self.error or error
+        if self._checkpoint is None:  # nothing flushed yet: there is no bag to keep
+            self._writer.abort()
+            self._lock.close()
+            msg = f'bag {self.path} could not be written: {error}; it is incomplete'
+            raise BagWriteError(msg, error) from None
+        _rewind(self._writer, self._checkpoint)
+        self.counts = {topic: self._flushed_counts.get(topic, 0) for topic in self.counts}
         try:
-            self._writer.close()
+            self._close_writer()
+        except OSError:  # no room for the summary either: the file ends at the last flush
+            if self._writer.storage is not None:
+                _rewind(self._writer, self._checkpoint)
+                self._writer.abort()
         finally:
             self._lock.close()
+        raise self._closed_error() from None
+
+    def _closed_error(self) -> BagWriteError:
+        assert self.error is not None
+        kept = sum(self.counts.values())
+        state = (f'closed with the {kept} messages flushed before'
+                 if (self.path / 'metadata.yaml').exists()
+                 else f'left with the {kept} messages flushed before, without its summary '
+                      f'(eha_bag recover {self.path})')
+        return BagWriteError(
+            f'bag {self.path} could not be written: {self.error}; {state}', self.error)
 
     def __enter__(self) -> BagRecorder:
         return self
@@ -1001,6 +1137,7 @@ __all__ = [
     'BagError',
     'BagInUseError',
     'BagRecorder',
+    'BagWriteError',
     'BagSummary',
     'IncompleteBagError',
     'MalformedBagError',
