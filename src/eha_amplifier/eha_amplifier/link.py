@@ -147,10 +147,12 @@ class CommandScheduler:
 
     Call :meth:`offer` with demands, :meth:`on_bytes` with received bytes and
     :meth:`poll` whenever time passes; write what :meth:`poll` returns at once
-    (its time is taken as the write time). Times must not decrease. A stop that follows
-    a frame without prompt (a NO_PROMPT fault, or a timeout while stopping) sends its
-    frames at once, unpaced: the device is not answering, and waiting for each prompt
-    would make a stop of n frames take n prompt timeouts instead of at most one.
+    (its time is taken as the write time). Times must not decrease. The stop of a fault
+    (no prompt, garbage, a failed port) sends its frames at once, unpaced, without waiting
+    for the prompt of the frame in flight: a device that does not answer, or answers
+    garbage, may never prompt, and the motor is to be at 0 rpm within milliseconds of the
+    fault. So does a requested stop once one of its frames got no prompt: waiting for
+    each would make a stop of n frames take n prompt timeouts instead of at most one.
     """
 
     def __init__(
@@ -315,7 +317,6 @@ class CommandScheduler:
             elif self._state is SchedulerState.RUNNING:
                 if flight.attempts > self.config.max_retries:
                     self._begin_stop(self._stop_frames, LinkFault.NO_PROMPT)
-                    self._unpaced = True
                 elif flight.is_speed:
                     return self._send_demand(t, flight.attempts + 1)
                 else:
@@ -383,6 +384,10 @@ class CommandScheduler:
         self._state = SchedulerState.STOPPING
         self._commands = deque(frames)
         self._demand_fresh = False
+        if fault is not None:  # the frame in flight is owed nothing: stop at once
+            self._in_flight = None
+            self._rejected = False
+            self._unpaced = True
 
 
 class LinkError(Exception):

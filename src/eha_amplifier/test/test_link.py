@@ -163,22 +163,20 @@ def test_fresh_demands_keep_watchdog_quiet():
     assert s.stats().watchdog_trips == 0
 
 
-def test_garbage_faults_and_stops_after_frame_in_flight():
+def test_garbage_faults_and_stops_at_once_unpaced():
+    # A garbled device may never prompt: the stop frames do not wait for the frame in flight.
     s = scheduler(prompt_timeout=0.05)
     s.offer(0x0333, 0.0)
     assert s.poll(0.0) == b'CV0333\r'
     s.on_bytes(b'\x00\xfe', 0.001)
     assert s.fault is LinkFault.GARBAGE
-    assert s.poll(0.002) is None  # the frame in flight is still owed its prompt
-    s.on_bytes(b':', 0.009)
-    frames = []
-    for k in range(4):
-        frames.append(s.poll(0.01 + k * 0.01))
-        s.on_bytes(b'\xff:', 0.015 + k * 0.01)
-    assert frames == STOP
+    assert [s.poll(0.001) for _ in STOP] == STOP
+    assert s.poll(0.001) is None
+    s.on_bytes(b'\xff:', 0.002)
     assert s.poll(0.1) is None
-    assert s.state is SchedulerState.STOPPED
-    assert s.stats().garbage_bytes == 6
+    assert (s.state, s.stop_acknowledged) == (SchedulerState.STOPPED, False)
+    stats = s.stats()
+    assert (stats.garbage_bytes, stats.timeouts, stats.frames) == (3, 0, 1 + len(STOP))
 
 
 def test_rejection_counts_error_stray_prompt_and_flow_bytes_are_ignored():
