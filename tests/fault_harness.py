@@ -88,12 +88,19 @@ WATCH_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10_000,
                        reliability=ReliabilityPolicy.RELIABLE)
 """The watcher's 1 kHz subscriptions: reliable, and a queue no burst of the graph fills."""
 
+READING_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10_000,
+                         reliability=ReliabilityPolicy.BEST_EFFORT)
+"""The watcher's subscription to the encoder's best-effort readings."""
+
 WATCHER_PRIORITY = 50
 """SCHED_FIFO priority of the watcher's thread where permitted: the nodes in SCHED_FIFO
 (60-80) would otherwise starve it of the 2 kHz it takes."""
 
 START_TIMEOUT = 60.0
-"""Longest wait for the graph to run [s]."""
+"""Longest wait for each stage of the graph's start-up [s]."""
+
+STARTUP_FAULTS: list[str] = []
+"""Faults the controller latched while a graph of this session started (then reset)."""
 
 
 def stamp_s(msg: object) -> float:
@@ -179,12 +186,14 @@ class Watcher:
     node: Node = field(init=False)
     truth: list[tuple[float, float, float]] = field(default_factory=list)
     """(stamp, motor_speed_demand_rpm, position)"""
-    state: list[tuple[float, bool, str, float]] = field(default_factory=list)
-    """(stamp, fault, fault_reason, output volts)"""
+    state: list[tuple[float, bool, str, float, float]] = field(default_factory=list)
+    """(stamp, fault, fault_reason, output volts, position: NaN before the first reading)"""
     status: list[tuple[float, str, int, int, str]] = field(default_factory=list)
     """(stamp, state, last_word, errors, last_error)"""
     diagnostics: list[tuple[float, str, int, str]] = field(default_factory=list)
     """(stamp, status name, level, message)"""
+    readings: list[tuple[float, float]] = field(default_factory=list)
+    """(stamp, position) of the encoder's readings and the crafted ones"""
 
     def __post_init__(self) -> None:
         self.node = Node('fault_watcher', context=self.context)
@@ -192,12 +201,14 @@ class Watcher:
         sub(PlantTruth, TRUTH_TOPIC, lambda m: self.truth.append(
             (stamp_s(m), m.motor_speed_demand_rpm, m.position)), WATCH_QOS)
         sub(ControllerState, STATE_TOPIC, lambda m: self.state.append(
-            (stamp_s(m), m.fault, m.fault_reason, m.output)), WATCH_QOS)
+            (stamp_s(m), m.fault, m.fault_reason, m.output, m.position)), WATCH_QOS)
         sub(AmplifierStatus, STATUS_TOPIC, lambda m: self.status.append(
             (stamp_s(m), m.state, m.last_word, m.errors, m.last_error)), RELIABLE_QOS)
         sub(DiagnosticArray, DIAGNOSTICS_TOPIC, self._on_diagnostics, RELIABLE_QOS)
-        self.readings = self.node.create_publisher(EncoderReading, READING_TOPIC,
-                                                   SENSOR_DATA_QOS)
+        sub(EncoderReading, READING_TOPIC, lambda m: self.readings.append(
+            (stamp_s(m), m.position)), READING_QOS)
+        self._reading_pub = self.node.create_publisher(EncoderReading, READING_TOPIC,
+                                                       SENSOR_DATA_QOS)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         self._stopping = threading.Event()
@@ -218,7 +229,7 @@ class Watcher:
         msg.resolution = RESOLUTION
         if math.isfinite(position) and abs(position) < 100.0:
             msg.raw_count = math.floor(position / RESOLUTION) % 2**32
-        self.readings.publish(msg)
+        self._reading_pub.publish(msg)
 
     def call(self, service_type: type, name: str, request: object,
              timeout: float = 5.0) -> object:
@@ -294,6 +305,7 @@ class LiveGraph:
                     'RCUTILS_LOGGING_BUFFERED_STREAM': '0', 'RCUTILS_COLORIZED_OUTPUT': '0',
                     'RCUTILS_CONSOLE_OUTPUT_FORMAT': '[{severity}] [{time}] [{name}]: {message}'}
         self.processes: dict[str, Process] = {}
+        self.startup_faults: list[str] = []
         self.context = Context()
         rclpy.init(context=self.context, domain_id=self.domain)
         self.watcher = Watcher(self.context)
@@ -313,17 +325,34 @@ class LiveGraph:
         return process
 
     def start_loop(self) -> None:
-        """Start plant, encoder, amplifier and controller (``SINE``); wait until it runs.
+        """Start plant, encoder, amplifier, then the controller (``SINE``); wait until it runs.
 
-        Running: the amplifier is active and the controller commands without a fault.
+        Each stage waits for the state the next one needs (readings flowing, the amplifier
+        active), as ``graph`` does. Running: the controller has commanded 0.2 s without a
+        fault and the motor turns. A fault the controller latched while starting (a
+        start-up stall of a process) is kept in ``startup_faults`` and reset.
         """
         for name in ('plant', 'encoder', 'amplifier'):
             self.start(name)
-        self.start('controller', *SINE)
         w = self.watcher
-        w.wait(lambda: any(s[1] == 'active' for s in w.status), 'the amplifier to be active')
-        w.wait(lambda: sum(1 for s in list(w.state) if not s[1] and s[3]) > 200,
-               'the controller to command 0.2 s')
+        w.wait(lambda: len(w.readings) > 100, 'the encoder to publish readings')
+        w.wait(lambda: any(s[1] == 'active' for s in list(w.status)),
+               'the amplifier to be active')
+        self.start('controller', *SINE)
+        w.wait(lambda: any(math.isfinite(s[4]) for s in list(w.state)),
+               'the controller to take a reading')
+        since = w.state[0][0]
+        deadline = time.monotonic() + START_TIMEOUT
+        while sum(1 for s in list(w.state) if not s[1] and s[3]) <= 200:
+            assert time.monotonic() < deadline, (
+                f'timed out after {START_TIMEOUT:g} s: the controller to command 0.2 s')
+            faulted = [s for s in list(w.state) if s[1] and s[0] >= since]
+            if faulted:
+                self.startup_faults.append(faulted[0][2])
+                STARTUP_FAULTS.append(faulted[0][2])
+                w.reset_fault()
+                since = time.time()
+            time.sleep(0.02)
         w.wait(lambda: sum(1 for t in list(w.truth)[-300:] if t[1]) > 200,
                'the motor to turn 0.2 s')
 
@@ -358,17 +387,29 @@ def diagnostics_errors(watcher: Watcher, after: float) -> list[tuple[float, str,
             if d[2] >= int.from_bytes(DiagnosticStatus.ERROR) and d[0] >= after]
 
 
-def first_zero(samples: Sequence[tuple[float, float]], after: float) -> float | None:
-    """Stamp from which the value is 0 to the end of ``samples``, at ``after`` or later."""
-    zero_from = None
+def zero_runs(samples: Sequence[tuple[float, float]],
+              after: float) -> list[tuple[float, float]]:
+    """Each run of zeros of ``samples`` at ``after`` or later: (its first stamp, the stamp of
+    the next non-zero value, inf when it lasts to the end)."""
+    runs: list[tuple[float, float]] = []
+    start = None
     for stamp, value in samples:
         if stamp < after:
             continue
         if value == 0.0:
-            zero_from = stamp if zero_from is None else zero_from
-        else:
-            zero_from = None
-    return zero_from
+            start = stamp if start is None else start
+        elif start is not None:
+            runs.append((start, stamp))
+            start = None
+    if start is not None:
+        runs.append((start, math.inf))
+    return runs
+
+
+def first_zero(samples: Sequence[tuple[float, float]], after: float) -> float | None:
+    """Stamp from which the value is 0 to the end of ``samples``, at ``after`` or later."""
+    runs = zero_runs(samples, after)
+    return runs[-1][0] if runs and runs[-1][1] == math.inf else None
 
 
 CONSOLE_WIDTH = 300

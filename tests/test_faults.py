@@ -12,7 +12,6 @@ writes the table of docs/reliability.md there.
 
 from __future__ import annotations
 
-import contextlib
 import datetime
 import os
 import re
@@ -27,11 +26,13 @@ import yaml
 from fault_harness import (
     REALTIME,
     ROWS,
+    STARTUP_FAULTS,
     LiveGraph,
     Row,
     load_average,
     measure,
     write_table,
+    zero_runs,
 )
 
 from eha_sim.bags.store import read_topic
@@ -84,7 +85,8 @@ Times are after the injection (signal, crafted message, `device_fault`), from th
 publishers' stamps: *detection* is the first of a controller latch, an amplifier status
 `fault`, an ERROR diagnostic or an ERROR line on a console; *to 0 V* is the stamp from
 which the plant's demand in effect (what the wire delivered) stays 0, or the controller's
-command where the plant cannot tell (plant stopped or killed). Goals: 0 V within
+command where the plant cannot tell (plant stopped or killed); for the gap that resumes,
+from which it stays 0 until fresh readings return. Goals: 0 V within
 {TO_ZERO * 1e3:g} ms of detection, lost readings detected within {LOST_READINGS * 1e3:g} ms;
 the suite asserts them with {MARGIN * 1e3:g} ms of scheduling margin.
 
@@ -95,6 +97,8 @@ the hardware: the load runs into the end of its travel, where the crossover reli
 keep the pressure from building up ("if the actuator reaches the end of its travel, or if a
 fault were to occur": the thesis's appendix paper on the EHA; the plant model's
 `relief_pressure`, an engineering guess of 10 MPa).
+Faults the controller latched while a graph started (reset before any injection):
+{'; '.join(STARTUP_FAULTS) or 'none'}.
 {note}"""
     write_table(Path(target), ROWS, header)
 
@@ -163,17 +167,34 @@ class TestSensorFaults:
         assert_one_error(graph, 'controller', t0)
 
     def test_a_short_encoder_gap_resumes_by_itself(self, graph: LiveGraph) -> None:
-        encoder = graph['encoder']
+        """0 V from the gap's detection until fresh readings return, then the law again."""
+        encoder, w = graph['encoder'], graph.watcher
         t0 = encoder.signal(signal.SIGSTOP)
         time.sleep(0.040)
         encoder.signal(signal.SIGCONT)
         row = measure(graph, 'encoder gap of 40 ms (SIGSTOP, SIGCONT)', t0, observe=0.5)
         row.data_lost = 'readings of the gap'
-        w = graph.watcher
-        assert any(s[1] for s in list(w.state) if s[0] >= t0), 'the gap was not detected'
-        later = [s for s in list(w.state) if s[0] >= t0 + 0.3]
-        assert later, 'the controller stopped publishing'
-        assert not any(s[1] for s in later), 'a 40 ms gap latched: it should resume'
+        assert row.detection is not None, 'the gap was not detected'
+        assert row.detection <= LOST_READINGS + MARGIN, (
+            f'lost readings detected after {row.detection * 1e3:.1f} ms')
+        fresh = [t for t, _ in list(w.readings) if t > t0]
+        assert fresh, 'no reading after the gap'
+        back = fresh[0]
+        demand = [(t, rpm) for t, rpm, _ in list(w.truth)]
+        held = [run for run in zero_runs(demand, t0) if run[1] >= back]
+        assert held, "the plant's demand was not 0 when the readings returned"
+        start, end = held[0]
+        row.zero = start - t0
+        row.zero_note = (f'held until the readings returned ({(back - t0) * 1e3:.1f} ms), '
+                         f'the law again at {(end - t0) * 1e3:.1f} ms; nothing latched')
+        assert start - (t0 + row.detection) <= TO_ZERO + MARGIN, (
+            f'0 V {(start - t0 - row.detection) * 1e3:.1f} ms after detection')
+        assert end - back <= LOST_READINGS + MARGIN, (
+            f'control resumed {(end - back) * 1e3:.1f} ms after the readings returned')
+        assert not latched(graph, t0), 'a 40 ms gap latched: it should resume'
+        assert not graph.console(['controller'], after=t0)
+        said = [x.text for x in graph.console(['controller'], after=t0, levels=('INFO',))]
+        assert any(x.startswith('encoder readings back after a gap of') for x in said), said
 
     @pytest.mark.parametrize(('name', 'crafted'), [
         ('NaN reading', lambda x: float('nan')),
@@ -355,38 +376,44 @@ class TestRecorderFaults:
         assert not any(s[1] for s in list(w.state) if s[0] >= t0)
 
     def test_a_full_disk_is_said_and_the_bag_kept(self, graph: LiveGraph) -> None:
-        limit = 2**19
+        """The recorder says it once, closes what it flushed and exits 1; the loop goes on."""
+        limit = 2**21  # MiB: a few flushes of the five 1 kHz topics fit
 
-        def full_disk() -> None:
+        def full_disk() -> None:  # in the recorder only; python ignores SIGXFSZ: EFBIG
             resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
-            signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
 
         bag = graph.directory / 'full'
         started = time.time()
         recorder = graph.start('recorder', '-p', f'bag_path:={bag}', log_name='recorder_full',
                                preexec=full_disk)
         w = graph.watcher
-        w.wait(lambda: any(p.stat().st_size >= limit for p in bag.glob('*.mcap')),
-               'the bag to reach RLIMIT_FSIZE', timeout=60.0)
-        t0 = max(p.stat().st_mtime for p in bag.glob('*.mcap'))  # the last write that fit
-        with contextlib.suppress(AssertionError):  # measured as it is when nothing is said
-            w.wait(lambda: graph.console(['recorder_full'], after=t0) or recorder.popen.poll(),
-                   'the recorder to say or to exit', timeout=15.0)
+        w.wait(lambda: recorder.popen.poll() is not None, 'the recorder to exit', timeout=60.0)
+        said = graph.console(['recorder_full'])
+        t0 = said[0].time if said else time.time()  # the refused write
         row = measure(graph, 'disk full for the recorder (RLIMIT_FSIZE, EFBIG)', t0,
-                      observe=0.2)
+                      observe=0.3)
         code = recorder.wait(5.0)
         kept = subprocess.run([str(EHA_BAG), 'info', str(bag)], capture_output=True,
                               text=True, timeout=60, check=False)
-        if kept.returncode != 0:
-            kept = subprocess.run([str(EHA_BAG), 'recover', str(bag)], capture_output=True,
-                                  text=True, timeout=60, check=False)
         count = re.search(r'/eha/sim/truth .*?Count: (\d+)', kept.stdout)
+        truth = read_topic(bag, '/eha/sim/truth') if kept.returncode == 0 else []
         seen = sum(1 for t, _, _ in list(w.truth) if started <= t <= t0)
-        row.data_lost = (f'everything from the limit on; the recorder exited with {code}; '
+        row.detection, row.detected_by = 0.0, 'the recorder, at the refused write'
+        row.data_lost = (f'everything from the last flush on; the recorder exited with {code}; '
                          f'the bag keeps {count.group(1) if count else "no"} truth messages '
-                         f'(`eha_bag {kept.args[1]}`; the watcher saw {seen} up to the limit)')
-        row.zero_note = 'the loop goes on'
-        said = graph.console(['recorder_full'])
-        assert said, 'the recorder said nothing at ERROR of the full disk'
+                         f'(`eha_bag info`; the watcher saw {seen} up to the refused write)')
+        row.zero_note = 'the loop goes on (recording is not safety)'
+        assert code == 1
         assert len(said) == 1, said
-        assert not any(s[1] for s in list(w.state) if s[0] >= t0)
+        assert f'bag {bag} could not be written: [Errno 27] File too large' in said[0].text
+        assert not any(x.level == 'FATAL' or 'Traceback' in x.text
+                       for x in graph.console(['recorder_full'], levels=('FATAL',))), (
+            recorder.text())
+        assert kept.returncode == 0, kept.stdout + kept.stderr
+        assert count and int(count.group(1)) == len(truth) > 0
+        assert max(p.stat().st_size for p in bag.glob('*.mcap')) <= limit
+        controller = [s for s in list(w.state) if s[0] >= started]
+        assert controller and not any(s[1] for s in controller), (
+            [s[2] for s in controller if s[1]][:1])
+        assert all(p.popen.poll() is None for name, p in graph.processes.items()
+                   if name not in ('recorder', 'recorder_full'))
