@@ -278,7 +278,10 @@ class EncoderNode(Node):
         if sample is None:
             return None
         reading = EncoderReading()
-        reading.header.stamp = stamp.to_msg()
+        # A simulator count is stamped when the plant sampled it: a count taken late (the
+        # encoder held up) keeps that stamp, so its position never looks like a jump.
+        reading.header.stamp = (stamp if sample.count_stamp_ns is None
+                                else Time(nanoseconds=sample.count_stamp_ns)).to_msg()
         reading.header.frame_id = LOAD_FRAME_ID
         reading.position = sample.position
         reading.raw_count = sample.raw_count

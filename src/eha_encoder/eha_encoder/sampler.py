@@ -59,6 +59,9 @@ class Sample(NamedTuple):
     """Signed, unwrapped position [counts]."""
     raw_count: int
     """The counter as the card holds it (32 bits)."""
+    count_stamp_ns: int | None = None
+    """With simulator counts: the stamp of the count read [ns, the plant's clock], when the
+    plant sampled this position; None on the card, whose read is the sample."""
 
 
 class EncoderSampler:
@@ -147,7 +150,8 @@ class EncoderSampler:
                 counters.max_interval = max(counters.max_interval, interval)
         self._last_accepted_ns = now_ns
         self._count('published')
-        return Sample(position, position_counts, position_counts & COUNTER_MASK)
+        return Sample(position, position_counts, position_counts & COUNTER_MASK,
+                      self._count_stamp_ns if self.simulated else None)
 
     def _count(self, name: str) -> None:
         for counters in (self.period_counters, self.total_counters):

@@ -128,3 +128,25 @@ def test_a_new_period_starts_its_counters_afresh_and_keeps_the_totals():
     assert sampler.period_counters.published == 0
     assert sampler.total_counters.published == 10
     assert sampler.problems(10 * MS) == []
+
+
+def test_a_count_taken_late_is_timed_by_its_stamp_not_by_the_read():
+    # The encoder held up 46 ms: its first sample after reads the count it had, the next
+    # the plant's newest, 0.6 mm on (the 2 mm, 1 Hz sine moves 13 mm/s). Timed by the
+    # reads, 1 ms apart, that would be a 0.6 m/s jump; timed by the counts' stamps it is
+    # the motion it was.
+    emulator, sampler = make(stale_timeout=0.1)
+    arrive(emulator, sampler, 0, 0, 0)
+    first = sampler.sample(46 * MS)
+    arrive(emulator, sampler, 12_000, 46 * MS, 47 * MS)  # 12000 counts of 50 nm: 0.6 mm
+    second = sampler.sample(47 * MS)
+    assert (first.count_stamp_ns, second.count_stamp_ns) == (0, 46 * MS)
+    assert second.position - first.position == pytest.approx(0.6e-3)
+    speed = (second.position - first.position) / ((second.count_stamp_ns - 0) * 1e-9)
+    assert speed < MAX_SPEED < (second.position - first.position) / 1e-3
+
+
+def test_a_read_of_the_card_is_its_own_sample_time():
+    emulator, sampler = make(simulated=False)
+    emulator.set_count(0, 5)
+    assert sampler.sample(3 * MS).count_stamp_ns is None
