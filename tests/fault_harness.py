@@ -312,15 +312,23 @@ class LiveGraph:
 
     def start(self, name: str, *arguments: str, log_name: str | None = None,
               preexec: Callable[[], None] | None = None) -> Process:
-        """Start node ``name`` (a key of ``NODES``) with ``sim.yaml`` and ``arguments``."""
+        """Start node ``name`` (a key of ``NODES``) with ``sim.yaml`` and ``arguments``.
+
+        The process gets the scheduling ``graph`` gives it, then runs ``preexec`` (a limit).
+        """
         path = executable_path(NODES[name])
         assert path is not None, f'{name} is not installed: run scripts/setup'
         command = [str(path), '--ros-args', '-r', f'__node:={name}',
                    '--params-file', str(parameters_file()), *arguments]
         log = self.directory / f'{log_name or name}.log'
-        if preexec is None:
-            preexec = _preexec(START_PRIORITIES.get(name, 0) if REALTIME else 0)
-        process = Process(name, command, log, self.env, preexec)
+        scheduling = _preexec(START_PRIORITIES.get(name, 0) if REALTIME else 0)
+
+        def prepare() -> None:
+            scheduling()
+            if preexec is not None:
+                preexec()
+
+        process = Process(name, command, log, self.env, prepare)
         self.processes[log_name or name] = process
         return process
 

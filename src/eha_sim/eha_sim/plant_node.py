@@ -341,9 +341,10 @@ class PlantNode(Node):
     def _tick(self) -> None:
         """Advance the plant by the time since the previous tick; record the tick's timing."""
         now = time.monotonic_ns()
+        wall = time.time_ns()  # the stamp of the state at ``now``: read with it, no GIL yield
         deadline = self.tick_loop.deadline_ns
         last = self._last_tick_ns if self._last_tick_ns is not None else deadline - self._tick_ns
-        self._sample(now - last, self._demand)
+        self._sample(now - last, self._demand, wall)
         self._demand = self.server.speed_rpm()
         self._periods_ns.append(now - last)
         lateness = now - deadline
@@ -354,12 +355,17 @@ class PlantNode(Node):
             stats.max_lateness = max(stats.max_lateness, lateness * 1e-9)
         self._last_tick_ns = now
 
-    def _sample(self, elapsed_ns: int, demand_rpm: float) -> None:
-        """Advance the plant by ``elapsed_ns`` with ``demand_rpm`` held; publish the sample."""
+    def _sample(self, elapsed_ns: int, demand_rpm: float, wall_ns: int) -> None:
+        """Advance the plant by ``elapsed_ns`` with ``demand_rpm`` held; publish the sample.
+
+        The sample is stamped ``wall_ns`` [system clock], the time it stands for: a stamp
+        taken after the step (and the lock, the GIL) would put a tick held up there closer
+        to the next one than their positions are, a jump to the encoder and the controller.
+        """
         with self.plant_lock:
             count = self.plant.advance(elapsed_ns * 1e-9, demand_rpm)
             truth = self.plant.truth()
-        stamp_ns = max(self.get_clock().now().nanoseconds, self._last_stamp_ns + 1)
+        stamp_ns = max(wall_ns, self._last_stamp_ns + 1)
         self._last_stamp_ns = stamp_ns
         stamp = Time(nanoseconds=stamp_ns).to_msg()
         self._demand_rpm = demand_rpm
