@@ -9,7 +9,6 @@ take an integer literal. Exit codes and signal handling: docs/nodes.md.
 from __future__ import annotations
 
 import inspect
-import os
 import signal
 import sys
 import traceback
@@ -47,12 +46,6 @@ SPIN_TIMEOUT = 0.1
 """Longest wait of one ``spin_once`` [s]: how late a stop request may be seen."""
 SWITCH_INTERVAL = 1e-4
 """Interpreter switch interval of a process with a 1 kHz thread [s] (default 5 ms)."""
-
-PUBLICATION_MODE = ('RMW_FASTRTPS_PUBLICATION_MODE', 'ASYNCHRONOUS')
-"""Fast DDS's publication mode of every node unless the environment sets one. A synchronous
-publish sends in the caller's thread with rclpy holding the interpreter lock; Fast DDS can
-block there for about a third of a second when it starts sending to a newly matched reader,
-which stops every thread of the process, the 1 kHz loop's too (docs/nodes.md)."""
 
 StartError = tuple[tuple[type[Exception], ...], int, str]
 """How an error building the node ends ``main``: (exception types, exit code, log prefix)."""
@@ -226,7 +219,6 @@ def run_node(
         _ignore_signals()
         stop.append(signum)
 
-    os.environ.setdefault(*PUBLICATION_MODE)  # read by the middleware at rclpy.init
     rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     for signum in SIGNALS:
         signal.signal(signum, interrupt)
@@ -276,8 +268,7 @@ def run_node(
 
 
 __all__ = [
-    'EXECUTORS', 'INVALID_PARAMETER', 'PUBLICATION_MODE', 'SIGNALS', 'SPIN_TIMEOUT',
-    'SWITCH_INTERVAL', 'StartError',
+    'EXECUTORS', 'INVALID_PARAMETER', 'SIGNALS', 'SPIN_TIMEOUT', 'SWITCH_INTERVAL', 'StartError',
     'accept_integer_literals', 'declare_parameter', 'descriptor', 'diagnostics_array',
     'future_failure', 'loop_failure', 'make_executor', 'run_node', 'tune_for_loop',
     'warm_caller_lookup',
