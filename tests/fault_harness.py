@@ -254,10 +254,16 @@ class Watcher:
         result = self.call(SetParameters, f'/{node}/set_parameters', request).results[0]
         assert result.successful, result.reason
 
-    def reset_fault(self) -> None:
-        """Clear the controller's latched fault (its ``~/reset_fault``)."""
-        response = self.call(Trigger, '/controller/reset_fault', Trigger.Request())
-        assert response.success, response.message
+    def reset_fault(self, timeout: float = 0.0) -> None:
+        """Clear the controller's latched fault (its ``~/reset_fault``).
+
+        A reset refused (the newest reading too old) is asked again for ``timeout`` s.
+        """
+        deadline = time.monotonic() + timeout
+        while not (response := self.call(Trigger, '/controller/reset_fault',
+                                          Trigger.Request())).success:
+            assert time.monotonic() < deadline, response.message
+            time.sleep(0.1)
 
     def wait(self, ready: Callable[[], object], what: str,
              timeout: float = START_TIMEOUT) -> None:
@@ -358,7 +364,7 @@ class LiveGraph:
             if faulted:
                 self.startup_faults.append(faulted[0][2])
                 STARTUP_FAULTS.append(faulted[0][2])
-                w.reset_fault()
+                w.reset_fault(timeout=10.0)
                 since = time.time()
             time.sleep(0.02)
         w.wait(lambda: sum(1 for t in list(w.truth)[-300:] if t[1]) > 200,
