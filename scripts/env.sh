@@ -18,6 +18,12 @@ if [ "${ROS_DISTRO:-}" != jazzy ]; then
 fi
 export RMW_IMPLEMENTATION="${RMW_IMPLEMENTATION:-rmw_fastrtps_cpp}"
 # The graph runs on one machine (the actuator's PC); keep discovery on this host by default.
+# With Fast DDS and nothing chosen: UDP on loopback, no shared memory (docs/nodes.md).
+if [ "$RMW_IMPLEMENTATION" = rmw_fastrtps_cpp ] && [ -z "${ROS_AUTOMATIC_DISCOVERY_RANGE:-}" ] \
+   && [ -z "${FASTRTPS_DEFAULT_PROFILES_FILE:-}" ]; then
+  export FASTRTPS_DEFAULT_PROFILES_FILE="$_eha_root/src/eha_common/config/fastdds_localhost.xml"
+  export ROS_AUTOMATIC_DISCOVERY_RANGE=SYSTEM_DEFAULT
+fi
 export ROS_AUTOMATIC_DISCOVERY_RANGE="${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}"
 if [ -f "$VIRTUAL_ENV/ros2cli/install/local_setup.bash" ]; then
   # composition_interfaces, built by `scripts/setup --ros2cli` for launch_ros.
