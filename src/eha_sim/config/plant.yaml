@@ -50,6 +50,11 @@ pump_flow_ripple: 0.0         # kinematic flow ripple amplitude (fraction), gues
 tooth_dip_compliance: 2.834e-15  # m^3 lost per Pa of p_out - p_in per opening, from
                               # section 6.2's 0.5 um slip per tooth at 90 N:
                               # c = 2 A^2 0.5e-6 m / 90 N (docs/plant-model.md)
+pump_rest_slip: 0.0           # m^3/s/Pa of slip the pump adds to xi with its shafts at rest
+                              # on their journal bearings, fading as w_l / (w_l + |omega|)
+                              # as the bearings' hydrodynamic lift centres the gears (a gear
+                              # pump's volumetric efficiency at low speed), off here
+pump_lift_speed: 1.0          # w_l (rad/s) halving that slip, guess (with pump_rest_slip)
 
 # Load friction (rails and seals): breakaway, Stribeck decay, Coulomb, viscous B above.
 coulomb_friction: 5.0         # F_c (N), guess: appendix E Table 1's extra damping at

@@ -124,6 +124,12 @@ class PlantParameters:
     """Amplitude ``r`` of the kinematic flow ripple (fraction of mean flow), guess."""
     tooth_dip_compliance: float = 2.834e-15
     """Volume lost per tooth opening per pascal of ``p_out - p_in`` (m^3/Pa), section 6.2."""
+    pump_rest_slip: float = 0.0
+    """Slip coefficient (m^3/s/Pa) the pump adds to ``cross_port_leakage`` with its shafts at
+    rest on their journal bearings; it falls as ``w_l / (w_l + |omega|)`` (0 = off)."""
+    pump_lift_speed: float = 1.0
+    """Shaft speed ``w_l`` (rad/s) at which the bearings' hydrodynamic lift halves
+    ``pump_rest_slip``."""
     coulomb_friction: float = 5.0
     """Coulomb (sliding) friction of rails and seals ``F_c`` (N), engineering guess."""
     static_friction: float = 8.0
@@ -311,11 +317,12 @@ _POSITIVE = ('area', 'mass', 'bulk_modulus', 'volume', 'pump_displacement', 'str
              'accumulator_pressure', 'relief_pressure', 'motor_gain', 'gv_numerator_s',
              'gv_denominator_s2', 'gv_denominator_s', 'max_motor_speed_rpm', 'pump_tooth_count',
              'stribeck_velocity', 'slip_weakening_distance', 'analog_noise_bandwidth',
+             'pump_lift_speed',
              'encoder_resolution', 'time_step')
 _NONNEGATIVE = ('viscous_friction', 'cross_port_leakage', 'leakage', 'motor_deadband',
                 'motor_low_speed_voltage',
                 'motor_static_friction', 'motor_coulomb_friction', 'motor_pressure_breakaway',
-                'pump_flow_ripple',
+                'pump_flow_ripple', 'pump_rest_slip',
                 'tooth_dip_compliance', 'coulomb_friction', 'static_friction',
                 'friction_memory_time', 'reversal_contact_state', 'initial_contact_state',
                 'presliding_stiffness', 'slip_weakening_force',
@@ -374,8 +381,8 @@ _P = _NS
  _P_SPREAD_EVENT, _P_SPRING, _P_KSPRING, _P_FSPRING, _P_XSPRING, _P_FBIAS, _P_ANALOG,
  _P_NOISE_RMS, _P_NOISE_RATE, _P_NOISE_DECAY, _P_RES, _P_PRESET, _P_ENC_NOISE,
  _P_P_NOISE, _P_W_NOISE, _P_TEETH_PER_RAD, _P_ULOW, _P_TAUF, _P_KP,
- _P_CP, _P_LAMBDA_R, _P_MPB, _P_WEAK_F, _P_WEAK_D) = range(_P, _P + 54)
-_NP = 54
+ _P_CP, _P_LAMBDA_R, _P_MPB, _P_WEAK_F, _P_WEAK_D, _P_XI_REST, _P_W_LIFT) = range(_P, _P + 56)
+_NP = 56
 _PULSES = _P + _NP
 _BUF_SIZE = _PULSES + 3 * MAX_FORCE_PULSES
 
@@ -517,7 +524,13 @@ def _step(buf: np.ndarray, h: float, noise_decay: float, demand_rpm: float) -> N
     offset = area * (x - buf[_P_XMID])
     v1 = buf[_P_V0] + offset
     v2 = buf[_P_V0] - offset
-    q = flow + buf[_S_QDIS] - area * v - buf[_P_XI] * dp
+    xi = buf[_P_XI]
+    rest_slip = buf[_P_XI_REST]
+    if rest_slip > 0.0:
+        # Low-speed slip: the shafts sink towards their bearings as the lift fades.
+        w_lift = buf[_P_W_LIFT]
+        xi += rest_slip * w_lift / (w_lift + abs(w_new))
+    q = flow + buf[_S_QDIS] - area * v - xi * dp
     leak = buf[_P_L]
     pacc = buf[_P_PACC]
     q1 = q - leak * (p1 - pacc)
@@ -715,6 +728,7 @@ def _parameter_vector(params: PlantParameters) -> np.ndarray:
         _P_LAMBDA_R: params.reversal_contact_state,
         _P_MPB: params.gv_numerator_s * params.motor_pressure_breakaway,
         _P_WEAK_F: params.slip_weakening_force, _P_WEAK_D: params.slip_weakening_distance,
+        _P_XI_REST: params.pump_rest_slip, _P_W_LIFT: params.pump_lift_speed,
     }
     vector = np.zeros(_NP)
     for index, value in values.items():
