@@ -9,7 +9,10 @@ from eha_sim.campaign.calibrate import main
 from eha_sim.campaign.calibration import (
     DE_MEMBERS_PER_PARAMETER,
     FREE_PARAMETERS,
+    OPT_IN_PARAMETERS,
     cell_cost,
+    claims_cost,
+    free_parameters,
     initial_population,
     initial_simplex,
     table_cost,
@@ -110,11 +113,36 @@ def test_a_candidate_stays_in_its_bounds_and_slides_below_its_breakaway():
     names = [p.name for p in FREE_PARAMETERS]
     x = np.array([math.log(p.high) + 1.0 for p in FREE_PARAMETERS])  # past every bound
     x[names.index('static_friction')] = math.log(5.0)
-    params = with_free_parameters(PlantParameters(), x)
+    params = with_free_parameters(PlantParameters(), x, FREE_PARAMETERS)
     # Each at its upper bound, but the 40 N Coulomb friction cannot exceed the 5 N breakaway.
     expected = {p.name: p.high for p in FREE_PARAMETERS} | {'static_friction': 5.0,
                                                             'coulomb_friction': 5.0}
     assert {n: getattr(params, n) for n in names} == pytest.approx(expected)
+
+
+def test_the_low_speed_slip_is_fitted_only_when_named():
+    assert [p.name for p in free_parameters()] == [
+        p.name for p in FREE_PARAMETERS if p.name not in OPT_IN_PARAMETERS]
+    free = free_parameters(['pump_rest_slip', 'static_friction'])
+    base = default_parameters()
+    params = with_free_parameters(base, np.log([3e-13, 1.0]), free)
+    # The named ones move; the Coulomb friction follows its breakaway down; nothing else moves.
+    assert (params.pump_rest_slip, params.static_friction) == pytest.approx((3e-13, 1.0))
+    assert params.coulomb_friction == 1.0
+    assert replace(params, pump_rest_slip=base.pump_rest_slip,
+                   static_friction=base.static_friction,
+                   coulomb_friction=base.coulomb_friction) == base
+    with pytest.raises(ValueError, match='unknown free parameter.*mass'):
+        free_parameters(['mass'])
+
+
+def test_each_text_claim_not_kept_costs_one():
+    thesis = load_thesis_results()
+    runs = simulate_runs(default_parameters(), [1], log=None,
+                         scenarios={'step_1cm': replace(load_scenarios()['step_1cm'],
+                                                        duration=3.0)})
+    # Without fuzzy runs there is no claim to keep or break.
+    assert claims_cost(runs, thesis) == (0.0, [])
 
 
 def test_nelder_mead_starts_one_step_along_each_parameter_inside_the_box():
@@ -153,6 +181,9 @@ def test_bad_counts_and_seeds_are_refused_by_the_parser(argv, message, tmp_path,
 @pytest.mark.parametrize('argv, message', [
     (['--simplex', '0'], '--simplex must lie in (0, 1]'),
     (['--start', '/nonexistent/plant.yaml'], 'No such file'),
+    (['--free', 'static_friction,mass'], '--free: unknown free parameter(s) mass'),
+    (['--claims-weight', '-1'], '--claims-weight must be a non-negative number'),
+    (['--claims-weight', 'nan'], '--claims-weight must be a non-negative number'),
 ])
 def test_a_bad_simplex_or_start_is_refused_with_a_message(argv, message, tmp_path, capsys):
     assert main([*argv, '--out', str(tmp_path / 'fit.yaml')]) == 2

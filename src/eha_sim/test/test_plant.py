@@ -223,6 +223,44 @@ def test_leakage_sets_the_pump_speed_that_holds_a_load() -> None:
     assert abs(drift[hold_rpm]) < 0.01 * leak / p.area
 
 
+def _drift_at_pump_speed(params: PlantParameters, force: float, omega: float) -> float:
+    """Load speed (m/s) under ``force`` with the motor held at ``omega`` rad/s (no friction)."""
+    plant = Plant(params)
+    plant.set_external_force(force)
+    x = run(plant, np.full(3000, omega / params.motor_gain * RPM_PER_VOLT))
+    return (x[-1] - x[999]) / 2.0
+
+
+@pytest.mark.parametrize('lift_ratio', [0.0, 1.0, 10.0])
+def test_low_speed_pump_slip_adds_to_the_leakage_as_the_bearings_lift_fades(
+        lift_ratio: float) -> None:
+    # Net flow Dp w - (xi + xi_r / (1 + (w / w_l)^2) + L / 2) dp drives the load (A v).
+    xi_r, w_l, force = 4e-13, 0.2, -100.0
+    p = make(pump_rest_slip=xi_r, pump_lift_speed=w_l, **FRICTIONLESS)
+    omega = lift_ratio * w_l
+    dp = -force / p.area
+    slip = p.cross_port_leakage + xi_r / (1.0 + lift_ratio ** 2) + p.leakage / 2
+    expected = (p.pump_displacement * omega - slip * dp) / p.area
+    assert _drift_at_pump_speed(p, force, omega) == pytest.approx(expected, rel=0.02)
+    # At rest the pump leaks xi + xi_r; ten lift speeds up it is nearly the plain pump.
+    plain = _drift_at_pump_speed(make(**FRICTIONLESS), force, omega)
+    if lift_ratio == 0.0:
+        assert plain == pytest.approx(-(p.cross_port_leakage + p.leakage / 2) * dp / p.area,
+                                      rel=0.02)
+        assert abs(expected) > 3 * abs(plain)
+    if lift_ratio == 10.0:
+        assert abs(expected - plain) < 0.02 * abs(plain)
+
+
+def test_the_lift_speed_does_nothing_without_rest_slip() -> None:
+    demands = np.r_[np.full(300, 1.0), np.full(300, -3.0), np.zeros(400)]
+    slow, fast = (run(Plant(make(pump_lift_speed=w_l), seed=3), demands)
+                  for w_l in (0.01, 5.0))
+    assert np.array_equal(slow, fast)
+    on = run(Plant(make(pump_rest_slip=4e-13, pump_lift_speed=0.2), seed=3), demands)
+    assert not np.array_equal(slow, on)
+
+
 def test_proportional_loop_error_under_force_is_appendix_d_eq15() -> None:
     # Eq. 15: 1000 N with Kp = 585 V/m leaves E_ss = 1000 / (22950 * 585) = 74 um.
     p = make(**FRICTIONLESS)

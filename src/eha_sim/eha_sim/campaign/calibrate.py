@@ -1,8 +1,9 @@
 """Calibrate the plant on the thesis's proportional and switched-gain results.
 
 Per candidate parameter set: the thesis-table scenarios with PC and SGC over a few seeds,
-judged as the report judges them, and appendix E's swept sines; the cost (docs/campaign.md)
-is minimised over the uncertain plant parameters and the best set written to
+judged as the report judges them, and appendix E's swept sines (with ``--claims-weight``,
+also fuzzy runs judged against the thesis text's claims); the cost (docs/campaign.md) is
+minimised over the uncertain plant parameters and the best set written to
 ``config/plant_calibrated.yaml``. The fuzzy results are never used.
 """
 
@@ -20,6 +21,8 @@ from eha_sim.campaign import arguments
 from eha_sim.campaign.calibration import (
     DE_MEMBERS_PER_PARAMETER,
     FREE_PARAMETERS,
+    claims_cost,
+    free_parameters,
     identification_cost,
     initial_population,
     initial_simplex,
@@ -27,7 +30,12 @@ from eha_sim.campaign.calibration import (
     with_free_parameters,
     write_best,
 )
-from eha_sim.campaign.fidelity import judge, load_thesis_results, simulate_runs
+from eha_sim.campaign.fidelity import (
+    judge,
+    load_thesis_results,
+    simulate_claim_runs,
+    simulate_runs,
+)
 from eha_sim.campaign.pool import process_pool
 from eha_sim.campaign.scenarios import load_scenarios
 from eha_sim.plant.model import (
@@ -70,7 +78,23 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--method', choices=METHODS, default=METHODS[0],
                         help='search: nelder-mead (local, from the start; default) or '
                              'differential-evolution (population search, seeded)')
+    parser.add_argument('--free', default=None,
+                        help='comma-separated parameters to fit, the others fixed (default: '
+                             'all but ' + ', '.join(p.name for p in FREE_PARAMETERS
+                                                    if p not in free_parameters()) + ')')
+    parser.add_argument('--claims-weight', type=float, default=0.0,
+                        help='cost per text claim about the fuzzy controller not kept; > 0 '
+                             'adds fuzzy runs to every evaluation (default 0: none)')
     args = parser.parse_args(argv)
+    try:
+        free = free_parameters(None if args.free is None else args.free.split(','))
+    except ValueError as exc:
+        print(f'calibrate: --free: {exc}', file=sys.stderr)
+        return 2
+    if not (math.isfinite(args.claims_weight) and args.claims_weight >= 0):
+        print(f'calibrate: --claims-weight must be a non-negative number, got '
+              f'{args.claims_weight}', file=sys.stderr)
+        return 2
     if not 0 < args.simplex <= 1:
         print(f'calibrate: --simplex must lie in (0, 1] (a fraction of each log range), got '
               f'{args.simplex}', file=sys.stderr)
@@ -88,8 +112,8 @@ def main(argv: list[str] | None = None) -> int:
     thesis = load_thesis_results()
     seeds = list(range(args.first_seed, args.first_seed + args.seeds))
     x0 = np.array([math.log(min(max(getattr(base, p.name), p.low), p.high))
-                   for p in FREE_PARAMETERS])
-    bounds = [(math.log(p.low), math.log(p.high)) for p in FREE_PARAMETERS]
+                   for p in free])
+    bounds = [(math.log(p.low), math.log(p.high)) for p in free]
     print(f'calibrate: the proportional and switched-gain rows of Tables 6.1-6.14, '
           f'{args.seeds} seeds ({seeds[0]}-{seeds[-1]}), start {start_path}', flush=True)
     best: dict = {'cost': math.inf}
@@ -101,10 +125,16 @@ def main(argv: list[str] | None = None) -> int:
         def objective(x: np.ndarray) -> float:
             nonlocal count
             count += 1
-            params = with_free_parameters(base, x)
-            _, cells, orderings = judge(simulate_runs(params, seeds, pool, None, scenarios),
-                                        thesis)
+            params = with_free_parameters(base, x, free)
+            runs = simulate_runs(params, seeds, pool, None, scenarios)
+            _, cells, orderings = judge(runs, thesis)
             tables = table_cost(cells, orderings)
+            claims = ''
+            if args.claims_weight > 0:
+                broken, checks = claims_cost(
+                    runs + simulate_claim_runs(params, seeds, pool, scenarios), thesis)
+                tables += args.claims_weight * broken
+                claims = f'(claims {len(checks) - broken:.0f}/{len(checks)} kept) '
             identified, summaries = identification_cost(params)
             cost = tables + identified
             if cost < best['cost']:
@@ -112,9 +142,9 @@ def main(argv: list[str] | None = None) -> int:
                             summaries=summaries)
                 write_best(args.out, best, args.seeds, count)
             print(f'[{count:3d}/{args.evaluations}] cost {cost:7.3f} = {tables:.3f} tables '
-                  f'({len(cells)} cells) + {identified:.3f} appendix E (best {best["cost"]:.3f}) '
-                  f'{time.perf_counter() - started:5.0f} s  ' + ' '.join(
-                      f'{p.name}={getattr(params, p.name):.3g}' for p in FREE_PARAMETERS),
+                  f'({len(cells)} cells) {claims}+ {identified:.3f} appendix E (best '
+                  f'{best["cost"]:.3f}) {time.perf_counter() - started:5.0f} s  ' + ' '.join(
+                      f'{p.name}={getattr(params, p.name):.3g}' for p in free),
                   flush=True)
             return cost
 
@@ -135,7 +165,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f'  {rms:.2f} V RMS: {summary.low_frequency_gain_db:.1f} dB, bandwidth '
               f'{summary.bandwidth:.1f} Hz, peak {summary.peak_db:+.1f} dB')
     print('fitted parameters:')
-    for p in FREE_PARAMETERS:
+    for p in free:
         print(f'  {p.name:28s} {getattr(params, p.name):.4g}  (bounds {p.low:g} .. {p.high:g})')
     print(f'written: {args.out} (after every improvement)')
     return 0

@@ -1,25 +1,31 @@
 """The plant's calibration: its free parameters, the cost of a candidate, the search's start.
 
 The cost scores a candidate's thesis-table cells and orderings as the fidelity goal judges
-them, plus appendix E's identified gains and bandwidths (docs/campaign.md).
+them, plus appendix E's identified gains and bandwidths, and optionally the thesis text's
+claims about the fuzzy controller (docs/campaign.md).
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from eha_sim.campaign.fidelity import (
     GOAL_ABSOLUTE_NM,
+    ClaimCheck,
     FidelityCell,
     OrderingCheck,
     absolute_goal_distance_nm,
+    claim_checks,
 )
 from eha_sim.campaign.identification import BodeSummary, IdentificationSettings, identify_magnitude
+from eha_sim.campaign.measurement import RunMetrics
+from eha_sim.campaign.results import results_document
 from eha_sim.plant.model import PlantParameters
 
 MISSING_COST = 4.0
@@ -56,13 +62,37 @@ FREE_PARAMETERS = (
     FreeParameter('static_friction_spread_event', 1e-3, 0.3),
     FreeParameter('initial_pressure', 0.5e6, 3e6),
     FreeParameter('tooth_dip_compliance', 2e-16, 2e-14),
+    FreeParameter('pump_rest_slip', 1e-14, 2e-12),
+    FreeParameter('pump_lift_speed', 0.01, 5.0),
 )
-"""Parameters the fit moves; the motor friction's range reaches appendix E's 0.1 V slowdown.
+"""Parameters the fit may move; the motor friction's range reaches appendix E's 0.1 V slowdown.
 
 ``initial_pressure`` is the mean chamber pressure a test starts from (a guess in
 ``plant.yaml``): above the make-up level the unequal chambers' drain leakage decays at
 unequal rates, which drifts ``p1 - p2`` by 8-10 kPa/s from 2 MPa at 1-2 cm, half of what one
 speed word of pump flow builds, so it bears on where a slow approach stops."""
+
+OPT_IN_PARAMETERS = ('pump_rest_slip', 'pump_lift_speed')
+"""Free parameters of mechanisms that are off unless named (``calibrate --free``)."""
+
+
+def free_parameters(names: Sequence[str] | None = None) -> tuple[FreeParameter, ...]:
+    """Return the named free parameters (default: all but :data:`OPT_IN_PARAMETERS`).
+
+    Raises:
+        ValueError: A name is not a free parameter.
+
+    """
+    known = {p.name: p for p in FREE_PARAMETERS}
+    if names is None:
+        return tuple(p for p in FREE_PARAMETERS if p.name not in OPT_IN_PARAMETERS)
+    unknown = [n for n in names if n not in known]
+    if unknown or not names:
+        msg = (f'unknown free parameter(s) {", ".join(unknown)}' if unknown else
+               'no free parameter named') + f' (known: {", ".join(known)})'
+        raise ValueError(msg)
+    return tuple(known[n] for n in dict.fromkeys(names))
+
 
 IDENTIFICATION_TARGETS = ((0.1, -40.0, 8.0), (0.35, -37.0, 55.0), (1.0, -37.0, 55.0))
 """Appendix E sections 6 and 9: (RMS input V, Bode gain dB, bandwidth Hz) of the fit."""
@@ -103,6 +133,16 @@ def table_cost(cells: Sequence[FidelityCell], orderings: Sequence[OrderingCheck]
         sum(not o.kept for o in orderings)
 
 
+def claims_cost(runs: Sequence[RunMetrics], thesis: Mapping[str, Any]
+                ) -> tuple[float, list[ClaimCheck]]:
+    """One per text claim about the fuzzy controller not kept, and the checks.
+
+    ``runs`` are the PC/SGC table runs and the fuzzy runs of ``fidelity.claim_jobs``.
+    """
+    checks = claim_checks(results_document(runs, thesis))
+    return float(sum(not c.kept for c in checks)), checks
+
+
 def identification_cost(params: PlantParameters) -> tuple[float, dict[float, BodeSummary]]:
     """Appendix E term of the cost and the Bode figures per :data:`IDENTIFICATION_TARGETS`."""
     settings = replace(IdentificationSettings(), last_frequency=IDENTIFICATION_LAST_FREQUENCY)
@@ -116,17 +156,19 @@ def identification_cost(params: PlantParameters) -> tuple[float, dict[float, Bod
     return cost, summaries
 
 
-def with_free_parameters(params: PlantParameters, x: np.ndarray) -> PlantParameters:
-    """Return ``params`` with the free parameters at ``exp(x)``, clipped to their bounds.
+def with_free_parameters(params: PlantParameters, x: np.ndarray,
+                         free: Sequence[FreeParameter] | None = None) -> PlantParameters:
+    """Return ``params`` with the ``free`` parameters at ``exp(x)``, clipped to their bounds.
 
-    A sliding friction never exceeds its breakaway.
+    ``free`` defaults to :func:`free_parameters`. A sliding friction never exceeds its breakaway.
     """
     values = {}
-    for p, v in zip(FREE_PARAMETERS, x, strict=True):
+    for p, v in zip(free_parameters() if free is None else free, x, strict=True):
         values[p.name] = float(np.clip(math.exp(v), p.low, p.high))
     for sliding, breakaway in (('coulomb_friction', 'static_friction'),
                                ('motor_coulomb_friction', 'motor_static_friction')):
-        values[sliding] = min(values[sliding], values[breakaway])
+        values[sliding] = min(values.get(sliding, getattr(params, sliding)),
+                              values.get(breakaway, getattr(params, breakaway)))
     return replace(params, **values)
 
 

@@ -1,8 +1,9 @@
 """The fidelity goal: our proportional and switched-gain means judged against the thesis's.
 
 Per cell (error, settling time, overshoot) and per PC/SGC ordering, as docs/campaign.md
-states the rule; :func:`simulate_runs` and :func:`judge` run and judge the thesis-table
-scenarios in memory for ``fidelity_check`` and ``calibrate``.
+states the rule; the thesis text's qualitative claims about the fuzzy controller as checks
+(:func:`claim_checks`); :func:`simulate_runs` and :func:`judge` run and judge the
+thesis-table scenarios in memory for ``fidelity_check`` and ``calibrate``.
 """
 
 from __future__ import annotations
@@ -39,6 +40,17 @@ GOAL_ABSOLUTE_BELOW_NM = 100.0
 Job = tuple[Scenario, str, int, PlantParameters]
 """One batch run: scenario, controller, seed, plant parameters."""
 
+UNTHRESHOLDED = {'motor_speed_threshold': 0.0}
+"""The fuzzy controller's parameters without section 5.8's motor-speed threshold."""
+UNTHRESHOLDED_KEY = 'fuzzy_motor_speed_threshold0'
+"""Its results.json key (the variant's name)."""
+TOO_SLOW_TABLES = ('6.1', '6.4')
+"""Tables whose scenarios run the unthresholded fuzzy controller for the "too slow" claim."""
+TOO_SLOW_FACTOR = 2.0
+"""Without the threshold the error is at least this many times the thresholded one..."""
+TOO_SLOW_MARGIN_NM = 50.0
+"""... and at least this much (one encoder increment) larger: 'markedly slower'."""
+
 
 @dataclass(frozen=True)
 class FidelityCell:
@@ -67,6 +79,36 @@ class OrderingCheck:
     thesis_order: str
     ours_order: str
     kept: bool
+
+
+@dataclass(frozen=True)
+class ClaimCheck:
+    """One qualitative claim of the thesis's text about the fuzzy controller, checked."""
+
+    claim: str
+    table: str
+    quote: str
+    fuzzy: float
+    other: float
+    kept: bool
+    detail: str
+
+
+QUOTES = {
+    'best': 'the fuzzy controller was superior than the performance of the EHA when using '
+            'the switched-gain or proportional controllers for all cases investigated '
+            '(chapter 7)',
+    'faster': 'It has a faster and more consistent settling time (Table 6.1)',
+    'overshoot_6.1': 'The percent overshoot with the FLC is also lower and more consistent '
+                     'than with the SGC (Table 6.1)',
+    'overshoot_6.2': 'the FLC results in smaller overshoot of the desired position than the '
+                     'SGC (Table 6.2)',
+    'superior_6.3': 'the settling time and percent overshoot of the FLC is superior to the '
+                    'SGC (Table 6.3)',
+    'too_slow': 'Motor speeds lower than this resulted in actuator motion too slow to correct '
+                'positional errors in an acceptable amount time (section 5.8)',
+}
+"""The text each claim checks, quoted from the thesis."""
 
 
 def load_thesis_results(path: Path | str | None = None) -> dict[str, Any]:
@@ -195,6 +237,93 @@ def ordering_checks(results: Mapping[str, Any],
     return checks
 
 
+def _error_nm(entry: Any) -> float | None:
+    for metric, scale in (('error_nm', 1.0), ('error_um', 1e3)):
+        value = _mean(entry, metric)
+        if value is not None:
+            return value * scale
+    return None
+
+
+def _std(entry: Any, metric: str) -> float:
+    value = entry.get(metric) if isinstance(entry, Mapping) else None
+    if isinstance(value, list | tuple) and len(value) > 1 and value[1] is not None:
+        return float(value[1])
+    return math.nan
+
+
+def _unsettled(entry: Any) -> int:
+    return int(entry.get('non_finite', {}).get('settle_s', 0)) if isinstance(
+        entry, Mapping) else 0
+
+
+def _below(claim: str, table: str, fuzzy: float | None, other: float | None,
+           what: str) -> ClaimCheck | None:
+    """Check 'the fuzzy value is below the other' (NaN on either side: not kept)."""
+    if fuzzy is None or other is None:
+        return None
+    kept = math.isfinite(fuzzy) and math.isfinite(other) and fuzzy < other
+    return ClaimCheck(claim, table, QUOTES[claim.split(' ')[0]], fuzzy, other, kept,
+                      f'{what}: fuzzy {fuzzy:.4g}, other {other:.4g}')
+
+
+def claim_checks(results: Mapping[str, Any]) -> list[ClaimCheck]:
+    """Check the text's claims about the fuzzy controller on a results document.
+
+    Only claims whose controllers the results hold are listed: lowest mean steady-state
+    error in every table (ties go against it); Table 6.1's shorter mean settling time
+    (unsettled runs at the record's end) and smaller spread than both other controllers,
+    and smaller, more consistent overshoot than the SGC; Table 6.2's and 6.3's smaller
+    overshoot and 6.3's shorter settling than the SGC; and, where the unthresholded fuzzy
+    controller ran, "too slow" without the threshold: its error at least
+    :data:`TOO_SLOW_FACTOR` times and :data:`TOO_SLOW_MARGIN_NM` above the thresholded one.
+    """
+    checks: list[ClaimCheck | None] = []
+    tables = results.get('tables', {})
+    for table in sorted(tables, key=table_sort_key):
+        entry = tables[table]
+        fuzzy = entry.get('fuzzy')
+        if fuzzy is None:
+            continue
+        others = [entry[c] for c in ('switched', 'proportional') if c in entry]
+        if len(others) == 2:
+            checks.append(_below('best', table, _error_nm(fuzzy),
+                                 min(_error_nm(o) for o in others), 'mean error nm'))
+        switched = entry.get('switched')
+        if table == '6.1' and len(others) == 2:
+            settle = [_goal_value(e, 'settle_s')[0] for e in (fuzzy, *others)]
+            checks.append(_below('faster 6.1 mean', table, settle[0], min(settle[1:]),
+                                 'mean settling s'))
+            spread = [_std(e, 'settle_s') + 1e9 * _unsettled(e) for e in (fuzzy, *others)]
+            checks.append(_below('faster 6.1 spread', table, spread[0], min(spread[1:]),
+                                 'settling std s (+1e9 per unsettled run)'))
+        if switched is not None and table in ('6.1', '6.2', '6.3'):
+            claim = 'superior_6.3' if table == '6.3' else f'overshoot_{table}'
+            mean = [abs(v) if v is not None else None
+                    for v in (_mean(fuzzy, 'overshoot_pct'), _mean(switched, 'overshoot_pct'))]
+            checks.append(_below(f'{claim} overshoot', table, *mean, '|mean overshoot| %'))
+            if table == '6.1':
+                checks.append(_below(f'{claim} spread', table, _std(fuzzy, 'overshoot_pct'),
+                                     _std(switched, 'overshoot_pct'), 'overshoot std %'))
+            if table == '6.3':
+                checks.append(_below(f'{claim} settling', table,
+                                     _goal_value(fuzzy, 'settle_s')[0],
+                                     _goal_value(switched, 'settle_s')[0], 'mean settling s'))
+        unthresholded = entry.get(UNTHRESHOLDED_KEY)
+        on, off = _error_nm(fuzzy), _error_nm(unthresholded)
+        if on is not None and off is not None:
+            kept = off >= max(TOO_SLOW_FACTOR * on, on + TOO_SLOW_MARGIN_NM)
+            checks.append(ClaimCheck('too_slow', table, QUOTES['too_slow'], on, off, kept,
+                                     f'mean error nm: 1 rpm threshold {on:.4g}, none {off:.4g}'))
+    return [c for c in checks if c is not None]
+
+
+def claims_summary(checks: Sequence[ClaimCheck]) -> str:
+    """Return 'text claims: K/N kept'."""
+    return f'text claims about the fuzzy controller: {sum(c.kept for c in checks)}/' \
+        f'{len(checks)} kept'
+
+
 def fidelity_summary(results: Mapping[str, Any], thesis: Mapping[str, Any]) -> str:
     """Return 'fidelity: N/M cells meet the goal, K/L orderings kept'."""
     cells = fidelity_cells(results, thesis)
@@ -233,6 +362,34 @@ def simulate_runs(params: PlantParameters, seeds: Sequence[int], pool: Executor 
             log(f'[{len(runs):5d}/{len(work)}] runs measured, {elapsed:5.0f} s, eta '
                 f'{elapsed / len(runs) * (len(work) - len(runs)):4.0f} s')
     return runs
+
+
+ClaimJob = tuple[Scenario, Mapping[str, Any], int, PlantParameters]
+"""One fuzzy run for the claims: scenario, fuzzy parameters, seed, plant parameters."""
+
+
+def claim_jobs(params: PlantParameters, seeds: Sequence[int],
+               scenarios: Mapping[str, Scenario]) -> list[ClaimJob]:
+    """Return the claims' fuzzy runs: every thesis table, unthresholded on TOO_SLOW_TABLES."""
+    tabled = [s for s in scenarios.values() if s.table]
+    return [(s, {}, seed, params) for s in tabled for seed in seeds] + [
+        (s, UNTHRESHOLDED, seed, params) for s in tabled if s.table in TOO_SLOW_TABLES
+        for seed in seeds]
+
+
+def _measure_fuzzy(job: ClaimJob) -> RunMetrics:
+    scenario, fuzzy_parameters, seed, params = job
+    return analyse_record(simulate(scenario, 'fuzzy', seed, dict(fuzzy_parameters),
+                                   plant_parameters=params))
+
+
+def simulate_claim_runs(params: PlantParameters, seeds: Sequence[int],
+                        pool: Executor | None = None,
+                        scenarios: Mapping[str, Scenario] | None = None) -> list[RunMetrics]:
+    """Measure :func:`claim_jobs` (in ``pool``'s processes when given)."""
+    work = claim_jobs(params, seeds, scenarios or load_scenarios())
+    return list(pool.map(_measure_fuzzy, work, chunksize=4) if pool else map(_measure_fuzzy,
+                                                                              work))
 
 
 def judge(runs: Sequence[RunMetrics], thesis: Mapping[str, Any]

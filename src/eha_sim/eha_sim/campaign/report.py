@@ -19,6 +19,8 @@ from eha_sim.campaign.fidelity import (
     GOAL_ABSOLUTE_NM,
     GOAL_CONTROLLERS,
     GOAL_FACTOR,
+    claim_checks,
+    claims_summary,
     fidelity_cells,
     fidelity_summary,
     load_thesis_results,
@@ -214,6 +216,14 @@ def _fidelity_markdown(results: Mapping[str, Any], thesis: Mapping[str, Any]) ->
     if not cells:
         lines += ['No proportional or switched-gain runs of a thesis table: nothing to '
                   'compare.', '']
+    claims = claim_checks(results)
+    if claims:
+        lines += [f'**{claims_summary(claims)}** (the thesis text, not its withheld fuzzy '
+                  'rows: the simulator\'s prediction for a controller it was not fitted on)',
+                  '', '| Claim | Table | Kept | Measure | Thesis text |', '|---|---|---|---|---|']
+        lines += [f'| {c.claim} | {c.table} | {"yes" if c.kept else "NO"} | {c.detail} | '
+                  f'"{c.quote}" |' for c in claims]
+        lines.append('')
     return lines
 
 

@@ -528,8 +528,8 @@ def _step(buf: np.ndarray, h: float, noise_decay: float, demand_rpm: float) -> N
     rest_slip = buf[_P_XI_REST]
     if rest_slip > 0.0:
         # Low-speed slip: the shafts sink towards their bearings as the lift fades.
-        w_lift = buf[_P_W_LIFT]
-        xi += rest_slip * w_lift / (w_lift + abs(w_new))
+        lift = w_new / buf[_P_W_LIFT]
+        xi += rest_slip / (1.0 + lift * lift)
     q = flow + buf[_S_QDIS] - area * v - xi * dp
     leak = buf[_P_L]
     pacc = buf[_P_PACC]
