@@ -92,6 +92,10 @@ def test_best_point_is_written_at_full_precision(tmp_path):
     write_best(out, {'cost': 1.5, 'tables': 1.0, 'identified': 0.5, 'params': params}, 3, 7)
     assert PlantParameters.from_yaml(out) == params
     assert 'evaluation 7' in out.read_text()
+    assert 'claims' not in out.read_text()
+    write_best(out, {'cost': 1.5, 'tables': 1.0, 'identified': 0.5, 'params': params}, 3, 7, 2.0)
+    assert PlantParameters.from_yaml(out) == params
+    assert "text's claims about the fuzzy controller\n# (2 per claim not kept" in out.read_text()
 
 
 def test_differential_evolution_starts_from_a_seeded_scatter_around_the_start():

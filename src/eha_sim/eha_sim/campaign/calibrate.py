@@ -140,7 +140,7 @@ def main(argv: list[str] | None = None) -> int:
             if cost < best['cost']:
                 best.update(cost=cost, tables=tables, identified=identified, params=params,
                             summaries=summaries)
-                write_best(args.out, best, args.seeds, count)
+                write_best(args.out, best, args.seeds, count, args.claims_weight)
             print(f'[{count:3d}/{args.evaluations}] cost {cost:7.3f} = {tables:.3f} tables '
                   f'({len(cells)} cells) {claims}+ {identified:.3f} appendix E (best '
                   f'{best["cost"]:.3f}) {time.perf_counter() - started:5.0f} s  ' + ' '.join(

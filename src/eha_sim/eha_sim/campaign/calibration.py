@@ -172,11 +172,14 @@ def with_free_parameters(params: PlantParameters, x: np.ndarray,
     return replace(params, **values)
 
 
-def write_best(out: Path, best: dict, seeds: int, evaluation: int) -> None:
+def write_best(out: Path, best: dict, seeds: int, evaluation: int,
+               claims_weight: float = 0.0) -> None:
     """Write the best point so far (full precision) with its cost, so a stopped run keeps it."""
+    claims = (f' and the text\'s claims about the fuzzy controller\n# ({claims_weight:g} per '
+              'claim not kept, in the tables term)' if claims_weight > 0 else '')
     header = (f'# Plant parameters fitted by `calibrate` ({seeds} seeds, best at evaluation '
               f'{evaluation}) on the\n# proportional and switched-gain rows of '
-              f'thesis Tables 6.1-6.14 and appendix E\'s swept sines; cost '
+              f'thesis Tables 6.1-6.14 and appendix E\'s swept sines{claims}; cost '
               f'{best["cost"]:.3f}\n# ({best["tables"]:.3f} tables + {best["identified"]:.3f} '
               'appendix E). See config/README.md for the\n# fitted parameters. The fuzzy '
               'results were not used. Regenerate: ros2 run eha_sim calibrate\n')
