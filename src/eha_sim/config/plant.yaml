@@ -51,9 +51,10 @@ tooth_dip_compliance: 2.834e-15  # m^3 lost per Pa of p_out - p_in per opening, 
                               # section 6.2's 0.5 um slip per tooth at 90 N:
                               # c = 2 A^2 0.5e-6 m / 90 N (docs/plant-model.md)
 pump_rest_slip: 0.0           # m^3/s/Pa of slip the pump adds to xi with its shafts at rest
-                              # on their journal bearings, fading as w_l / (w_l + |omega|)
+                              # on their journal bearings, fading as 1 / (1 + (omega/w_l)^2)
                               # as the bearings' hydrodynamic lift centres the gears (a gear
-                              # pump's volumetric efficiency at low speed), off here
+                              # pump's volumetric efficiency at low speed; section 5.8's "too
+                              # slow" below 1 rpm), off here (not kept by the refit)
 pump_lift_speed: 1.0          # w_l (rad/s) halving that slip, guess (with pump_rest_slip)
 
 # Load friction (rails and seals): breakaway, Stribeck decay, Coulomb, viscous B above.

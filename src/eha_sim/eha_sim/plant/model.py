@@ -126,7 +126,7 @@ class PlantParameters:
     """Volume lost per tooth opening per pascal of ``p_out - p_in`` (m^3/Pa), section 6.2."""
     pump_rest_slip: float = 0.0
     """Slip coefficient (m^3/s/Pa) the pump adds to ``cross_port_leakage`` with its shafts at
-    rest on their journal bearings; it falls as ``w_l / (w_l + |omega|)`` (0 = off)."""
+    rest on their journal bearings; it falls as ``1 / (1 + (omega / w_l)^2)`` (0 = off)."""
     pump_lift_speed: float = 1.0
     """Shaft speed ``w_l`` (rad/s) at which the bearings' hydrodynamic lift halves
     ``pump_rest_slip``."""
