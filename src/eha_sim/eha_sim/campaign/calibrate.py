@@ -36,7 +36,7 @@ from eha_sim.campaign.fidelity import (
     simulate_claim_runs,
     simulate_runs,
 )
-from eha_sim.campaign.pool import process_pool
+from eha_sim.campaign.pool import SchedulerError, process_pool
 from eha_sim.campaign.scenarios import load_scenarios
 from eha_sim.plant.model import (
     CALIBRATED_CONFIG,
@@ -69,8 +69,9 @@ def main(argv: list[str] | None = None) -> int:
         / CALIBRATED_CONFIG.name,
         help="output YAML (default: the source tree's config/plant_calibrated.yaml, "
              "else the installed one)")
-    parser.add_argument('--jobs', type=arguments.count, default=1,
+    parser.add_argument('--jobs', type=arguments.count,
                         help='parallel simulation processes (default 1: in this process)')
+    arguments.add_scheduler(parser)
     parser.add_argument('--simplex', type=float, default=0.25,
                         help='start simplex edge (nelder-mead) or spread of the first '
                              'population (differential-evolution) as a fraction of each log '
@@ -86,6 +87,7 @@ def main(argv: list[str] | None = None) -> int:
                         help='cost per text claim about the fuzzy controller not kept; > 0 '
                              'adds fuzzy runs to every evaluation (default 0: none)')
     args = parser.parse_args(argv)
+    arguments.refuse_scheduler_with_jobs(parser, args)
     try:
         free = free_parameters(None if args.free is None else args.free.split(','))
     except ValueError as exc:
@@ -119,45 +121,50 @@ def main(argv: list[str] | None = None) -> int:
     best: dict = {'cost': math.inf}
     count = 0
     started = time.perf_counter()
-    with process_pool(args.jobs) as pool:
-        scenarios = load_scenarios()
+    try:
+        with process_pool(args.jobs or 1, args.scheduler) as pool:
+            scenarios = load_scenarios()
 
-        def objective(x: np.ndarray) -> float:
-            nonlocal count
-            count += 1
-            params = with_free_parameters(base, x, free)
-            runs = simulate_runs(params, seeds, pool, None, scenarios)
-            _, cells, orderings = judge(runs, thesis)
-            tables = table_cost(cells, orderings)
-            claims = ''
-            if args.claims_weight > 0:
-                broken, checks = claims_cost(
-                    runs + simulate_claim_runs(params, seeds, pool, scenarios), thesis)
-                tables += args.claims_weight * broken
-                claims = f'(claims {len(checks) - broken:.0f}/{len(checks)} kept) '
-            identified, summaries = identification_cost(params)
-            cost = tables + identified
-            if cost < best['cost']:
-                best.update(cost=cost, tables=tables, identified=identified, params=params,
-                            summaries=summaries)
-                write_best(args.out, best, args.seeds, count, args.claims_weight)
-            print(f'[{count:3d}/{args.evaluations}] cost {cost:7.3f} = {tables:.3f} tables '
-                  f'({len(cells)} cells) {claims}+ {identified:.3f} appendix E (best '
-                  f'{best["cost"]:.3f}) {time.perf_counter() - started:5.0f} s  ' + ' '.join(
-                      f'{p.name}={getattr(params, p.name):.3g}' for p in free),
-                  flush=True)
-            return cost
+            def objective(x: np.ndarray) -> float:
+                nonlocal count
+                count += 1
+                params = with_free_parameters(base, x, free)
+                runs = simulate_runs(params, seeds, pool, None, scenarios)
+                _, cells, orderings = judge(runs, thesis)
+                tables = table_cost(cells, orderings)
+                claims = ''
+                if args.claims_weight > 0:
+                    broken, checks = claims_cost(
+                        runs + simulate_claim_runs(params, seeds, pool, scenarios), thesis)
+                    tables += args.claims_weight * broken
+                    claims = f'(claims {len(checks) - broken:.0f}/{len(checks)} kept) '
+                identified, summaries = identification_cost(params)
+                cost = tables + identified
+                if cost < best['cost']:
+                    best.update(cost=cost, tables=tables, identified=identified, params=params,
+                                summaries=summaries)
+                    write_best(args.out, best, args.seeds, count, args.claims_weight)
+                print(f'[{count:3d}/{args.evaluations}] cost {cost:7.3f} = {tables:.3f} tables '
+                      f'({len(cells)} cells) {claims}+ {identified:.3f} appendix E '
+                      f'(best {best["cost"]:.3f}) '
+                      f'{time.perf_counter() - started:5.0f} s  ' + ' '.join(
+                          f'{p.name}={getattr(params, p.name):.3g}' for p in free),
+                      flush=True)
+                return cost
 
-        if args.method == 'differential-evolution':
-            members = DE_MEMBERS_PER_PARAMETER * len(bounds)
-            differential_evolution(objective, bounds,
-                                   maxiter=max(1, args.evaluations // members - 1),
-                                   init=initial_population(x0, bounds, args.simplex, members),
-                                   polish=False, tol=0.0, seed=0)
-        else:
-            minimize(objective, x0, method='Nelder-Mead', bounds=bounds,
-                     options={'maxfev': args.evaluations, 'xatol': 0.02, 'fatol': 0.01,
-                              'initial_simplex': initial_simplex(x0, bounds, args.simplex)})
+            if args.method == 'differential-evolution':
+                members = DE_MEMBERS_PER_PARAMETER * len(bounds)
+                differential_evolution(objective, bounds,
+                                       maxiter=max(1, args.evaluations // members - 1),
+                                       init=initial_population(x0, bounds, args.simplex, members),
+                                       polish=False, tol=0.0, seed=0)
+            else:
+                minimize(objective, x0, method='Nelder-Mead', bounds=bounds,
+                         options={'maxfev': args.evaluations, 'xatol': 0.02, 'fatol': 0.01,
+                                  'initial_simplex': initial_simplex(x0, bounds, args.simplex)})
+    except SchedulerError as exc:
+        print(f'calibrate: {exc}', file=sys.stderr)
+        return 2
     params = best['params']
     print(f'cost {best["cost"]:.3f} ({best["tables"]:.3f} tables + {best["identified"]:.3f} '
           'appendix E); appendix E:')
