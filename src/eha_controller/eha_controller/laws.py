@@ -207,6 +207,10 @@ class NonlinearPIParameters:
         _validate(self)
 
 
+PRESSURE_SENSOR_MODES = ('used', 'ignored')
+"""Values of ``LoadCompensatedParameters.pressure_sensor``."""
+
+
 @dataclass(frozen=True)
 class LoadCompensatedParameters:
     """Parameters of the ``load_compensated`` law (plant constants: Table 2.1)."""
@@ -248,10 +252,16 @@ class LoadCompensatedParameters:
         100e-9, 'error magnitude taken as on target: no proportional or integral action '
         '(0 = none)', 0.0, THRESHOLD_MAX, 'm',
     )
+    pressure_sensor: str = _param(
+        'used', "'used': the pressure reading feeds the leakage forward and gates the "
+        "integrator; 'ignored': the law without the sensor (readings dropped)")
     motor_speed_threshold: float = _motor_speed_threshold(0.0)
 
     def __post_init__(self) -> None:
         _validate(self)
+        if self.pressure_sensor not in PRESSURE_SENSOR_MODES:
+            raise ValueError(f'pressure_sensor must be one of {list(PRESSURE_SENSOR_MODES)}, '
+                             f'got {self.pressure_sensor!r}')
         if self.kp + self.switched_gain > KP_MAX:
             raise ValueError(
                 f'kp + switched_gain = {self.kp + self.switched_gain:g} V/m exceeds '
@@ -523,6 +533,7 @@ class LoadCompensatedLaw:
         self.params = params or LoadCompensatedParameters()
         self._inner = self.params.kp + self.params.switched_gain
         self._leak_per_pa = self.params.cross_port_leakage / self.params.area
+        self._sensor = self.params.pressure_sensor == 'used'
         self._pressure = 0.0
         self._pressure_measured = False
         self.reset()
@@ -546,10 +557,16 @@ class LoadCompensatedLaw:
         self._pending_reference = reference
 
     def on_pressure(self, pressure_difference: float) -> None:
-        """Take a measured chamber pressure difference ``p1 - p2`` [Pa] for the next update."""
+        """Take a measured chamber pressure difference ``p1 - p2`` [Pa] for the next update.
+
+        With ``pressure_sensor='ignored'`` the reading is checked and dropped: the law acts
+        as without the sensor (no leakage feed-forward, the integrator always near the
+        target).
+        """
         if not -_INF < pressure_difference < _INF:
             raise ValueError(f'pressure difference must be finite, got {pressure_difference}')
-        self._pending_pressure = pressure_difference
+        if self._sensor:
+            self._pending_pressure = pressure_difference
 
     def gain(self, error: float) -> float:
         """Return ``kp`` for ``|e| >= switched_gain_threshold``, else the raised gain."""

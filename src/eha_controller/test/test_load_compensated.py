@@ -132,6 +132,20 @@ def test_without_a_pressure_reading_the_integrator_always_works_near_the_target(
     assert controller.integral_volts == pytest.approx(3000.0 * -2e-6 * 0.01)
 
 
+def test_with_the_sensor_ignored_it_is_the_law_without_readings():
+    ignored = law(pressure_sensor='ignored', pressure_filter_time=0.0)
+    blind = law(pressure_filter_time=0.0)
+    for error in (-2e-6, 1e-6, 0.0, 3e-7, 30e-6):
+        ignored.on_pressure(20e3)  # would gate the integrator off and feed a leak forward
+        a, b = ignored.update(error, DT), blind.update(error, DT)
+        assert (a.volts, a.integral) == (b.volts, b.integral)
+    assert ignored.integral_volts == pytest.approx(3000.0 * (-2e-6 + 1e-6 + 3e-7) * DT)
+    with pytest.raises(ValueError, match='finite'):
+        ignored.on_pressure(math.inf)  # still checked
+    with pytest.raises(ValueError, match="pressure_sensor must be one of \\['used', 'ignored'\\]"):
+        law(pressure_sensor='maybe')
+
+
 def test_the_integrator_works_at_any_error_while_the_reference_moves():
     sine = Sine(0.01, 0.2, 0.06, delay=0.0)
     controller = law()

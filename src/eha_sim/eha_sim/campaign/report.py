@@ -33,7 +33,8 @@ from eha_sim.campaign.results import (
     strict_json,
 )
 
-ROW_LABELS = {'fuzzy': 'Fuzzy', 'switched': 'Switched', 'proportional': 'Proportional'}
+ROW_LABELS = {'fuzzy': 'Fuzzy', 'switched': 'Switched', 'proportional': 'Proportional',
+              'load_compensated': 'Load-compensated'}
 
 
 def fmt(value: float | None) -> str:

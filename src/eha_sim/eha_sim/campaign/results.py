@@ -21,7 +21,8 @@ from eha_sim.campaign.traces import RunTrace
 TABLE_KEYS = {'proportional': 'proportional', 'switched_gain': 'switched', 'fuzzy': 'fuzzy'}
 """Controller names as thesis_results.yaml keys them."""
 SHORT_LABELS = {'proportional': 'PC', 'switched_gain': 'SGC', 'fuzzy': 'FLC',
-                'nonlinear_pi': 'nonlinear PI', 'open_loop': 'open loop'}
+                'nonlinear_pi': 'nonlinear PI', 'open_loop': 'open loop',
+                'load_compensated': 'load-compensated'}
 CONTROLLER_ORDER = ('fuzzy', 'switched_gain', 'proportional', 'nonlinear_pi', 'open_loop')
 SETTLE_COUNTING_UNSETTLED = 'settle_s_counting_unsettled'
 """results.json key of a group's mean settling time with its never-settled runs counted at
