@@ -255,6 +255,25 @@ class LoadCompensatedParameters:
     pressure_sensor: str = _param(
         'used', "'used': the pressure reading feeds the leakage forward and gates the "
         "integrator; 'ignored': the law without the sensor (readings dropped)")
+    pressure_gain: float = _param(
+        4.73e7, 'chamber pressure rate per volt against a stuck load A K_v / C, C = V / (2 '
+        'beta)', 1e5, 1e10, 'Pa/(V s)',
+    )
+    hold_time: float = _param(
+        0.15, 'time constant with which, on target under load, the integrator nulls the '
+        'pressure drift (0 = it holds still)', 0.0, 10.0, 's',
+    )
+    pressure_rate_time: float = _param(
+        0.05, 'time constant of the pressure-rate estimate (the difference of two low-pass '
+        'filters, this one and three times it)', 1e-3, 1.0, 's',
+    )
+    reversal_travel: float = _param(
+        15e-6, 'pump travel fed forward when the reference reverses: the oil-column compression '
+        'that turns the friction around, 2 F_s / k_h (0 = off)', 0.0, 1e-3, 'm',
+    )
+    reversal_time: float = _param(
+        0.1, 'time over which reversal_travel is fed forward', 1e-3, 10.0, 's',
+    )
     motor_speed_threshold: float = _motor_speed_threshold(0.0)
 
     def __post_init__(self) -> None:
@@ -517,14 +536,17 @@ class NonlinearPILaw:
 class LoadCompensatedLaw:
     """``load_compensated``: switched gain, switched integrator and two feed-forwards.
 
-    ``u = Kp(e) e + u_i + (r' + q) / K_v`` [V]. ``Kp`` is the switched gain (4.2); ``u_i``
-    integrates ``ki e`` only while ``|e| < integrator_threshold``, with the clamping
+    ``u = Kp(e) e + u_i + (r' + v_rev + q) / K_v`` [V]. ``Kp`` is the switched gain (4.2);
+    ``u_i`` integrates ``ki e`` only while ``|e| < integrator_threshold``, with the clamping
     anti-windup of :class:`NonlinearPILaw` (D 7.2); ``r'`` is the reference's speed, its
     change over the tick (:meth:`on_reference`), fed forward only while that changes by
-    less than ``reference_acceleration`` (a step has no speed); ``q = xi (p1 - p2) / A`` is
-    the load speed lost to the pump's cross-port leakage at the low-pass filtered measured
-    pressure difference (:meth:`on_pressure`; 0 until one arrives). Errors within
-    ``error_deadband`` count as zero. Derivation: ``docs/beyond-load.md``.
+    less than ``reference_acceleration`` (a step has no speed); ``v_rev`` feeds
+    ``reversal_travel`` forward over ``reversal_time`` each time ``r'`` changes sign;
+    ``q = xi (p1 - p2) / A`` is the load speed lost to the pump's cross-port leakage at the
+    low-pass filtered measured pressure difference (:meth:`on_pressure`; 0 until one
+    arrives). Errors within ``error_deadband`` count as zero; there, under load and with
+    the sensor, ``u_i`` instead nulls the measured pressure's drift (time constant
+    ``hold_time``), so a load that landed stays. Derivation: ``docs/beyond-load.md``.
     """
 
     name = 'load_compensated'
@@ -535,6 +557,7 @@ class LoadCompensatedLaw:
         self._leak_per_pa = self.params.cross_port_leakage / self.params.area
         self._sensor = self.params.pressure_sensor == 'used'
         self._pressure = 0.0
+        self._rate_filters = [0.0, 0.0]
         self._pressure_measured = False
         self.reset()
 
@@ -544,6 +567,7 @@ class LoadCompensatedLaw:
         self._reference = math.nan
         self._reference_step = math.nan
         self._reference_speed = 0.0
+        self._reversal_left = 0.0
         self._pending_reference = math.nan
         self._pending_pressure = math.nan
 
@@ -551,6 +575,12 @@ class LoadCompensatedLaw:
     def integral_volts(self) -> float:
         """Integrator contribution ``u_i`` [V]."""
         return self._integral_volts
+
+    @property
+    def pressure_rate(self) -> float:
+        """Estimated rate of change of the measured pressure difference [Pa/s]."""
+        fast, slow = self._rate_filters
+        return (fast - slow) / (2.0 * self.params.pressure_rate_time)
 
     def on_reference(self, reference: float) -> None:
         """Take this tick's reference [m]; :meth:`update` turns its change into a speed."""
@@ -582,7 +612,10 @@ class LoadCompensatedLaw:
             step = reference - self._reference
             previous, self._reference_step = self._reference_step, step
             smooth = abs(step - previous) <= self.params.reference_acceleration * dt * dt
-            self._reference_speed = step / dt if smooth else 0.0
+            speed = step / dt if smooth else 0.0
+            if speed * self._reference_speed < 0.0:
+                self._reversal_left = math.copysign(self.params.reversal_travel, speed)
+            self._reference_speed = speed
         self._reference = reference
 
     def _take_pressure(self, dt: float) -> None:
@@ -590,11 +623,19 @@ class LoadCompensatedLaw:
         if math.isnan(reading):
             return
         tau = self.params.pressure_filter_time
-        if not self._pressure_measured or tau == 0.0:
+        if not self._pressure_measured:
             self._pressure = reading
+            self._rate_filters = [reading, reading]
             self._pressure_measured = True
+            return
+        if tau == 0.0:
+            self._pressure = reading
         else:
             self._pressure += (1.0 - math.exp(-dt / tau)) * (reading - self._pressure)
+        rate_time = self.params.pressure_rate_time
+        for i, time_constant in enumerate((rate_time, 3.0 * rate_time)):
+            self._rate_filters[i] += (1.0 - math.exp(-dt / time_constant)) * (
+                reading - self._rate_filters[i])
 
     def update(self, error: float, dt: float) -> ControlOutput:
         """Integrate (near the target or tracking); return the demand for ``error`` [m]."""
@@ -610,9 +651,18 @@ class LoadCompensatedLaw:
         loaded = not self._pressure_measured or abs(self._pressure) >= p.load_pressure
         inside = error != 0.0 and (abs(error) < p.integrator_threshold and loaded
                                    or self._reference_speed != 0.0)
-        feedforward = (self._reference_speed + self._leak_per_pa * self._pressure) \
+        reversal = 0.0
+        if self._reversal_left != 0.0 and dt > 0.0:
+            rate = p.reversal_travel / p.reversal_time * dt
+            travel = math.copysign(min(abs(self._reversal_left), rate), self._reversal_left)
+            self._reversal_left -= travel
+            reversal = travel / dt
+        feedforward = (self._reference_speed + reversal + self._leak_per_pa * self._pressure) \
             / p.velocity_gain
-        if inside:
+        if (error == 0.0 and p.hold_time > 0.0 and self._pressure_measured and loaded
+                and self._reference_speed == 0.0):
+            self._integral_volts -= self.pressure_rate / (p.pressure_gain * p.hold_time) * dt
+        elif inside:
             fixed = proportional + feedforward
             ui = self._integral_volts
             candidate = ui + p.ki * error * dt

@@ -63,7 +63,7 @@ def test_the_leakage_feed_forward_turns_the_pump_at_the_speed_the_leak_needs():
 
 def test_the_pressure_reading_is_low_pass_filtered_with_its_time_constant():
     tau = 0.05
-    controller = law(pressure_filter_time=tau, ki=0.0)
+    controller = law(pressure_filter_time=tau, ki=0.0, hold_time=0.0)  # the filter alone
     controller.on_pressure(0.0)
     controller.update(0.0, DT)
     full = XI * LOAD_280N / DP / KAPPA_V
@@ -144,6 +144,48 @@ def test_with_the_sensor_ignored_it_is_the_law_without_readings():
         ignored.on_pressure(math.inf)  # still checked
     with pytest.raises(ValueError, match="pressure_sensor must be one of \\['used', 'ignored'\\]"):
         law(pressure_sensor='maybe')
+
+
+def test_on_target_under_load_the_integrator_nulls_the_pressure_drift():
+    rate = 20e3  # Pa/s: a pump delivering more than the leak into a stuck load
+    controller = law(cross_port_leakage=0.0)
+    g = controller.params.pressure_gain * controller.params.hold_time
+    integral = []
+    for k in range(1000):
+        controller.on_pressure(LOAD_280N + rate * k * DT)
+        integral.append(controller.update(50e-9, DT).integral)  # within the deadband
+    assert controller.pressure_rate == pytest.approx(rate, rel=1e-2)  # the ramp's slope
+    # The drift's rate over the pressure gain is the demand in excess; it goes at 1/hold_time.
+    slope = (integral[-1] - integral[-101]) / (100 * DT)
+    assert slope == pytest.approx(-rate / g, rel=1e-2)
+    for other in (law(cross_port_leakage=0.0, hold_time=0.0),  # off
+                  law(cross_port_leakage=0.0, pressure_sensor='ignored')):  # no sensor
+        for k in range(300):
+            other.on_pressure(LOAD_280N + rate * k * DT)
+            other.update(50e-9, DT)
+        assert other.integral_volts == 0.0
+    unloaded = law(cross_port_leakage=0.0)
+    for k in range(300):
+        unloaded.on_pressure(20e3 + rate * k * DT)  # 10 N: friction, not a load
+        unloaded.update(50e-9, DT)
+    assert unloaded.integral_volts == 0.0
+
+
+def test_a_reversal_of_the_reference_feeds_the_reversal_travel_forward():
+    sine = Sine(100e-6, 0.2, 0.03, delay=0.0)  # peak at t = 1.25 s
+    travel, time = 15e-6, 0.1
+    ours = law(ki=0.0, reversal_travel=travel, reversal_time=time)
+    plain = law(ki=0.0, reversal_travel=0.0)
+    kv = ours.params.velocity_gain
+    extra = []
+    for k in range(1600):
+        for controller in (ours, plain):
+            controller.on_reference(sine.value(k * DT))
+        a, b = ours.update(0.0, DT if k else 0.0), plain.update(0.0, DT if k else 0.0)
+        extra.append((k * DT, (a.volts - b.volts) * kv * DT))
+    assert sum(x for _, x in extra) == pytest.approx(-travel)  # toward the new direction
+    fed = [t for t, x in extra if x != 0.0]
+    assert 1.25 <= fed[0] <= 1.25 + 2 * DT and fed[-1] <= fed[0] + time
 
 
 def test_the_integrator_works_at_any_error_while_the_reference_moves():
