@@ -83,6 +83,7 @@ def test_results_json_is_keyed_like_thesis_results(campaign: dict) -> None:
     assert runs['bags/step_1cm/proportional/run02', 'batch']['seed'] == 2
     assert runs['live/bags/step_1cm/proportional/run01', 'live']['values']
     assert results['fidelity']['summary'] == fidelity_summary(results, thesis)
+    assert results['fidelity']['claims'] == []  # no fuzzy run: no text claim can be decided
 
 
 def test_bags_are_found_and_carry_their_scenario(campaign: dict) -> None:

@@ -255,7 +255,8 @@ def write_report(campaign_dir: Path | str, thesis: Mapping[str, Any] | None = No
     checks = ordering_checks(results, thesis)
     results['fidelity'] = strict_json({
         'summary': fidelity_summary(results, thesis),
-        'cells': [vars(c) for c in cells], 'orderings': [vars(c) for c in checks]})
+        'cells': [vars(c) for c in cells], 'orderings': [vars(c) for c in checks],
+        'claims': [vars(c) for c in claim_checks(results)]})
     (report_dir / 'results.json').write_text(json.dumps(results, indent=1) + '\n',
                                              encoding='utf8')
     figures = write_figures(group_runs(runs), report_dir / 'figures', log=log)
@@ -281,5 +282,7 @@ def write_report(campaign_dir: Path | str, thesis: Mapping[str, Any] | None = No
     path = report_dir / 'report.md'
     path.write_text('\n'.join(lines), encoding='utf8')
     if log is not None:
-        log(f'report: {results["fidelity"]["summary"]}')
+        claims = claim_checks(results)
+        log(f'report: {results["fidelity"]["summary"]}'
+            + (f'; {claims_summary(claims)}' if claims else ''))
     return path
