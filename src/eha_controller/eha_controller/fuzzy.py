@@ -71,6 +71,8 @@ IMP_METHODS = ('min', 'prod')
 AGG_METHODS = ('max', 'sum', 'probor')
 """MATLAB's built-in implication/aggregation; any t-norm / s-norm is accepted."""
 MAMDANI_DEFUZZ_METHODS = ('centroid', 'bisector', 'mom', 'lom', 'som')
+MAXIMUM_TIE = 1e-12
+"""Membership grades this close to the maximum count as the maximum (``mom``, ``som``, ``lom``)."""
 CONNECTIONS = ('and', 'or')
 NUM_SAMPLE_POINTS = 101
 """Points of the Mamdani output grid ``linspace(lo, hi, 101)`` (MATLAB's default)."""
@@ -1113,8 +1115,9 @@ def defuzzify(x: NDArray[np.float64], mu: NDArray[np.float64], method: str) -> f
 
     ``centroid`` ``sum(mu x) / sum(mu)``; ``bisector`` the first grid point at which the
     running sum of ``mu`` reaches half the total; ``mom``, ``som``, ``lom`` the mean, smallest
-    and largest grid point where ``mu`` equals its maximum. An empty set (zero area) gives the
-    middle of the grid.
+    and largest grid point where ``mu`` equals its maximum, to :data:`MAXIMUM_TIE` (so that
+    points tied in exact arithmetic stay tied: ``a + b - a b`` at ``a = 1`` rounds either way
+    of 1). An empty set (zero area) gives the middle of the grid.
     """
     total = float(mu.sum())
     if not total > 0.0:
@@ -1123,7 +1126,7 @@ def defuzzify(x: NDArray[np.float64], mu: NDArray[np.float64], method: str) -> f
         return float(mu @ x) / total
     if method == 'bisector':
         return float(x[int(np.searchsorted(np.cumsum(mu), 0.5 * total))])
-    peak = x[mu == mu.max()]
+    peak = x[mu >= mu.max() - MAXIMUM_TIE]
     if method == 'mom':
         return float(peak.mean())
     if method == 'som':

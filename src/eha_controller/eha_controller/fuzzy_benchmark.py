@@ -27,6 +27,7 @@ import skfuzzy
 
 from .fis import config_path, load_system
 from .fuzzy import (
+    MAXIMUM_TIE,
     NUM_SAMPLE_POINTS,
     FuzzySystem,
     InputVariable,
@@ -158,6 +159,9 @@ def skfuzzy_evaluator(system: FuzzySystem, output: int = 0) -> Evaluator:
             total = agg(total, imp(w, mu))
         if not total.sum() > 0.0:
             return default
+        if system.defuzz_method in ('mom', 'som', 'lom'):
+            # Grades tied in exact arithmetic stay tied (skfuzzy compares with ==).
+            total = np.where(total >= total.max() - MAXIMUM_TIE, total.max(), total)
         return float(skfuzzy.defuzz(grid, total, system.defuzz_method))
 
     return mamdani

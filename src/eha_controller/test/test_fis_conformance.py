@@ -133,6 +133,19 @@ def test_defuzzify_gives_matlabs_documented_values():
     assert defuzzify(x, np.array([0.1, 0.8, 0.8, 0.8, 0.1]), 'mom') == pytest.approx(0.0)
 
 
+def test_a_maximum_tied_in_exact_arithmetic_stays_tied():
+    # probor(1, b) = 1 + b - b is 1 exactly, but rounds to 1 - 1.1e-16 for some b: all five
+    # points are maxima, whichever way each rounded.
+    b = np.linspace(0.0, 1.0, 101)
+    grades = 1.0 + b - b
+    pick = np.flatnonzero(grades != 1.0)[:2]
+    mu = np.array([1.0, grades[pick[0]], 1.0, grades[pick[1]], 1.0])
+    assert (mu != 1.0).sum() == 2
+    x = np.array([0.0, 1.0, 2.0, 3.0, 10.0])
+    assert defuzzify(x, mu, 'mom') == pytest.approx(3.2)
+    assert (defuzzify(x, mu, 'som'), defuzzify(x, mu, 'lom')) == (0.0, 10.0)
+
+
 def test_no_rule_fired_gives_the_middle_of_the_range():
     system = load_system(DATA / 'fuzzylite' / 'tank.fis')
     lo, hi = system.inputs[0].range
