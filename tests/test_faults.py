@@ -50,6 +50,9 @@ PROMPT_TIMEOUT = SIM['amplifier']['ros__parameters']['prompt_timeout']
 MAX_RETRIES = SIM['amplifier']['ros__parameters'].get('max_retries', 2)
 LINK_FAULT = (MAX_RETRIES + 1) * PROMPT_TIMEOUT
 """Longest an unanswered frame takes to fault the link: the frame and its resends."""
+FRAME_PERIOD = 0.011
+"""The serial link's frame period (about 90 Hz, section 3.3): the first frame a device
+fault ignores leaves up to this long after the fault."""
 FLUSH_PERIOD = 1.0
 """The recorder's default flush period: the most a kill may lose [s]."""
 
@@ -306,6 +309,7 @@ def test_amplifier_kill_leaves_the_device_at_speed(loop: LiveGraph) -> None:
 def test_a_device_fault_faults_the_link(loop: LiveGraph, fault: str) -> None:
     t0 = time.time()
     loop.watcher.set_parameter('plant', 'device_fault', fault)
+    applied = time.time() - t0  # the fault is in effect by the service's answer
     row = measure(loop, f'SMT-BD1 {fault}', t0, observe=LINK_FAULT + 0.5)
     row.data_lost = '—'
     words = [s for s in list(loop.watcher.status) if s[0] >= t0 and s[2] == 0]
@@ -314,7 +318,7 @@ def test_a_device_fault_faults_the_link(loop: LiveGraph, fault: str) -> None:
         if words:
             row.zero_note += f'; CV0000 sent after {(words[0][0] - t0) * 1e3:.0f} ms'
     assert row.detection is not None, f'a {fault} device was not detected'
-    assert row.detection <= LINK_FAULT + MARGIN
+    assert row.detection <= applied + FRAME_PERIOD + LINK_FAULT + MARGIN
     assert any(s[1] != 'active' for s in list(loop.watcher.status) if s[0] >= t0), (
         'the amplifier status stayed active')
     assert_one_error(loop, 'amplifier', t0, about='link fault')
@@ -358,8 +362,10 @@ class TestRecorderFaults:
         t0 = graph['recorder'].signal(signal.SIGKILL)
         row = measure(graph, 'recorder killed (SIGKILL)', t0, observe=0.3)
         bag = graph.directory / 'killed'
+        # At normal priority beside the SCHED_FIFO graph (about 1.4 of the 2 cores here),
+        # the recovery's imports alone can take a minute.
         done = subprocess.run([str(EHA_BAG), 'recover', str(bag)], capture_output=True,
-                              text=True, timeout=60, check=False)
+                              text=True, timeout=300, check=False)
         assert done.returncode == 0, done.stdout + done.stderr
         stamps = [msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
                   for _, msg in read_topic(bag, '/eha/sim/truth')]
