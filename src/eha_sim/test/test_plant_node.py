@@ -4,22 +4,27 @@ References: the ISC3N count definition (floor(x / 50 nm), appendix A), the SMT-B
 word (two's complement, 4000 rpm per 32767 counts, section 3.1) and 400 rpm per volt,
 continuity of an incompressible-in-the-mean oil column (load speed = pump flow / A, Table
 2.1's D_p and A) and the oil-column spring k = beta_e A^2 (1/V1 + 1/V2) of Table 2.1, whose
-response to a force pulse shorter than half its period peaks below 2 F / k.
+response to a force pulse shorter than half its period peaks below 2 F / k; the pressure
+transducer's reading is the truth's ``p1 - p2`` plus Gaussian noise quantised to its
+resolution, and a force F held by the oil column shows as ``dp = -F / A``.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 import stat
 import sys
 import threading
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
 import rclpy
 import serial
+import yaml
 from diagnostic_msgs.msg import DiagnosticStatus
 from rclpy.exceptions import ParameterException
 from rclpy.executors import SingleThreadedExecutor
@@ -38,11 +43,13 @@ from eha_common.topics import (
     COUNT_QOS,
     COUNT_TOPIC,
     LATCHED_QOS,
+    LOAD_FRAME_ID,
+    PRESSURE_TOPIC,
     RELIABLE_QOS,
     SERIAL_PORT_TOPIC,
     TRUTH_TOPIC,
 )
-from eha_msgs.msg import EncoderCount, MotorCommand, PlantTruth
+from eha_msgs.msg import EncoderCount, MotorCommand, PlantTruth, PressureReading
 from eha_sim import plant_node
 from eha_sim.plant.model import PlantParameters
 from eha_sim.plant_node import PlantNode
@@ -374,3 +381,59 @@ def test_a_failing_tick_ends_the_loop_and_fails_the_node(harness: object) -> Non
     status = h.node.diagnostic_status()
     assert status.level == DiagnosticStatus.ERROR
     assert 'tick loop failed' in status.message
+
+
+def plant_file(tmp_path: Path, **changes: float) -> str:
+    """Write the default plant parameters with ``changes`` to a YAML file; return its path."""
+    values = dataclasses.asdict(dataclasses.replace(PARAMS, **changes))
+    path = tmp_path / 'plant.yaml'
+    path.write_text(yaml.safe_dump(values))
+    return str(path)
+
+
+def pressure_pairs(h: Harness, count: int) -> list[tuple[PlantTruth, PressureReading]]:
+    """Wait for ``count`` fresh ``/eha/pressure`` readings; pair each with its tick's truth."""
+    readings: list[PressureReading] = []
+    h.probe.create_subscription(PressureReading, PRESSURE_TOPIC, readings.append, COUNT_QOS)
+    after = h.now()
+    deadline = time.monotonic() + 10.0
+    while sum(stamp_s(r) > after for r in list(readings)) < count:
+        assert time.monotonic() < deadline, 'too few pressure readings'
+        time.sleep(0.01)
+    time.sleep(0.05)  # the truths of the same ticks
+    truth_at = {stamp_s(t): t for t in list(h.truths)}
+    fresh = [r for r in list(readings) if stamp_s(r) > after]
+    return [(truth_at[stamp_s(r)], r) for r in fresh if stamp_s(r) in truth_at]
+
+
+def test_one_pressure_reading_per_tick_carries_the_transducer_noise_and_resolution(
+    harness: object,
+) -> None:
+    pairs = pressure_pairs(harness(), 400)
+    assert len(pairs) >= 300  # every reading has the truth of its tick
+    stamps = [stamp_s(r) for _, r in pairs]
+    assert len(set(stamps)) == len(stamps)  # one reading per tick
+    readings = np.array([r.pressure_difference for _, r in pairs])
+    true = np.array([t.pressure_difference for t, _ in pairs])
+    steps = readings / PARAMS.pressure_resolution
+    np.testing.assert_allclose(steps, np.round(steps), atol=1e-6)
+    deviation = readings - true
+    # Gaussian noise plus a uniform quantisation error of resolution / sqrt(12) RMS.
+    rms = np.hypot(PARAMS.pressure_noise, PARAMS.pressure_resolution / np.sqrt(12.0))
+    assert np.std(deviation) == pytest.approx(rms, rel=0.2)
+    assert abs(np.mean(deviation)) < 4.0 * rms / np.sqrt(len(pairs))
+    assert all(r.header.frame_id == LOAD_FRAME_ID for _, r in pairs)
+
+
+def test_a_noiseless_transducer_reads_the_load_force_over_the_area(
+    harness: object, tmp_path: Path,
+) -> None:
+    h = harness(plant_config=plant_file(tmp_path, pressure_noise=0.0, pressure_resolution=0.0),
+                external_force=200.0)
+    pairs = pressure_pairs(h, 300)
+    assert len(pairs) >= 200
+    for truth, reading in pairs:
+        assert reading.pressure_difference == truth.pressure_difference
+    # The oil column holds the force (its spring settles in ms; friction takes a share).
+    held = np.median([r.pressure_difference for _, r in pairs[-100:]])
+    assert -200.0 / PARAMS.area * 1.1 < held < -200.0 / PARAMS.area * 0.5
