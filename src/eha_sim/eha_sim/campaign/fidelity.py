@@ -37,8 +37,8 @@ GOAL_ABSOLUTE_NM = 50.0
 """... or, for a length below GOAL_ABSOLUTE_BELOW_NM, within this many nanometres."""
 GOAL_ABSOLUTE_BELOW_NM = 100.0
 
-Job = tuple[Scenario, str, int, PlantParameters]
-"""One batch run: scenario, controller, seed, plant parameters."""
+Job = tuple[Scenario, str, Mapping[str, Any], int, PlantParameters]
+"""One batch run: scenario, controller, its parameters, seed, plant parameters."""
 
 UNTHRESHOLDED = {'motor_speed_threshold': 0.0}
 """The fuzzy controller's parameters without section 5.8's motor-speed threshold."""
@@ -334,24 +334,29 @@ def fidelity_summary(results: Mapping[str, Any], thesis: Mapping[str, Any]) -> s
 
 def table_jobs(params: PlantParameters, seeds: Sequence[int],
                scenarios: Mapping[str, Scenario]) -> list[Job]:
-    """One (scenario, controller, seed, params) per thesis-table scenario, PC/SGC and seed."""
-    return [(s, c, seed, params) for s in scenarios.values() if s.table
+    """One job per thesis-table scenario, PC/SGC and seed."""
+    return [(s, c, {}, seed, params) for s in scenarios.values() if s.table
             for c in TABLE_CONTROLLERS for seed in seeds]
 
 
+def claim_jobs(params: PlantParameters, seeds: Sequence[int],
+               scenarios: Mapping[str, Scenario]) -> list[Job]:
+    """Return the claims' fuzzy runs: every thesis table, unthresholded on TOO_SLOW_TABLES."""
+    tabled = [s for s in scenarios.values() if s.table]
+    return [(s, 'fuzzy', {}, seed, params) for s in tabled for seed in seeds] + [
+        (s, 'fuzzy', UNTHRESHOLDED, seed, params) for s in tabled
+        if s.table in TOO_SLOW_TABLES for seed in seeds]
+
+
 def _measure(job: Job) -> RunMetrics:
-    scenario, controller, seed, params = job
-    return analyse_record(simulate(scenario, controller, seed, plant_parameters=params))
+    scenario, controller, controller_parameters, seed, params = job
+    return analyse_record(simulate(scenario, controller, seed, dict(controller_parameters),
+                                   plant_parameters=params))
 
 
-def simulate_runs(params: PlantParameters, seeds: Sequence[int], pool: Executor | None = None,
-                  log: Log | None = print,
-                  scenarios: Mapping[str, Scenario] | None = None) -> list[RunMetrics]:
-    """Measure every thesis-table scenario with PC and SGC once per seed (progress to log).
-
-    The runs go to ``pool`` when given (its processes), else run in this process.
-    """
-    work = table_jobs(params, seeds, scenarios or load_scenarios())
+def _measure_jobs(work: Sequence[Job], pool: Executor | None, log: Log | None
+                  ) -> list[RunMetrics]:
+    """Measure ``work`` in ``pool``'s processes when given, else here (progress to log)."""
     runs: list[RunMetrics] = []
     started = time.perf_counter()
     step = max(1, len(work) // 10)
@@ -364,32 +369,21 @@ def simulate_runs(params: PlantParameters, seeds: Sequence[int], pool: Executor 
     return runs
 
 
-ClaimJob = tuple[Scenario, Mapping[str, Any], int, PlantParameters]
-"""One fuzzy run for the claims: scenario, fuzzy parameters, seed, plant parameters."""
+def simulate_runs(params: PlantParameters, seeds: Sequence[int], pool: Executor | None = None,
+                  log: Log | None = print,
+                  scenarios: Mapping[str, Scenario] | None = None) -> list[RunMetrics]:
+    """Measure every thesis-table scenario with PC and SGC once per seed (progress to log).
 
-
-def claim_jobs(params: PlantParameters, seeds: Sequence[int],
-               scenarios: Mapping[str, Scenario]) -> list[ClaimJob]:
-    """Return the claims' fuzzy runs: every thesis table, unthresholded on TOO_SLOW_TABLES."""
-    tabled = [s for s in scenarios.values() if s.table]
-    return [(s, {}, seed, params) for s in tabled for seed in seeds] + [
-        (s, UNTHRESHOLDED, seed, params) for s in tabled if s.table in TOO_SLOW_TABLES
-        for seed in seeds]
-
-
-def _measure_fuzzy(job: ClaimJob) -> RunMetrics:
-    scenario, fuzzy_parameters, seed, params = job
-    return analyse_record(simulate(scenario, 'fuzzy', seed, dict(fuzzy_parameters),
-                                   plant_parameters=params))
+    The runs go to ``pool`` when given (its processes), else run in this process.
+    """
+    return _measure_jobs(table_jobs(params, seeds, scenarios or load_scenarios()), pool, log)
 
 
 def simulate_claim_runs(params: PlantParameters, seeds: Sequence[int],
                         pool: Executor | None = None,
                         scenarios: Mapping[str, Scenario] | None = None) -> list[RunMetrics]:
     """Measure :func:`claim_jobs` (in ``pool``'s processes when given)."""
-    work = claim_jobs(params, seeds, scenarios or load_scenarios())
-    return list(pool.map(_measure_fuzzy, work, chunksize=4) if pool else map(_measure_fuzzy,
-                                                                              work))
+    return _measure_jobs(claim_jobs(params, seeds, scenarios or load_scenarios()), pool, None)
 
 
 def judge(runs: Sequence[RunMetrics], thesis: Mapping[str, Any]
