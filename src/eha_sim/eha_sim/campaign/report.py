@@ -19,6 +19,9 @@ from eha_sim.campaign.fidelity import (
     GOAL_ABSOLUTE_NM,
     GOAL_CONTROLLERS,
     GOAL_FACTOR,
+    ClaimCheck,
+    FidelityCell,
+    OrderingCheck,
     claim_checks,
     claims_summary,
     fidelity_cells,
@@ -186,10 +189,10 @@ METHOD_NOTES = [
 ]
 
 
-def _fidelity_markdown(results: Mapping[str, Any], thesis: Mapping[str, Any]) -> list[str]:
-    cells = fidelity_cells(results, thesis)
-    checks = ordering_checks(results, thesis)
-    lines = ['## Fidelity', '', f'**{fidelity_summary(results, thesis)}**', '',
+def _fidelity_markdown(summary: str, cells: Sequence[FidelityCell],
+                       checks: Sequence[OrderingCheck],
+                       claims: Sequence[ClaimCheck]) -> list[str]:
+    lines = ['## Fidelity', '', f'**{summary}**', '',
              f'Goal per proportional and switched-gain cell (error, settling time, '
              f'overshoot): our mean within a factor of {GOAL_FACTOR:g} of the thesis\'s, or '
              f'within {GOAL_ABSOLUTE_NM:g} nm where the thesis\'s value is under '
@@ -217,7 +220,6 @@ def _fidelity_markdown(results: Mapping[str, Any], thesis: Mapping[str, Any]) ->
     if not cells:
         lines += ['No proportional or switched-gain runs of a thesis table: nothing to '
                   'compare.', '']
-    claims = claim_checks(results)
     if claims:
         lines += [f'**{claims_summary(claims)}** (the thesis text, not its withheld fuzzy '
                   'rows: the simulator\'s prediction for a controller it was not fitted on)',
@@ -253,16 +255,17 @@ def write_report(campaign_dir: Path | str, thesis: Mapping[str, Any] | None = No
     results = results_document(runs, thesis, campaign_dir)
     cells = fidelity_cells(results, thesis)
     checks = ordering_checks(results, thesis)
+    claims = claim_checks(results)
+    summary = fidelity_summary(results, thesis)
     results['fidelity'] = strict_json({
-        'summary': fidelity_summary(results, thesis),
-        'cells': [vars(c) for c in cells], 'orderings': [vars(c) for c in checks],
-        'claims': [vars(c) for c in claim_checks(results)]})
+        'summary': summary, 'cells': [vars(c) for c in cells],
+        'orderings': [vars(c) for c in checks], 'claims': [vars(c) for c in claims]})
     (report_dir / 'results.json').write_text(json.dumps(results, indent=1) + '\n',
                                              encoding='utf8')
     figures = write_figures(group_runs(runs), report_dir / 'figures', log=log)
 
     lines = [f'# EHA experiment report: {campaign_dir.name}', '',
-             f'{results["fidelity"]["summary"]}', '']
+             f'{summary}', '']
     lines += _campaign_markdown(campaign_dir, runs)
     lines += METHOD_NOTES
     if results['tables']:
@@ -277,12 +280,10 @@ def write_report(campaign_dir: Path | str, thesis: Mapping[str, Any] | None = No
         lines += ['## Figures', '']
         for caption, path in figures:
             lines += [f'![{caption}](figures/{path.name})', '', f'*{caption}*', '']
-    lines += _fidelity_markdown(results, thesis)
+    lines += _fidelity_markdown(summary, cells, checks, claims)
     lines += _skipped_markdown(runs, campaign_dir)
     path = report_dir / 'report.md'
     path.write_text('\n'.join(lines), encoding='utf8')
     if log is not None:
-        claims = claim_checks(results)
-        log(f'report: {results["fidelity"]["summary"]}'
-            + (f'; {claims_summary(claims)}' if claims else ''))
+        log(f'report: {summary}' + (f'; {claims_summary(claims)}' if claims else ''))
     return path
