@@ -215,6 +215,11 @@ PRESSURE_SENSOR_MODES = ('used', 'ignored')
 """Values of ``LoadCompensatedParameters.pressure_sensor``."""
 
 
+def _low_pass(value: float, reading: float, dt: float, tau: float) -> float:
+    """One step of a first-order low-pass of time constant ``tau`` (0: the reading itself)."""
+    return reading if tau == 0.0 else value + (1.0 - math.exp(-dt / tau)) * (reading - value)
+
+
 @dataclass(frozen=True)
 class LoadCompensatedParameters:
     """Parameters of the ``load_compensated`` law (plant constants: Table 2.1)."""
@@ -629,20 +634,16 @@ class LoadCompensatedLaw:
         reading, self._pending_pressure = self._pending_pressure, math.nan
         if math.isnan(reading):
             return
-        tau = self.params.pressure_filter_time
         if not self._pressure_measured:
             self._pressure = reading
             self._rate_filters = [reading, reading]
             self._pressure_measured = True
             return
-        if tau == 0.0:
-            self._pressure = reading
-        else:
-            self._pressure += (1.0 - math.exp(-dt / tau)) * (reading - self._pressure)
+        self._pressure = _low_pass(self._pressure, reading, dt, self.params.pressure_filter_time)
         rate_time = self.params.pressure_rate_time
-        for i, time_constant in enumerate((rate_time, 3.0 * rate_time)):
-            self._rate_filters[i] += (1.0 - math.exp(-dt / time_constant)) * (
-                reading - self._rate_filters[i])
+        self._rate_filters = [_low_pass(value, reading, dt, time_constant) for value, time_constant
+                              in zip(self._rate_filters, (rate_time, 3.0 * rate_time),
+                                     strict=True)]
 
     def update(self, error: float, dt: float) -> ControlOutput:
         """Integrate (near the target or tracking); return the demand for ``error`` [m]."""
