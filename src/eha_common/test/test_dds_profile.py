@@ -34,12 +34,17 @@ print('received' if got else 'nothing', 'shm' if '/dev/shm/fastrtps' in maps els
 '''
 
 
-def _probe(**env: str) -> str:
-    base = {k: v for k, v in os.environ.items()
+def _environment_without_a_choice() -> dict[str, str]:
+    """This environment without a chosen profile or discovery range."""
+    return {k: v for k, v in os.environ.items()
             if k not in ('FASTRTPS_DEFAULT_PROFILES_FILE', 'ROS_AUTOMATIC_DISCOVERY_RANGE')}
+
+
+def _probe(**env: str) -> str:
     done = subprocess.run([sys.executable, '-c', PROBE], capture_output=True, text=True,
                           timeout=60, check=True,
-                          env={**base, 'RMW_IMPLEMENTATION': 'rmw_fastrtps_cpp',
+                          env={**_environment_without_a_choice(),
+                               'RMW_IMPLEMENTATION': 'rmw_fastrtps_cpp',
                                'ROS_DOMAIN_ID': str(domain_id()), **env})
     return done.stdout.strip()
 
@@ -58,11 +63,10 @@ def test_without_the_profile_a_localhost_graph_maps_shared_memory() -> None:
                     reason='the profile is for Fast DDS')
 def test_scripts_env_selects_the_profile_when_nothing_is_chosen() -> None:
     root = Path(__file__).resolve().parents[3]
-    env = {k: v for k, v in os.environ.items()
-           if k not in ('FASTRTPS_DEFAULT_PROFILES_FILE', 'ROS_AUTOMATIC_DISCOVERY_RANGE')}
     out = subprocess.run(['bash', '-c', 'source scripts/env.sh >/dev/null; '
                           'echo "$ROS_AUTOMATIC_DISCOVERY_RANGE $FASTRTPS_DEFAULT_PROFILES_FILE"'],
-                         cwd=root, env=env, capture_output=True, text=True, check=True).stdout
+                         cwd=root, env=_environment_without_a_choice(), capture_output=True,
+                         text=True, check=True).stdout
     rng, profile = out.split()
     assert rng == 'SYSTEM_DEFAULT'
     assert Path(profile).read_bytes() == PROFILE.read_bytes()
