@@ -311,7 +311,6 @@ class LiveGraph:
                     'RCUTILS_LOGGING_BUFFERED_STREAM': '0', 'RCUTILS_COLORIZED_OUTPUT': '0',
                     'RCUTILS_CONSOLE_OUTPUT_FORMAT': '[{severity}] [{time}] [{name}]: {message}'}
         self.processes: dict[str, Process] = {}
-        self.startup_faults: list[str] = []
         self.context = Context()
         rclpy.init(context=self.context, domain_id=self.domain)
         self.watcher = Watcher(self.context)
@@ -344,7 +343,7 @@ class LiveGraph:
         Each stage waits for the state the next one needs (readings flowing, the amplifier
         active), as ``graph`` does. Running: the controller has commanded 0.2 s without a
         fault and the motor turns. A fault the controller latched while starting (a
-        start-up stall of a process) is kept in ``startup_faults`` and reset.
+        start-up stall of a process) is kept in :data:`STARTUP_FAULTS` and reset.
         """
         for name in ('plant', 'encoder', 'amplifier'):
             self.start(name)
@@ -362,7 +361,6 @@ class LiveGraph:
                 f'timed out after {START_TIMEOUT:g} s: the controller to command 0.2 s')
             faulted = [s for s in list(w.state) if s[1] and s[0] >= since]
             if faulted:
-                self.startup_faults.append(faulted[0][2])
                 STARTUP_FAULTS.append(faulted[0][2])
                 w.reset_fault(timeout=10.0)
                 since = time.time()
