@@ -200,7 +200,9 @@ def run_node(
         executor: Kind of executor (EXECUTORS), or a function of the node returning it.
         prepare: Called with the node and logger once its executor holds it.
         done: True when the node has finished its work (exit 0).
-        failure: Why the node cannot go on (logged, exit 1), None while it can.
+        failure: Why the node cannot go on (logged, exit 1), None while it can; asked
+            again after the node's stop, so a failure of the stop, or one a signal came
+            before, still exits 1.
         finish: The node's safe stop, before ``destroy_node`` (signals ignored from then
             until the process ends: launch may forward a second SIGINT).
         start_errors: How an error of ``make`` ends, the first match wins (after a
@@ -228,6 +230,7 @@ def run_node(
     logger = rclpy.logging.get_logger(name)
     warm_caller_lookup()
     node = None
+    code = 0
     try:
         try:
             node = make()
@@ -243,20 +246,17 @@ def run_node(
             prepare(node, logger)
         for signum in SIGNALS:
             signal.signal(signum, request_stop)
-        reason = None
         while not stop and not done(node) and (reason := failure(node)) is None:
             spinner.spin_once(timeout_sec=SPIN_TIMEOUT)
         if reason is not None:
             logger.error(reason)
-            return 1
-        return 0
+            code = 1
     except KeyboardInterrupt:
-        return 0
+        pass
     except Exception:  # reported; the finally block still stops the node safely
-        if stop:
-            return 0
-        logger.fatal(f'unexpected error:\n{traceback.format_exc()}')
-        return 1
+        if not stop:
+            logger.fatal(f'unexpected error:\n{traceback.format_exc()}')
+            code = 1
     finally:
         _ignore_signals()
         if node is not None:
@@ -265,6 +265,11 @@ def run_node(
             node.destroy_node()
         rclpy.try_shutdown()
         sys.setswitchinterval(previous_switch_interval)
+    # A failure of the stop itself (the bag's last write), or one a signal came before.
+    if code == 0 and node is not None and (reason := failure(node)) is not None:
+        logger.error(reason)
+        code = 1
+    return code
 
 
 __all__ = [

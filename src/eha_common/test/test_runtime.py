@@ -221,6 +221,15 @@ def test_done_exits_0_and_failure_exits_1_with_the_reason(capfd):
     assert 'thread failed: boom' in capfd.readouterr().err
 
 
+def test_a_failure_of_the_stop_itself_exits_1_after_a_signal(capfd):
+    """A signal ends the run; a failure the node's stop meets (the last write) still counts."""
+    events = []
+    assert run(events, send(signal.SIGINT),
+               failure=lambda node: 'bag write failed' if 'destroyed' in events else None) == 1
+    assert events == ['made', ('finish', True), 'destroyed']
+    assert capfd.readouterr().err.count('bag write failed') == 1
+
+
 @pytest.mark.parametrize('kind', EXECUTORS)
 def test_an_exception_in_a_callback_still_stops_safely_and_exits_1(kind, capfd):
     def broken(node):

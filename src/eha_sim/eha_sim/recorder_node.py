@@ -237,8 +237,8 @@ class RecorderNode(Node):
         try:
             self.poll()
             self.recorder.close()
-        except BagWriteError as exc:  # the last chunk or the summary did not fit
-            self.get_logger().error(str(exc))
+        except BagWriteError as exc:  # the last chunk or the summary did not fit: main says it
+            self._closed_by(exc, '')
         finally:
             self._intake.destroy_node()
             super().destroy_node()

@@ -153,3 +153,30 @@ def test_a_full_disk_is_one_error_line_and_the_bag_stays_readable(tmp_path: Path
     assert summary.metadata['seed'] == 6
     with open_bag(path) as reader:
         assert reader.message_count == sum(x.message_count for x in summary.topics) >= 1
+
+
+def test_a_stop_that_finds_the_disk_full_exits_1_with_one_error_line(tmp_path: Path) -> None:
+    """SIGINT with the bag's first chunk unwritable: the stop's write fails, exit 1."""
+    path, limit = tmp_path / 'run', 32 * 1024
+    env = {**os.environ, 'ROS_DOMAIN_ID': str(domain_id()), 'PYTHONPATH': os.pathsep.join(
+        [str(Path(eha_sim.__file__).parents[1]), os.environ.get('PYTHONPATH', '')])}
+
+    def full_disk() -> None:
+        import resource  # noqa: PLC0415 (in the child only)
+        resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
+
+    # No flush while running: the 100 Hz diagnostics wait in memory until the stop writes them.
+    child = subprocess.Popen([
+        sys.executable, '-c', 'import sys; from eha_sim.recorder_node import main; '
+        'sys.exit(main(sys.argv))', '--ros-args', '-p', f'bag_path:={path}',
+        '-p', 'diagnostics_period:=0.01', '-p', 'flush_period:=60.0',
+    ], env=env, stderr=subprocess.PIPE, text=True, preexec_fn=full_disk)
+    time.sleep(4.0)
+    assert child.poll() is None, child.stderr.read()
+    child.send_signal(signal.SIGINT)
+    assert child.wait(timeout=30.0) == 1
+    stderr = child.stderr.read()
+    said = [x for x in stderr.splitlines() if '[ERROR]' in x or '[FATAL]' in x]
+    assert len(said) == 1, stderr
+    assert f'bag {path} could not be written: [Errno 27] File too large' in said[0]
+    assert 'Traceback' not in stderr
