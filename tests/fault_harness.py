@@ -26,6 +26,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rcl_interfaces.msg import Parameter as ParameterMsg
 from rcl_interfaces.msg import ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
+from rclpy.client import Client
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
@@ -209,6 +210,7 @@ class Watcher:
             (stamp_s(m), m.position)), READING_QOS)
         self._reading_pub = self.node.create_publisher(EncoderReading, READING_TOPIC,
                                                        SENSOR_DATA_QOS)
+        self._clients: dict[str, Client] = {}
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         self._stopping = threading.Event()
@@ -233,18 +235,23 @@ class Watcher:
 
     def call(self, service_type: type, name: str, request: object,
              timeout: float = 5.0) -> object:
-        """Call a service of the graph; return the response (AssertionError on timeout)."""
-        client = self.node.create_client(service_type, name)
-        try:
-            assert client.wait_for_service(timeout), f'no service {name}'
-            future = client.call_async(request)
-            deadline = time.monotonic() + timeout
-            while not future.done():
-                assert time.monotonic() < deadline, f'{name} did not answer'
-                time.sleep(0.01)
-            return future.result()
-        finally:
-            self.node.destroy_client(client)
+        """Call a service of the graph; return the response (AssertionError on timeout).
+
+        The client is kept: a new client's first request can be answered before the
+        server has matched its response reader, and that answer is lost.
+        """
+        client = self._clients.get(name)
+        if client is None:
+            client = self._clients[name] = self.node.create_client(service_type, name)
+        assert client.wait_for_service(timeout), f'no service {name}'
+        future = client.call_async(request)
+        deadline = time.monotonic() + timeout
+        while not future.done():
+            if time.monotonic() >= deadline:
+                client.remove_pending_request(future)
+                raise AssertionError(f'{name} did not answer')
+            time.sleep(0.01)
+        return future.result()
 
     def set_parameter(self, node: str, name: str, value: str) -> None:
         """Set a string parameter of ``node``; AssertionError when refused."""

@@ -12,6 +12,7 @@ resolution, and a force F held by the oil column shows as ``dp = -F / A``.
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import math
 import os
 import stat
@@ -298,6 +299,36 @@ def test_flow_disturbance_at_run_time_drives_the_load(harness: object) -> None:
     moving = h.truth_after(t0 + 0.15, 0.3)
     assert moving[-1].flow_disturbance == flow
     assert velocity(moving) == pytest.approx(flow / PARAMS.area, rel=0.1)
+
+
+def test_a_held_up_tick_keeps_the_stamp_of_the_time_it_stands_for(harness: object) -> None:
+    """Stamps differ by the times the ticks covered, also across a tick held up in its step.
+
+    A stamp taken after the step would put the held-up tick next to the one after it while
+    their positions are a whole hold apart: a jump at many times the load's speed.
+    """
+    h = harness()
+    assert h.node.set_parameters([Parameter('flow_disturbance', value=2e-7)])[0].successful
+    plant = h.node.plant
+    advance = plant.advance
+    covered: dict[float, float] = {}  # the position after a tick -> the time it covered [s]
+
+    def held_once(dt: float, demand_rpm: float) -> int:
+        count = advance(dt, demand_rpm)
+        covered[plant.truth().position] = dt
+        if len(covered) == 300:
+            time.sleep(0.030)
+        return count
+
+    with h.node.plant_lock:
+        plant.advance = held_once
+    truths = h.truth_after(h.now() + 0.1, 0.5)
+    steps = [(covered[b.position], stamp_s(b) - stamp_s(a))
+             for a, b in itertools.pairwise(truths) if b.position in covered]
+    assert len(steps) > 300
+    assert max(dt for dt, _ in steps) > 0.025, 'no tick covered the hold'
+    for dt, stamp_step in steps:
+        assert stamp_step == pytest.approx(dt, abs=5e-3)
 
 
 def test_bad_run_time_parameters_are_refused(harness: object) -> None:
