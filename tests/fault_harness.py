@@ -34,6 +34,7 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.time import Time
 from std_srvs.srv import Trigger
 
+from eha_common.intake import PolledSubscription, intake_node
 from eha_common.testing import domain_id
 from eha_common.topics import (
     DIAGNOSTICS_TOPIC,
@@ -93,9 +94,11 @@ READING_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10_000,
                          reliability=ReliabilityPolicy.BEST_EFFORT)
 """The watcher's subscription to the encoder's best-effort readings."""
 
-WATCHER_PRIORITY = 50
-"""SCHED_FIFO priority of the watcher's thread where permitted: the nodes in SCHED_FIFO
-(60-80) would otherwise starve it of the 2 kHz it takes."""
+POLL_PERIOD = 0.005
+"""Longest time between two takes of the watcher's 1 kHz topics [s]. It takes them in
+batches at normal priority: a watcher taking each by callback in SCHED_FIFO added half a
+core to the graph's 1.4 of this 2-core host, and the kernel's real-time limit
+(``sched_rt_runtime_us``, 95 %) then throttled every SCHED_FIFO thread for tens of ms."""
 
 START_TIMEOUT = 60.0
 """Longest wait for each stage of the graph's start-up [s]."""
@@ -198,16 +201,19 @@ class Watcher:
 
     def __post_init__(self) -> None:
         self.node = Node('fault_watcher', context=self.context)
+        intake = self._intake = intake_node(self.node)
+        self._polled = [
+            (PolledSubscription(intake, PlantTruth, TRUTH_TOPIC, WATCH_QOS), self.truth,
+             lambda m: (stamp_s(m), m.motor_speed_demand_rpm, m.position)),
+            (PolledSubscription(intake, ControllerState, STATE_TOPIC, WATCH_QOS), self.state,
+             lambda m: (stamp_s(m), m.fault, m.fault_reason, m.output, m.position)),
+            (PolledSubscription(intake, EncoderReading, READING_TOPIC, READING_QOS),
+             self.readings, lambda m: (stamp_s(m), m.position)),
+        ]
         sub = self.node.create_subscription
-        sub(PlantTruth, TRUTH_TOPIC, lambda m: self.truth.append(
-            (stamp_s(m), m.motor_speed_demand_rpm, m.position)), WATCH_QOS)
-        sub(ControllerState, STATE_TOPIC, lambda m: self.state.append(
-            (stamp_s(m), m.fault, m.fault_reason, m.output, m.position)), WATCH_QOS)
         sub(AmplifierStatus, STATUS_TOPIC, lambda m: self.status.append(
             (stamp_s(m), m.state, m.last_word, m.errors, m.last_error)), RELIABLE_QOS)
         sub(DiagnosticArray, DIAGNOSTICS_TOPIC, self._on_diagnostics, RELIABLE_QOS)
-        sub(EncoderReading, READING_TOPIC, lambda m: self.readings.append(
-            (stamp_s(m), m.position)), READING_QOS)
         self._reading_pub = self.node.create_publisher(EncoderReading, READING_TOPIC,
                                                        SENSOR_DATA_QOS)
         self._clients: dict[str, Client] = {}
@@ -296,15 +302,16 @@ class Watcher:
                 return
 
     def _spin(self) -> None:
-        if REALTIME:  # this thread only: below every node, above the host's other work
-            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(WATCHER_PRIORITY))
         while not self._stopping.is_set():
-            self.executor.spin_once(timeout_sec=0.05)
+            self.executor.spin_once(timeout_sec=POLL_PERIOD)
+            for subscription, into, row in self._polled:
+                into.extend(row(m) for m, _ in subscription.take_all())
 
     def close(self) -> None:
         self._stopping.set()
         self._thread.join()
         self.executor.shutdown()
+        self._intake.destroy_node()
         self.node.destroy_node()
 
 

@@ -19,10 +19,11 @@ MAX_ACTUATOR_SPEED = MOTOR_SPEED_LIMIT_RPM * 2 * math.pi / 60 * PUMP_DISPLACEMEN
 """Rod speed at full pump flow without leakage, about 0.140 m/s."""
 SCALE_RESOLUTION = 50e-9
 """One count of the upgraded linear scale [m] (thesis section 3.2)."""
-PLAUSIBLE_SPEED_MARGIN = 1.5
-"""Factor on ``MAX_ACTUATOR_SPEED`` before a change of position counts as implausible."""
+PLAUSIBLE_SPEED_MARGIN = 2.0
+"""Factor on ``MAX_ACTUATOR_SPEED`` before a change of position counts as implausible: a
+spring-loaded load outruns the pump while its oil column decompresses (docs/controller.md)."""
 MAX_PLAUSIBLE_SPEED = PLAUSIBLE_SPEED_MARGIN * MAX_ACTUATOR_SPEED
-"""Load speed beyond which a change between two readings is a fault, about 0.21 m/s."""
+"""Load speed beyond which a change between two readings is a fault, about 0.28 m/s."""
 
 __all__ = [
     'ACTUATOR_AREA', 'MAX_ACTUATOR_SPEED', 'MAX_PLAUSIBLE_SPEED', 'MOTOR_SPEED_LIMIT_RPM',

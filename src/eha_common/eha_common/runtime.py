@@ -8,9 +8,12 @@ take an integer literal. Exit codes and signal handling: docs/nodes.md.
 
 from __future__ import annotations
 
+import contextlib
 import inspect
+import os
 import signal
 import sys
+import threading
 import traceback
 from typing import TYPE_CHECKING, Any, TypeVar
 
@@ -27,7 +30,7 @@ from rclpy.signals import SignalHandlerOptions
 from .realtime import freeze_gc, set_process_fifo
 
 if TYPE_CHECKING:
-    from collections.abc import Callable, Sequence
+    from collections.abc import Callable, Iterator, Sequence
     from types import FrameType
 
     from rclpy.clock import Clock
@@ -43,7 +46,10 @@ SIGNALS = (signal.SIGINT, signal.SIGTERM)
 EXECUTORS = ('events', 'single_threaded')
 """Executor kinds: rclpy's EventsExecutor or SingleThreadedExecutor."""
 SPIN_TIMEOUT = 0.1
-"""Longest wait of one ``spin_once`` [s]: how late a stop request may be seen."""
+"""Longest wait of one ``spin_once`` [s]: how late ``done`` or a ``failure`` may be seen (a
+signal wakes the executor at once)."""
+WAKE_DELAY = 5e-4
+"""Period of the one-shot timer that ends the executor's wait after a signal [s]."""
 SWITCH_INTERVAL = 1e-4
 """Interpreter switch interval of a process with a 1 kHz thread [s] (default 5 ms)."""
 
@@ -170,6 +176,38 @@ def _ignore_signals() -> None:
         signal.signal(signum, signal.SIG_IGN)
 
 
+@contextlib.contextmanager
+def _woken_by_signals(node: Node) -> Iterator[None]:
+    """End the executor's wait the moment a signal arrives, for the time of the ``with`` block.
+
+    A Python signal handler runs, and ``spin_once`` returns, only when the executor's wait
+    ends: up to ``SPIN_TIMEOUT`` after the signal. The interpreter's C handler writes to
+    the wakeup fd at once; a thread blocked on it starts a stopped one-shot timer of
+    ``node``, whose callback ends the wait (``Executor.wake`` does not, and the
+    EventsExecutor has no guard conditions).
+    """
+    wake = node.create_timer(WAKE_DELAY, lambda: wake.cancel())
+    wake.cancel()
+    read_fd, write_fd = os.pipe()
+    os.set_blocking(write_fd, False)
+    previous = signal.set_wakeup_fd(write_fd, warn_on_full_buffer=False)
+
+    def relay() -> None:
+        while os.read(read_fd, 64):  # b'' once the write end is closed
+            wake.reset()
+
+    thread = threading.Thread(target=relay, name='signal-wake', daemon=True)
+    thread.start()
+    try:
+        yield
+    finally:
+        signal.set_wakeup_fd(previous)
+        os.close(write_fd)
+        thread.join()
+        os.close(read_fd)
+        node.destroy_timer(wake)
+
+
 def _never_done(node: Node) -> bool:
     return False
 
@@ -246,8 +284,9 @@ def run_node(
             prepare(node, logger)
         for signum in SIGNALS:
             signal.signal(signum, request_stop)
-        while not stop and not done(node) and (reason := failure(node)) is None:
-            spinner.spin_once(timeout_sec=SPIN_TIMEOUT)
+        with _woken_by_signals(node):
+            while not stop and not done(node) and (reason := failure(node)) is None:
+                spinner.spin_once(timeout_sec=SPIN_TIMEOUT)
         if reason is not None:
             logger.error(reason)
             code = 1

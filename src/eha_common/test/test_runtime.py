@@ -4,6 +4,8 @@ import os
 import signal
 import subprocess
 import sys
+import threading
+import time
 
 import pytest
 import rclpy
@@ -11,6 +13,7 @@ from rclpy.exceptions import ParameterException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
+from eha_common import runtime
 from eha_common.runtime import (
     EXECUTORS,
     INVALID_PARAMETER,
@@ -100,6 +103,22 @@ def test_a_signal_while_spinning_stops_safely_and_exits_0(kind, signum):
     # Still ignored after main: launch forwards a second SIGINT to a node already stopping.
     assert all(signal.getsignal(s) is signal.SIG_IGN for s in (signal.SIGINT, signal.SIGTERM))
     assert sys.getswitchinterval() == interval
+
+
+@pytest.mark.parametrize('kind', EXECUTORS)
+def test_a_signal_wakes_an_idle_executor_at_once(kind, monkeypatch):
+    """A node with nothing to wake its executor still stops on the signal, not the timeout."""
+    monkeypatch.setattr(runtime, 'SPIN_TIMEOUT', 60.0)
+    sent = []
+
+    def signal_later():
+        time.sleep(0.5)
+        sent.append(time.monotonic())
+        os.kill(os.getpid(), signal.SIGINT)
+
+    threading.Thread(target=signal_later, daemon=True).start()
+    assert run_node('probe', ARGV, lambda: Node('idle_probe'), executor=kind) == 0
+    assert time.monotonic() - sent[0] < 10.0  # 60 s, SPIN_TIMEOUT, without the wakeup
 
 
 SECOND_SIGNAL_CHILD = """

@@ -30,7 +30,7 @@ controller:
     # Safety. A reading farther than stroke_margin outside [stroke_min, stroke_max], one that
     # moved faster than max_plausible_speed since the previous one (plus one count) or a
     # NaN/infinite one latches a fault that holds 0 V until ~/reset_fault.
-    # max_plausible_speed [m/s] defaults to 1.5 x the rod speed at full pump flow
+    # max_plausible_speed [m/s] defaults to 2 x the rod speed at full pump flow
     # (eha_common.actuator: 4000 rpm x D_p / A = 0.140 m/s), the encoder's rule too.
     stroke_margin: 0.005             # [m]
     # No reading for longer than encoder_timeout: 0 V until a fresh one comes; no reading for

@@ -108,7 +108,7 @@ def parameter_specs(controller: str = DEFAULT_CONTROLLER) -> tuple[ParameterSpec
                       'latches a fault [m]', (0.0, 1.0)),
         ParameterSpec('max_plausible_speed', MAX_PLAUSIBLE_SPEED,
                       'an encoder reading that moved faster than this since the previous one '
-                      '(plus one count) latches a fault [m/s]; default 1.5 x the rod speed at '
+                      '(plus one count) latches a fault [m/s]; default 2 x the rod speed at '
                       "4000 rpm (the encoder's rule too)", (1e-3, 100.0)),
         ParameterSpec('encoder_timeout', DEFAULT_ENCODER_TIMEOUT,
                       'age of the newest encoder reading beyond which the output is 0 V until '

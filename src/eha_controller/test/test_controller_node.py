@@ -624,9 +624,9 @@ def test_load_compensated_feeds_the_measured_pressure_forward(harness_factory):
 
 
 def test_a_jump_faster_than_the_actuator_latches_once_at_error(harness_factory, capfd):
-    # The default speed limit: 1.5 x 4000 rpm x D_p / A = 0.21 m/s (thesis 3.1); -10 mm
+    # The default speed limit: 2 x 4000 rpm x D_p / A = 0.28 m/s (thesis 3.1); -10 mm
     # within a few ms of the previous reading is far beyond it.
-    h = harness_factory(reference_position=0.06, max_plausible_speed=0.2107)
+    h = harness_factory(reference_position=0.06, max_plausible_speed=0.2808)
     state, _ = h.feed(0.06)
     # Sampled 1 ms after that reading (its stamp), whenever this loaded process sends it.
     stamp = state.position_stamp

@@ -123,8 +123,8 @@ def test_a_reading_outside_the_stroke_latches_a_fault():
 
 def test_a_jump_faster_than_the_actuator_latches_a_fault():
     # Top speed 4000 rpm x D_p / A (thesis 3.1 and nomenclature) = 0.140 m/s; the limit is
-    # 1.5 times that, plus one 50 nm count, per second between the samples.
-    limit = 1.5 * 4000 * 2 * math.pi / 60 * 1.6925e-7 / 5.05e-4 * 1e-3 + 50e-9
+    # 2 times that, plus one 50 nm count, per second between the samples.
+    limit = 2 * 4000 * 2 * math.pi / 60 * 1.6925e-7 / 5.05e-4 * 1e-3 + 50e-9
     for step, bad in ((limit * 0.99, False), (limit * 1.01, True), (-0.01, True)):
         loop = ControllerLoop(make_law('proportional'), Hold(0.06))
         loop.on_position(0.0, 0.06)

@@ -40,9 +40,9 @@ def test_every_law_parameter_is_declared_with_the_thesis_defaults():
     assert (specs['stroke_min'].default, specs['stroke_max'].default) == (0.0, 0.12)
     assert specs['encoder_timeout'].default == 0.01  # ten samples at 1 kHz
     assert specs['encoder_gap_latch'].default == 0.1
-    # 1.5 x 4000 rpm x D_p / A (thesis 3.1, nomenclature: 1.6925e-7 m^3/rad, 5.05e-4 m^2)
+    # 2 x 4000 rpm x D_p / A (thesis 3.1, nomenclature: 1.6925e-7 m^3/rad, 5.05e-4 m^2)
     top_speed = 4000 * 2 * math.pi / 60 * 1.6925e-7 / 5.05e-4
-    assert specs['max_plausible_speed'].default == pytest.approx(1.5 * top_speed)
+    assert specs['max_plausible_speed'].default == pytest.approx(2 * top_speed)
     assert top_speed == pytest.approx(0.140, abs=5e-4)
     assert (specs['rate'].default, specs['rate'].read_only) == (1000.0, True)
     assert specs['realtime_priority'].range == (0, 99)

@@ -12,5 +12,5 @@ encoder:
     sample_rate: 1000.0       # reads and readings per second [Hz], the thesis's 1 kHz loop
     stale_timeout: 0.005      # age of the newest simulator count beyond which it is stale [s]
     diagnostics_period: 1.0   # period of the status on /diagnostics [s]
-    # max_plausible_speed [m/s] defaults to 1.5 x the rod speed at full pump flow
+    # max_plausible_speed [m/s] defaults to 2 x the rod speed at full pump flow
     # (4000 rpm x D_p / A, 0.140 m/s); a faster change of position is reported, not published.

@@ -613,7 +613,7 @@ def is_implausible_jump(
 
     The limit is max_speed times sample_period plus one count of
     quantisation; the default speed is ``eha_common.actuator.MAX_PLAUSIBLE_SPEED``,
-    1.5 times the rod speed at full pump flow (4000 rpm, ``D_p / A``), about 0.21 m/s.
+    twice the rod speed at full pump flow (4000 rpm, ``D_p / A``), about 0.28 m/s.
 
     Args:
         previous_position: Position of the previous sample in metres.

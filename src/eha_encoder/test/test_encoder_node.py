@@ -346,10 +346,10 @@ def test_float_parameters_take_integer_literals(context):
 
 
 def test_the_plausible_speed_is_the_actuators_top_speed_with_margin(context):
-    # 1.5 x 4000 rpm x D_p / A (thesis 3.1): the controller's default too.
+    # 2 x 4000 rpm x D_p / A (thesis 3.1): the controller's default too.
     node = EncoderNode(context=context, parameter_overrides=[Parameter('backend', value='sim')])
     try:
         assert node.get_parameter('max_plausible_speed').value == pytest.approx(
-            1.5 * PUMP_LIMITED_SPEED)
+            2 * PUMP_LIMITED_SPEED)
     finally:
         node.destroy_node()

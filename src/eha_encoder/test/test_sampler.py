@@ -15,7 +15,7 @@ from eha_encoder.sampler import EncoderSampler, Level
 RESOLUTION = 50e-9
 MODULUS = 2**32
 PUMP_LIMITED_SPEED = 4000 * 2 * math.pi / 60 * 1.6925e-7 / 5.05e-4  # [m/s]
-MAX_SPEED = 1.5 * PUMP_LIMITED_SPEED
+MAX_SPEED = 2 * PUMP_LIMITED_SPEED
 MS = 1_000_000  # [ns]
 STALE = 5e-3  # [s]
 
@@ -91,7 +91,7 @@ def test_the_limit_is_the_speed_times_the_interval_plus_one_count():
     emulator, sampler = make()
     arrive(emulator, sampler, 0, 0, 0)
     sampler.sample(0)
-    limit_counts = MAX_SPEED * 1e-3 / RESOLUTION + 1  # 0.21 mm in 1 ms, plus one count
+    limit_counts = MAX_SPEED * 1e-3 / RESOLUTION + 1  # 0.28 mm in 1 ms, plus one count
     arrive(emulator, sampler, math.floor(limit_counts), 1 * MS, 1 * MS)
     assert sampler.sample(1 * MS) is not None
     arrive(emulator, sampler, 2 * math.floor(limit_counts) + 2, 2 * MS, 2 * MS)
