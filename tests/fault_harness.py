@@ -94,6 +94,12 @@ READING_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10_000,
                          reliability=ReliabilityPolicy.BEST_EFFORT)
 """The watcher's subscription to the encoder's best-effort readings."""
 
+SERVICES = {'/plant/set_parameters': SetParameters, '/controller/reset_fault': Trigger}
+"""The graph's services the faults call, by name."""
+
+RESEND_PERIOD = 1.0
+"""Time after which an unanswered service request is sent again [s]."""
+
 POLL_PERIOD = 0.005
 """Longest time between two takes of the watcher's 1 kHz topics [s]. It takes them in
 batches at normal priority: a watcher taking each by callback in SCHED_FIFO added half a
@@ -216,7 +222,9 @@ class Watcher:
         sub(DiagnosticArray, DIAGNOSTICS_TOPIC, self._on_diagnostics, RELIABLE_QOS)
         self._reading_pub = self.node.create_publisher(EncoderReading, READING_TOPIC,
                                                        SENSOR_DATA_QOS)
-        self._clients: dict[str, Client] = {}
+        self._clients: dict[str, Client] = {
+            name: self.node.create_client(service_type, name)
+            for name, service_type in SERVICES.items()}
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         self._stopping = threading.Event()
@@ -243,21 +251,26 @@ class Watcher:
              timeout: float = 5.0) -> object:
         """Call a service of the graph; return the response (AssertionError on timeout).
 
-        The client is kept: a new client's first request can be answered before the
-        server has matched its response reader, and that answer is lost.
+        The clients of :data:`SERVICES` exist from the watcher's start, so the graph's
+        servers have matched them before the first call: a request from a client made
+        just before it can be answered before the server matched its response reader,
+        and that answer is lost. An unanswered request is sent again every
+        ``RESEND_PERIOD`` (the graph's services here are idempotent).
         """
         client = self._clients.get(name)
         if client is None:
             client = self._clients[name] = self.node.create_client(service_type, name)
-        assert client.wait_for_service(timeout), f'no service {name}'
-        future = client.call_async(request)
         deadline = time.monotonic() + timeout
-        while not future.done():
-            if time.monotonic() >= deadline:
-                client.remove_pending_request(future)
-                raise AssertionError(f'{name} did not answer')
-            time.sleep(0.01)
-        return future.result()
+        assert client.wait_for_service(timeout), f'no service {name}'
+        while time.monotonic() < deadline:
+            future = client.call_async(request)
+            resend = min(deadline, time.monotonic() + RESEND_PERIOD)
+            while not future.done() and time.monotonic() < resend:
+                time.sleep(0.01)
+            if future.done():
+                return future.result()
+            client.remove_pending_request(future)
+        raise AssertionError(f'{name} did not answer within {timeout:g} s')
 
     def set_parameter(self, node: str, name: str, value: str) -> None:
         """Set a string parameter of ``node``; AssertionError when refused."""

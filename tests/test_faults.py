@@ -1,13 +1,13 @@
-"""Fault injection into the live simulated graph (issue 22): each node in its own process.
+"""Fault injection into the live simulated graph: each node in its own process.
 
 Each fault is injected into the graph as ``ros2 launch`` runs it (signals by PID, crafted
 readings, the plant's ``device_fault``, a recorder under RLIMIT_FSIZE) and measured from
 the publishers' stamps: detection, the plant's demand reaching 0 V, data lost, the first
-ERROR line. The goals asserted are the issue's: a detectable fault brings the motor to
-0 V within ``TO_ZERO`` of its detection, lost readings are detected within
-``LOST_READINGS``, each latch or trip is logged once at ERROR; every bound carries
-``MARGIN`` for this shared VM's scheduling. With ``EHA_RELIABILITY_TABLE=<path>`` the suite
-writes the table of docs/reliability.md there.
+ERROR line; ``scripts/test`` runs it (``EHA_FAULT_SUITE=0`` skips it). The goals asserted:
+a detectable fault brings the motor to 0 V within ``TO_ZERO`` of its detection, lost
+readings are detected within ``LOST_READINGS``, each latch or trip is logged once at ERROR;
+every bound carries ``MARGIN`` for this shared VM's scheduling. With
+``EHA_RELIABILITY_TABLE=<path>`` the suite writes the table of docs/reliability.md there.
 """
 
 from __future__ import annotations
@@ -39,9 +39,8 @@ from eha_sim.bags.store import read_topic
 from eha_sim.graph import parameters_file
 
 pytestmark = pytest.mark.skipif(
-    not os.environ.get('EHA_FAULT_SUITE'),
-    reason='the fault-injection suite runs with EHA_FAULT_SUITE=1 (about 5 min; its timing '
-           'goals want an otherwise idle machine)')
+    os.environ.get('EHA_FAULT_SUITE') == '0',
+    reason='EHA_FAULT_SUITE=0 skips the fault-injection suite (about 3 min)')
 
 ROOT = Path(__file__).resolve().parents[1]
 EHA_BAG = ROOT / 'install/eha_sim/lib/eha_sim/eha_bag'
@@ -233,7 +232,10 @@ class TestSensorFaults:
         row = measure(graph, '1.0 m reading (out of stroke) for 0.2 s', t0, observe=0.4)
         row.data_lost = '—'
         row.zero_note = f'peak {peak_volts(graph, t0, t0 + 0.2):.1f} V in 0.2 s'
-        assert latched(graph, t0), 'out-of-stroke reading accepted'
+        newest = max((s[0] for s in list(w.state)), default=t0) - t0
+        assert latched(graph, t0), (
+            f'out-of-stroke reading accepted (states seen to {newest:.3f} s, console: '
+            f'{graph.console(["controller"], after=t0)})')
         assert row.detection <= LOST_READINGS + MARGIN
         assert_stops_in_time(row)
         assert_one_error(graph, 'controller', t0)
@@ -319,15 +321,20 @@ def test_a_device_fault_faults_the_link(loop: LiveGraph, fault: str) -> None:
             row.zero_note += f'; CV0000 sent after {(words[0][0] - t0) * 1e3:.0f} ms'
     assert row.detection is not None, f'a {fault} device was not detected'
     assert row.detection <= applied + FRAME_PERIOD + LINK_FAULT + MARGIN
-    assert any(s[1] != 'active' for s in list(loop.watcher.status) if s[0] >= t0), (
-        'the amplifier status stayed active')
+    seen = [(round(s[0] - t0, 3), s[1]) for s in list(loop.watcher.status) if s[0] >= t0]
+    truth = [t - t0 for t, _, _ in list(loop.watcher.truth) if t >= t0]
+    assert any(state != 'active' for _, state in seen), (
+        f'the amplifier status stayed active: {seen}; truth to {max(truth, default=0):.2f} s, '
+        f'watcher spinning: {loop.watcher._thread.is_alive()}, applied {applied:.3f} s')
     assert_one_error(loop, 'amplifier', t0, about='link fault')
     if fault == 'garbage':  # it still acts on what it gets: the stop reaches the motor
         assert_stops_in_time(row)
 
 
 def test_sigint_with_the_device_frozen_stops_in_bounded_time(loop: LiveGraph) -> None:
+    start = time.time()
     loop.watcher.set_parameter('plant', 'device_fault', 'frozen')
+    applied = time.time() - start
     amplifier = loop['amplifier']
     time.sleep(0.05)
     t0 = amplifier.signal(signal.SIGINT)
@@ -339,7 +346,8 @@ def test_sigint_with_the_device_frozen_stops_in_bounded_time(loop: LiveGraph) ->
               str(said[0]) if said else '')
     ROWS.append(row)
     assert took <= LINK_FAULT + 1.0, f'the stop took {took:.2f} s'
-    assert said, 'nothing said that the stop frames were never acknowledged'
+    assert said, ('nothing said that the stop frames were never acknowledged (the fault '
+                  f'took {applied:.3f} s to apply)')
 
 
 class TestRecorderFaults:
