@@ -102,9 +102,13 @@ RESEND_PERIOD = 1.0
 
 POLL_PERIOD = 0.005
 """Longest time between two takes of the watcher's 1 kHz topics [s]. It takes them in
-batches at normal priority: a watcher taking each by callback in SCHED_FIFO added half a
-core to the graph's 1.4 of this 2-core host, and the kernel's real-time limit
-(``sched_rt_runtime_us``, 95 %) then throttled every SCHED_FIFO thread for tens of ms."""
+batches: taking each by callback, the watcher added half a core to the graph's 1.4 of this
+2-core host in SCHED_FIFO, and the kernel's real-time limit (``sched_rt_runtime_us``,
+95 %) then throttled every SCHED_FIFO thread for tens of ms."""
+
+WATCHER_PRIORITY = 50
+"""SCHED_FIFO priority of the watcher's thread where permitted: below every node, above
+the host's other work (at normal priority a busy host starved it for seconds)."""
 
 START_TIMEOUT = 60.0
 """Longest wait for each stage of the graph's start-up [s]."""
@@ -315,6 +319,8 @@ class Watcher:
                 return
 
     def _spin(self) -> None:
+        if REALTIME:  # this thread only: below every node, above the host's other work
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(WATCHER_PRIORITY))
         while not self._stopping.is_set():
             self.executor.spin_once(timeout_sec=POLL_PERIOD)
             for subscription, into, row in self._polled:

@@ -203,15 +203,16 @@ class AmplifierNode(LifecycleNode):
         link = self._link
         if not self._active or link is None or self.speed_input != 'serial':
             return
+        safety_stop = msg.safety_stop
         try:
             word = self._encoder.word(msg.demand_volts)
         except ValueError:
-            word = 0
+            word, safety_stop = 0, True
             self.get_logger().error(
                 f'{COMMAND_TOPIC}: demand_volts is not a number; sending 0 rpm',
                 throttle_duration_sec=1.0)
         try:
-            link.set_demand(word)
+            link.set_demand(word, safety_stop)
         except LinkFaultError:
             return  # _handle_link_faults reports it
         self._demand_word = word

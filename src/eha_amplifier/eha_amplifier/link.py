@@ -174,6 +174,9 @@ class CommandScheduler:
         self._rejected = False
         self._stop_acknowledged = False
         self._unpaced = False
+        self._urgent = False
+        self._owed_prompts = 0
+        self._sent_word = 0
         self._latencies: deque[float] = deque(maxlen=self.config.latency_window)
         self._first_speed_time: float | None = None
         self._last_speed_time: float | None = None
@@ -251,10 +254,25 @@ class CommandScheduler:
         self._demand_time = t
         self._demand_fresh = True
 
+    def offer_stop(self, t: float) -> None:
+        """Make 0 rpm the newest demand, offered at ``t``, and send it at once (a safety stop).
+
+        With a non-zero word on the wire it goes out behind the frame in flight, not after
+        that frame's prompt; the prompt it overtook is still owed, so the pacing of the
+        frames after it holds. Ignored unless the scheduler is running.
+        """
+        self.offer(0, t)
+        if self._state is _RUNNING and self._in_flight is not None and self._sent_word != 0:
+            self._urgent = True
+
     def on_bytes(self, data: bytes, t: float) -> None:
         """Take received bytes; a prompt completes the frame in flight."""
         for byte in data:
             if byte == _PROMPT:
+                if self._owed_prompts:  # the prompt of a frame a safety stop overtook
+                    self._owed_prompts -= 1
+                    self._counts['prompts'] += 1
+                    continue
                 if self._in_flight is None:
                     self._counts['stray_prompts'] += 1
                     continue
@@ -306,12 +324,18 @@ class CommandScheduler:
             self._demand_time += watchdog
             self._demand_fresh = True
         flight = self._in_flight
+        if self._urgent:
+            self._urgent = False
+            if flight is not None and self._state is _RUNNING and self._demand_fresh:
+                self._owed_prompts += 1
+                return self._send_demand(t, 1)
         if flight is not None:
             if t - flight.sent_at < self._prompt_timeout:
                 return None
             self._counts['timeouts'] += 1
             self._rejected = False
             self._in_flight = None
+            self._owed_prompts = 0
             if self._state is SchedulerState.STOPPING:
                 self._unpaced = True
             elif self._state is SchedulerState.RUNNING:
@@ -372,6 +396,7 @@ class CommandScheduler:
             if self._first_speed_time is None:
                 self._first_speed_time = t
             self._last_speed_time = t
+        self._sent_word = self._demand
         return self._send(speed_frame(self._demand), t, True, attempts)
 
     def _send(self, frame: bytes, t: float, is_speed: bool, attempts: int) -> bytes:
@@ -537,8 +562,11 @@ class SerialLink:
             self.close()
             raise LinkFaultError(fault or LinkFault.NO_PROMPT)
 
-    def set_demand(self, word: int) -> None:
-        """Offer a new speed word; it is sent at the next prompt unless superseded."""
+    def set_demand(self, word: int, safety_stop: bool = False) -> None:
+        """Offer a new speed word; it is sent at the next prompt unless superseded.
+
+        ``safety_stop`` (``word`` 0) sends it at once: :meth:`CommandScheduler.offer_stop`.
+        """
         with self._cond:
             scheduler = self._scheduler
             if scheduler is None or self._port is None:
@@ -547,6 +575,10 @@ class SerialLink:
                 raise LinkFaultError(scheduler.fault)
             if scheduler.state is not SchedulerState.RUNNING:
                 raise RuntimeError(f'link on {self.config.port} is closing')
+            if safety_stop and word == 0:
+                scheduler.offer_stop(self._clock())
+                self._cond.notify_all()
+                return
             scheduler.offer(word, self._clock())
             # While a frame waits for its prompt the writer has nothing to send: the reader
             # wakes it when the prompt comes. Not waking it for each of the ~10 demands per

@@ -46,6 +46,36 @@ def test_first_demand_goes_out_at_once():
     assert s.poll(0.0) == b'CV0052\r'
 
 
+def test_a_safety_stop_overtakes_the_frame_in_flight_and_the_pacing_holds():
+    s = scheduler(watchdog_time=None)
+    s.offer(0x0333, 0.0)
+    assert s.poll(0.0) == b'CV0333\r'
+    s.offer(0x0334, 1e-3)
+    assert s.poll(1e-3) is None  # a demand waits for the prompt
+    s.offer_stop(2e-3)
+    assert s.poll(2e-3) == b'CV0000\r'  # a stop does not: 7.3 ms on the wire saved
+    s.offer_stop(3e-3)
+    assert s.poll(3e-3) is None  # 0 rpm is already on its way: paced again
+    s.on_bytes(b':', 9.4e-3)  # CV0333's prompt, owed: CV0000 is still in flight
+    assert s.in_flight == b'CV0000\r'
+    assert s.poll(9.4e-3) is None
+    s.on_bytes(b':', 16.7e-3)  # CV0000's prompt
+    assert s.in_flight is None
+    assert s.poll(16.7e-3) == b'CV0000\r'  # the stop offered at 3 ms, after its prompt
+    stats = s.stats()
+    assert (stats.prompts, stats.stray_prompts, stats.speed_frames) == (2, 0, 3)
+
+
+def test_a_safety_stop_with_0_rpm_on_the_wire_waits_for_the_prompt():
+    s = scheduler(watchdog_time=None)
+    s.offer(0, 0.0)
+    assert s.poll(0.0) == b'CV0000\r'
+    s.offer_stop(1e-3)
+    assert s.poll(1e-3) is None
+    s.on_bytes(b':', 8.4e-3)
+    assert s.poll(8.4e-3) == b'CV0000\r'
+
+
 def test_one_in_flight_and_newest_demand_wins():
     s = scheduler()
     s.offer(0x0001, 0.0)

@@ -303,6 +303,7 @@ class ControllerNode(Node):
                 command.demand_volts = s.volts
                 command.clamped = s.clamped
                 command.threshold_raised = s.threshold_raised
+                command.safety_stop = s.fault or s.gap
                 state.reference = s.reference
                 state.position = s.position
                 state.error = s.error
@@ -314,6 +315,7 @@ class ControllerNode(Node):
             else:
                 command.demand_volts = 0.0
                 command.clamped = command.threshold_raised = False
+                command.safety_stop = supervisor.loop.state.fault
                 state.reference = state.error = math.nan
                 state.position = supervisor.position
                 state.gain = state.integral = state.output = 0.0
@@ -424,7 +426,7 @@ class ControllerNode(Node):
         with self._lock:
             self._stopped = True
         for _ in range(RELIABLE_QOS.depth):
-            command = MotorCommand()
+            command = MotorCommand(safety_stop=True)
             command.header.stamp = self._clock.now().to_msg()
             self._command_pub.publish(command)
         if not self._command_pub.wait_for_all_acked(Duration(seconds=STOP_ACK_TIMEOUT)):

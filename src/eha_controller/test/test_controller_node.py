@@ -187,9 +187,10 @@ def values(status):
     return {kv.key: kv.value for kv in status.values}
 
 
-def assert_zero(command):
-    assert (command.demand_volts, command.clamped, command.threshold_raised) == (
-        0.0, False, False)
+def assert_zero(command, safety_stop=True):
+    """0 V; ``safety_stop``: a fault's or a stop's, which the amplifier sends at once."""
+    assert (command.demand_volts, command.clamped, command.threshold_raised,
+            command.safety_stop) == (0.0, False, False, safety_stop)
 
 
 # Start-up and the laws
@@ -200,7 +201,7 @@ def test_zero_commands_and_no_fault_until_the_first_reading(harness_factory):
     h.spin(0.1)
     assert len(h.commands) > 10
     for command in h.commands:
-        assert_zero(command)
+        assert_zero(command, safety_stop=False)
     for state in h.states:
         assert not state.fault
         assert math.isnan(state.position)

@@ -8,3 +8,4 @@ std_msgs/Header header   # stamp: time the controller computed the demand
 float64 demand_volts     # amplifier input demand after clamping [V], range -10 to 10
 bool clamped             # the controller output was clamped to +-10 V
 bool threshold_raised    # a demand below the motor-speed threshold was raised to it
+bool safety_stop         # 0 V of a latched fault, missing readings or a stop: sent at once
