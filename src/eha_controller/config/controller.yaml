@@ -35,6 +35,6 @@ controller:
     stroke_margin: 0.005             # [m]
     # No reading for longer than encoder_timeout: 0 V until a fresh one comes; no reading for
     # longer than encoder_gap_latch: the fault latches.
-    encoder_timeout: 0.01            # ten samples at 1 kHz [s]
+    encoder_timeout: 0.008           # eight samples at 1 kHz: a stop is seen within 10 ms [s]
     encoder_gap_latch: 0.1           # [s]
     rate: 1000.0                     # tick rate [Hz] (read-only)

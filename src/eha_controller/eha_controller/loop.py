@@ -21,8 +21,10 @@ if TYPE_CHECKING:
 
 _INF = math.inf
 
-DEFAULT_ENCODER_TIMEOUT = 0.01
-"""Age of the newest encoder reading beyond which the output is 0 V [s] (ten 1 kHz samples)."""
+DEFAULT_ENCODER_TIMEOUT = 0.008
+"""Age of the newest encoder reading beyond which the output is 0 V [s]: eight 1 kHz
+samples, so that readings that stop are seen within 10 ms (the tick and the last sample's
+age add up to 2 ms)."""
 DEFAULT_ENCODER_GAP_LATCH = 0.1
 """Age of the newest encoder reading beyond which a fault latches [s]; shorter gaps resume."""
 DEFAULT_STROKE_MARGIN = 0.005

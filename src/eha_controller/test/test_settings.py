@@ -38,7 +38,7 @@ def test_every_law_parameter_is_declared_with_the_thesis_defaults():
     assert specs['kp'].range == (1.0, 5000.0)
     assert 'used by proportional, switched_gain, nonlinear_pi' in specs['kp'].description
     assert (specs['stroke_min'].default, specs['stroke_max'].default) == (0.0, 0.12)
-    assert specs['encoder_timeout'].default == 0.01  # ten samples at 1 kHz
+    assert specs['encoder_timeout'].default == 0.008  # eight samples at 1 kHz
     assert specs['encoder_gap_latch'].default == 0.1
     # 2 x 4000 rpm x D_p / A (thesis 3.1, nomenclature: 1.6925e-7 m^3/rad, 5.05e-4 m^2)
     top_speed = 4000 * 2 * math.pi / 60 * 1.6925e-7 / 5.05e-4

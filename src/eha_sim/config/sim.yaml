@@ -8,7 +8,7 @@
 # cores: plant tick period p99 2.3 ms, max 12 ms; gaps in the encoder readings over 50 ms in
 # about one 4 s run in three; whole-process stalls of 0.33 s inside a DDS write, which
 # holds the Python interpreter). The controller rides out such a hiccup: no reading for
-# encoder_timeout (10 ms) gives 0 V, a fresh one resumes, and only a gap longer than
+# encoder_timeout (8 ms) gives 0 V, a fresh one resumes, and only a gap longer than
 # encoder_gap_latch (100 ms) latches its fault; the encoder and the controller run at their
 # hardware defaults here, so a stopped plant or encoder is at 0 V within 15 ms. The
 # amplifier's prompt_timeout is relaxed here, and only here, to 0.5 s.
@@ -40,5 +40,5 @@ amplifier:
 controller:
   ros__parameters:
     reference: hold              # hold where the load is at the first reading
-    encoder_timeout: 0.01        # no reading for longer: 0 V until a fresh one [s]
+    encoder_timeout: 0.008       # no reading for longer: 0 V until a fresh one [s]
     encoder_gap_latch: 0.1       # no reading for longer: the fault latches [s]
