@@ -374,9 +374,10 @@ class LiveGraph:
         """Start plant, encoder, amplifier, then the controller (``SINE``); wait until it runs.
 
         Each stage waits for the state the next one needs (readings flowing, the amplifier
-        active), as ``graph`` does. Running: the controller has commanded 0.2 s without a
-        fault and the motor turns. A fault the controller latched while starting (a
-        start-up stall of a process) is kept in :data:`STARTUP_FAULTS` and reset.
+        active), as ``graph`` does. Running: of the last 0.3 s, the controller commanded
+        0.2 s without a fault and the motor turned 0.2 s. A fault the controller latched
+        while starting (a start-up stall of a process) is kept in :data:`STARTUP_FAULTS`
+        and reset.
         """
         for name in ('plant', 'encoder', 'amplifier'):
             self.start(name)
@@ -389,17 +390,17 @@ class LiveGraph:
                'the controller to take a reading')
         since = w.state[0][0]
         deadline = time.monotonic() + START_TIMEOUT
-        while sum(1 for s in list(w.state) if not s[1] and s[3]) <= 200:
+        while not (sum(1 for s in list(w.state)[-300:] if not s[1] and s[3]) > 200
+                   and sum(1 for t in list(w.truth)[-300:] if t[1]) > 200):
             assert time.monotonic() < deadline, (
-                f'timed out after {START_TIMEOUT:g} s: the controller to command 0.2 s')
+                f'timed out after {START_TIMEOUT:g} s: the controller to command 0.2 s '
+                'and the motor to turn')
             faulted = [s for s in list(w.state) if s[1] and s[0] >= since]
             if faulted:
                 STARTUP_FAULTS.append(faulted[0][2])
                 w.reset_fault(timeout=10.0)
                 since = time.time()
             time.sleep(0.02)
-        w.wait(lambda: sum(1 for t in list(w.truth)[-300:] if t[1]) > 200,
-               'the motor to turn 0.2 s')
 
     def __getitem__(self, name: str) -> Process:
         return self.processes[name]
