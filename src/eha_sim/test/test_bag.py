@@ -110,7 +110,7 @@ def test_round_trip_with_anyreader_mcap_and_rclpy(tmp_path: Path) -> None:
     rosbags_command = typestore.types['eha_msgs/msg/MotorCommand'](
         typestore.types['std_msgs/msg/Header'](
             typestore.types['builtin_interfaces/msg/Time'](0, 0), ''),
-        -2.5, False, True)
+        -2.5, False, True, False)
     with BagRecorder(path, METADATA, start_time_ns=1_000) as recorder:
         recorder.add_topic('/eha/controller/state', 'eha_msgs/msg/ControllerState')
         recorder.add_topic('/eha/motor_command', 'eha_msgs/msg/MotorCommand')

@@ -166,6 +166,7 @@ def simulate(
     uses_pressure = loop is not None and hasattr(loop.law, 'on_pressure')
     transducer = PressureTransducer(params, seed) if uses_pressure else None
     offer, poll, on_bytes = scheduler.offer, scheduler.poll, scheduler.on_bytes
+    offer_stop = scheduler.offer_stop
     receive, pending = amplifier.receive, amplifier.pending_output
     next_output = amplifier.next_output_time
     due = next_output()  # the next reply byte; changes only when bytes are sent or taken
@@ -193,16 +194,19 @@ def simulate(
                 if transducer is not None:
                     loop.on_pressure(t, next(pressures))
                 if loop is None:
-                    volts = 0.0
+                    volts, stop = 0.0, False
                     append((nan, position, 0.0, 0.0, 0.0, 0.0, 0, 0, 0))
                 else:
                     on_position(t, position)
                     s = tick(t)
-                    volts = s.volts
+                    volts, stop = s.volts, s.fault
                     append((s.reference, position, s.error, s.gain, s.integral, volts,
-                            s.clamped, s.threshold_raised, s.fault))
+                            s.clamped, s.threshold_raised, stop))
                 if digital:
-                    offer(speed_word(volts), t)
+                    if stop:  # the safety stop, as the amplifier node sends it
+                        offer_stop(t)
+                    else:
+                        offer(speed_word(volts), t)
                     frame = poll(t)
                     if frame:
                         receive(frame, t)
@@ -283,7 +287,8 @@ def write_bag(record: RunRecord, path: str | Path) -> Path:
         bag.write_columns(COMMAND_TOPIC, 'eha_msgs/msg/MotorCommand', stamps, {
             'header.frame_id': '', 'demand_volts': c['volts'],
             'clamped': c['clamped'].astype(bool),
-            'threshold_raised': c['threshold_raised'].astype(bool)})
+            'threshold_raised': c['threshold_raised'].astype(bool),
+            'safety_stop': fault})
         bag.write_columns(TRUTH_TOPIC, 'eha_msgs/msg/PlantTruth', stamps, {
             'header.frame_id': LOAD_FRAME_ID, 'position': tr['position'],
             'velocity': tr['velocity'], 'pressure_1': tr['p1'], 'pressure_2': tr['p2'],
