@@ -283,6 +283,11 @@ class LoadCompensatedParameters:
     reversal_time: float = _param(
         0.1, 'time over which reversal_travel is fed forward', 1e-3, 10.0, 's',
     )
+    pump_floor: float = _param(
+        0.3, 'under load with the reference held, the smallest demand as a fraction of the '
+        'one that balances the leakage (feed-forward plus integrator): the pump never stops',
+        0.0, 1.0, '1',
+    )
     motor_speed_threshold: float = _motor_speed_threshold(0.0)
 
     def __post_init__(self) -> None:
@@ -676,8 +681,13 @@ class LoadCompensatedLaw:
             candidate = ui + p.ki * error * dt
             self._integral_volts = min(max(candidate, min(-VOLTS_LIMIT - fixed, ui)),
                                        max(VOLTS_LIMIT - fixed, ui))
-        volts, raised = apply_motor_speed_threshold(
-            proportional + self._integral_volts + feedforward, error, p.motor_speed_threshold)
+        volts = proportional + self._integral_volts + feedforward
+        if loaded and self._reference_speed == 0.0 and p.pump_floor > 0.0:
+            floor = p.pump_floor * (self._integral_volts + self._leak_per_pa * self._pressure
+                                    / p.velocity_gain)
+            if (volts - floor) * floor < 0.0:
+                volts = floor
+        volts, raised = apply_motor_speed_threshold(volts, error, p.motor_speed_threshold)
         volts, clamped = clamp_volts(volts)
         return _new_output(ControlOutput, (volts, gain, clamped, raised,
                                            self._integral_volts + feedforward))
