@@ -621,6 +621,14 @@ class LoadCompensatedLaw:
             return self.params.kp
         return self._inner
 
+    def _load_held(self) -> bool:
+        """Whether a load is held: the filtered ``|p1 - p2|`` at least ``load_pressure``, or
+        without readings the integrator at least the leakage demand at that pressure."""
+        p = self.params
+        if self._pressure_measured:
+            return abs(self._pressure) >= p.load_pressure
+        return abs(self._integral_volts) * p.velocity_gain >= self._leak_per_pa * p.load_pressure
+
     def _take_reference(self, dt: float) -> None:
         reference, self._pending_reference = self._pending_reference, math.nan
         if math.isnan(reference):
@@ -657,11 +665,12 @@ class LoadCompensatedLaw:
         p = self.params
         self._take_reference(dt)
         self._take_pressure(dt)
+        raw_error = error
         gain = self.gain(error)
-        if abs(error) <= p.error_deadband:
+        loaded = not self._pressure_measured or abs(self._pressure) >= p.load_pressure
+        if abs(error) <= p.error_deadband and self._load_held():
             error = 0.0
         proportional = gain * error
-        loaded = not self._pressure_measured or abs(self._pressure) >= p.load_pressure
         inside = error != 0.0 and (abs(error) < p.integrator_threshold and loaded
                                    or self._reference_speed != 0.0)
         reversal = 0.0
@@ -670,7 +679,8 @@ class LoadCompensatedLaw:
             travel = math.copysign(min(abs(self._reversal_left), rate), self._reversal_left)
             self._reversal_left -= travel
             reversal = travel / dt
-        feedforward = (self._reference_speed + reversal + self._leak_per_pa * self._pressure) \
+        leak = self._leak_per_pa * self._pressure if loaded else 0.0
+        feedforward = (self._reference_speed + reversal + leak) \
             / p.velocity_gain
         if (error == 0.0 and p.hold_time > 0.0 and self._pressure_measured and loaded
                 and self._reference_speed == 0.0):
@@ -682,7 +692,8 @@ class LoadCompensatedLaw:
             self._integral_volts = min(max(candidate, min(-VOLTS_LIMIT - fixed, ui)),
                                        max(VOLTS_LIMIT - fixed, ui))
         volts = proportional + self._integral_volts + feedforward
-        if loaded and self._reference_speed == 0.0 and p.pump_floor > 0.0:
+        if (loaded and self._reference_speed == 0.0 and p.pump_floor > 0.0
+                and abs(raw_error) < p.integrator_threshold):
             floor = p.pump_floor * (self._integral_volts + self._leak_per_pa * self._pressure
                                     / p.velocity_gain)
             if (volts - floor) * floor < 0.0:

@@ -42,11 +42,37 @@ def test_velocity_gain_default_is_table_2_1s_pump_over_area():
                                                                       rel=1e-3)
 
 
-def test_errors_inside_the_deadband_demand_nothing():
-    controller = law(error_deadband=100e-9)
+def test_under_load_errors_inside_the_deadband_demand_no_correction():
+    controller = law(error_deadband=100e-9, pressure_filter_time=0.0, ki=0.0)
+    controller.on_pressure(LOAD_280N)
+    leak = XI * LOAD_280N / DP / KAPPA_V
     for error in (100e-9, -100e-9, 50e-9, 0.0):
-        assert controller.update(error, DT).volts == 0.0
-    assert controller.update(150e-9, DT).volts == pytest.approx(3585.0 * 150e-9, rel=1e-2)
+        assert controller.update(error, DT).volts == pytest.approx(leak, rel=1e-3)
+    assert controller.update(150e-9, DT).volts == pytest.approx(leak + 3585.0 * 150e-9,
+                                                                rel=1e-3)
+
+
+def test_without_a_load_it_is_the_switched_gain_law_near_the_target():
+    # Friction's pressure after a move (10 N) is no load: no deadband, leak or integrator.
+    ours = law(pressure_filter_time=0.0)
+    reference = SwitchedGainLaw(SwitchedGainParameters())
+    for error in (50e-9, -100e-9, 150e-9, 0.0, 3e-6, -4e-6, 50e-9):
+        ours.on_pressure(20e3)
+        a, b = ours.update(error, DT), reference.update(error, DT)
+        assert (a.volts, a.gain) == (pytest.approx(b.volts, abs=1e-15), b.gain)
+    assert ours.integral_volts == 0.0
+
+
+def test_without_readings_the_deadband_waits_for_the_integrator_to_hold_a_load():
+    controller = law(error_deadband=100e-9)
+    assert controller.update(50e-9, DT).volts == pytest.approx((3585.0 + 3000.0 * DT) * 50e-9)
+    # Integrate up to the leakage demand at load_pressure (100 kPa, 2.2 mV), then hold it.
+    held = XI * 100e3 / DP / KAPPA_V
+    while controller.integral_volts < held:
+        controller.update(10e-6, DT)
+    integral = controller.integral_volts
+    assert controller.update(50e-9, DT).volts == pytest.approx(integral)
+    assert controller.integral_volts == integral
 
 
 def test_the_leakage_feed_forward_turns_the_pump_at_the_speed_the_leak_needs():
@@ -169,6 +195,25 @@ def test_on_target_under_load_the_integrator_nulls_the_pressure_drift():
         unloaded.on_pressure(20e3 + rate * k * DT)  # 10 N: friction, not a load
         unloaded.update(50e-9, DT)
     assert unloaded.integral_volts == 0.0
+
+
+def test_under_load_the_pump_never_stops_near_the_target():
+    # A stopped pump restarts only past its pressure-loaded breakaway: under load the
+    # demand keeps pump_floor of the leakage balance (feed-forward plus integrator).
+    leak = XI * LOAD_280N / DP / KAPPA_V
+    floor = law(pressure_filter_time=0.0, ki=0.0, pump_floor=0.3)
+    free = law(pressure_filter_time=0.0, ki=0.0, pump_floor=0.0)
+    for controller in (floor, free):
+        controller.on_pressure(LOAD_280N)
+    assert floor.update(-4e-6, DT).volts == pytest.approx(0.3 * leak, rel=1e-3)
+    assert free.update(-4e-6, DT).volts == pytest.approx(leak - 3585.0 * 4e-6, rel=1e-3)
+    assert free.update(-4e-6, DT).volts < 0.0
+    assert floor.update(1e-6, DT).volts == pytest.approx(leak + 3585.0 * 1e-6, rel=1e-3)
+    far = floor.update(-30e-6, DT).volts  # beyond integrator_threshold: the plain law
+    assert far == pytest.approx(leak - 585.0 * 30e-6, rel=1e-3)
+    unloaded = law(pressure_filter_time=0.0, ki=0.0)
+    unloaded.on_pressure(20e3)
+    assert unloaded.update(-4e-6, DT).volts == pytest.approx(-3585.0 * 4e-6)
 
 
 def test_a_reversal_of_the_reference_feeds_the_reversal_travel_forward():
