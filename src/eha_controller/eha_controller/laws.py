@@ -622,8 +622,11 @@ class LoadCompensatedLaw:
         return self._inner
 
     def _load_held(self) -> bool:
-        """Whether a load is held: the filtered ``|p1 - p2|`` at least ``load_pressure``, or
-        without readings the integrator at least the leakage demand at that pressure."""
+        """Return whether a load is held.
+
+        With readings: the filtered ``|p1 - p2|`` is at least ``load_pressure``; without:
+        the integrator holds at least the leakage demand at that pressure.
+        """
         p = self.params
         if self._pressure_measured:
             return abs(self._pressure) >= p.load_pressure
