@@ -283,6 +283,22 @@ class LoadCompensatedParameters:
     reversal_time: float = _param(
         0.1, 'time over which reversal_travel is fed forward', 1e-3, 10.0, 's',
     )
+    still_time: float = _param(
+        0.02, 'time the load has to stay within one encoder count to count as stuck (its '
+        'next move is a breakaway)', 1e-3, 1.0, 's',
+    )
+    friction_band: float = _param(
+        60e3, 'smallest expected pressure difference between the breakaways up and down, '
+        '2 F_s / A at -30 %: where a breakaway not yet measured is taken', 0.0, 10e6, 'Pa',
+    )
+    centring_time: float = _param(
+        0.6, 'time constant with which, on target under load, the hold moves the pressure to '
+        'the middle of the friction band (0 = it holds the pressure where it is)',
+        0.0, 10.0, 's',
+    )
+    centring_rate: float = _param(
+        20e3, 'largest pressure rate of that move', 0.0, 1e6, 'Pa/s',
+    )
     pump_floor: float = _param(
         0.3, 'under load with the reference held, the smallest demand as a fraction of the '
         'one that balances the leakage (feed-forward plus integrator): the pump never stops',
@@ -327,6 +343,8 @@ def clamp_volts(volts: float) -> tuple[float, bool]:
 
 
 _INF = math.inf
+_ONE_COUNT = 1.5 * THRESHOLD_MIN
+"""Largest move [m] of a resting load: within one encoder count (and rounding)."""
 _new_output = tuple.__new__
 """Builds a :class:`ControlOutput` from a tuple of all five fields, without the named
 constructor's keyword handling (half its cost, once per tick)."""
@@ -587,6 +605,12 @@ class LoadCompensatedLaw:
         self._reversal_left = 0.0
         self._pending_reference = math.nan
         self._pending_pressure = math.nan
+        self._position = math.nan
+        self._still = 0.0
+        self._motion = 0.0
+        self._breakaway = {1.0: math.nan, -1.0: math.nan}
+        self._pressure_now = 0.0
+        self._pressure_before = 0.0
 
     @property
     def integral_volts(self) -> float:
@@ -620,6 +644,48 @@ class LoadCompensatedLaw:
         if abs(error) >= self.params.switched_gain_threshold:
             return self.params.kp
         return self._inner
+
+    def _track_breakaways(self, position: float, dt: float) -> None:
+        """Follow the load's stops and breakaways, and the pressure at each breakaway.
+
+        The load rests while it stays within one encoder count of where it stopped; leaving
+        that after ``still_time`` is a breakaway, and the pressure just before it is the
+        breakaway pressure of that direction (``+1``: up). A stop after motion takes the
+        pressure there as that direction's breakaway until one is measured.
+        """
+        p = self.params
+        if abs(position - self._position) <= _ONE_COUNT:
+            was_still = self._still >= p.still_time
+            self._still += dt
+            if (not was_still and self._still >= p.still_time and self._motion != 0.0
+                    and math.isnan(self._breakaway[self._motion])):
+                self._set_breakaway(self._motion, self._pressure_now)
+            return
+        if not math.isnan(self._position):
+            direction = 1.0 if position > self._position else -1.0
+            if self._still >= p.still_time:
+                self._set_breakaway(direction, self._pressure_before)
+            self._motion = direction
+        self._position = position
+        self._still = 0.0
+
+    def _set_breakaway(self, direction: float, pressure: float) -> None:
+        """Take ``pressure`` as the breakaway in ``direction``; drop a contradicting other."""
+        self._breakaway[direction] = pressure
+        if direction * (pressure - self._breakaway[-direction]) <= 0.0:
+            self._breakaway[-direction] = math.nan
+
+    def _band_centre(self) -> float:
+        """Return the middle of the friction band [Pa], NaN while no breakaway is known.
+
+        A breakaway not yet measured is taken ``friction_band`` from the other one.
+        """
+        up, down = self._breakaway[1.0], self._breakaway[-1.0]
+        if math.isnan(up):
+            up = down + self.params.friction_band
+        if math.isnan(down):
+            down = up - self.params.friction_band
+        return 0.5 * (up + down)
 
     def _load_held(self) -> bool:
         """Return whether a load is held.
@@ -669,6 +735,12 @@ class LoadCompensatedLaw:
         self._take_reference(dt)
         self._take_pressure(dt)
         raw_error = error
+        if self._sensor:
+            self._pressure_before = self._pressure_now
+            fast = self._rate_filters[0]
+            self._pressure_now = fast + self.pressure_rate * p.pressure_rate_time
+            if self._reference_speed == 0.0 and not math.isnan(self._reference):
+                self._track_breakaways(self._reference - error, dt)
         gain = self.gain(error)
         loaded = not self._pressure_measured or abs(self._pressure) >= p.load_pressure
         if abs(error) <= p.error_deadband and self._load_held():
@@ -687,7 +759,13 @@ class LoadCompensatedLaw:
             / p.velocity_gain
         if (error == 0.0 and p.hold_time > 0.0 and self._pressure_measured and loaded
                 and self._reference_speed == 0.0):
-            self._integral_volts -= self.pressure_rate / (p.pressure_gain * p.hold_time) * dt
+            centre = self._band_centre()
+            rate = 0.0
+            if p.centring_time > 0.0 and not math.isnan(centre):
+                rate = min(max((centre - self._pressure_now) / p.centring_time,
+                               -p.centring_rate), p.centring_rate)
+            self._integral_volts += (rate - self.pressure_rate) / (p.pressure_gain
+                                                                   * p.hold_time) * dt
         elif inside:
             fixed = proportional + feedforward
             ui = self._integral_volts

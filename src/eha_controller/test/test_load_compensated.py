@@ -216,6 +216,49 @@ def test_under_load_the_pump_never_stops_near_the_target():
     assert unloaded.update(-4e-6, DT).volts == pytest.approx(-3585.0 * 4e-6)
 
 
+def _hold_slope(controller, errors, pressures):
+    """Run ``errors`` against ``pressures`` at a held reference; return the integrator's
+    slope [V/s] over the last 100 ticks."""
+    integral = []
+    for error, pressure in zip(errors, pressures, strict=True):
+        controller.on_reference(0.04)
+        controller.on_pressure(pressure)
+        controller.update(error, DT)
+        integral.append(controller.integral_volts)
+    return (integral[-1] - integral[-101]) / (100 * DT)
+
+
+def test_on_target_the_hold_moves_the_pressure_to_the_middle_of_the_friction_band():
+    # Stuck 1 um short at 600 kPa, the load breaks away up (three counts), lands on target.
+    errors = [1e-6] * 50 + [850e-9] + [0.0] * 400
+    g = LoadCompensatedParameters().pressure_gain * LoadCompensatedParameters().hold_time
+    centring = law(cross_port_leakage=0.0, pressure_filter_time=0.0)
+    # Up known at 600 kPa, down taken friction_band (60 kPa) below: the middle is 570 kPa,
+    # 30 kPa below, approached at 30 kPa / 0.6 s = 50 kPa/s, limited to centring_rate.
+    slope = _hold_slope(centring, errors, [600e3] * len(errors))
+    assert slope == pytest.approx(-20e3 / g, rel=1e-3)
+    still = law(cross_port_leakage=0.0, pressure_filter_time=0.0, centring_time=0.0)
+    assert _hold_slope(still, errors, [600e3] * len(errors)) == pytest.approx(0.0, abs=1e-9)
+    # Both measured (down at 590 kPa after a slide down): the middle is 595 kPa.
+    both = law(cross_port_leakage=0.0, pressure_filter_time=0.0)
+    errors = [1e-6] * 50 + [850e-9] * 1500 + [1e-6] + [0.0] * 1500
+    pressures = [600e3] * 100 + [590e3] * 2951
+    slope = _hold_slope(both, errors, pressures)
+    assert slope == pytest.approx(5e3 / 0.6 / g, rel=1e-2)
+
+
+def test_a_load_flickering_by_one_count_has_not_broken_away():
+    # A resting load's count may flip by one (the contacts' nanometres): no breakaway, so no
+    # friction band, and the hold only nulls the drift; two counts are a breakaway (down).
+    g = LoadCompensatedParameters().pressure_gain * LoadCompensatedParameters().hold_time
+    flicker = [0.0] * 50 + [50e-9, 0.0] * 200
+    moved = [0.0] * 50 + [100e-9] * 400
+    for errors, slope in ((flicker, 0.0), (moved, 20e3 / g)):
+        controller = law(cross_port_leakage=0.0, pressure_filter_time=0.0)
+        assert _hold_slope(controller, errors, [600e3] * len(errors)) == pytest.approx(
+            slope, rel=1e-3, abs=1e-9)
+
+
 def test_a_reversal_of_the_reference_feeds_the_reversal_travel_forward():
     sine = Sine(100e-6, 0.2, 0.03, delay=0.0)  # peak at t = 1.25 s
     travel, time = 15e-6, 0.1
