@@ -579,9 +579,13 @@ class LoadCompensatedLaw:
     ``reversal_travel`` forward over ``reversal_time`` each time ``r'`` changes sign;
     ``q = xi (p1 - p2) / A`` is the load speed lost to the pump's cross-port leakage at the
     low-pass filtered measured pressure difference (:meth:`on_pressure`; 0 until one
-    arrives). Errors within ``error_deadband`` count as zero; there, under load and with
-    the sensor, ``u_i`` instead nulls the measured pressure's drift (time constant
-    ``hold_time``), so a load that landed stays. Derivation: ``docs/beyond-load.md``.
+    arrives), fed only under load. Under load, errors within ``error_deadband`` count as
+    zero; there, with the sensor, ``u_i`` instead drives the measured pressure to the middle
+    of the friction band between the breakaway pressures seen up and down (time constants
+    ``hold_time``, ``centring_time``), so a load that landed stays. Under load near the
+    target the demand never falls below ``pump_floor`` of the leakage balance. Without a
+    load (the filtered pressure below ``load_pressure``) the law near the target is the
+    switched-gain law. Derivation: ``docs/beyond-load.md``.
     """
 
     name = 'load_compensated'
