@@ -779,8 +779,7 @@ class LoadCompensatedLaw:
         volts = proportional + self._integral_volts + feedforward
         if (loaded and self._reference_speed == 0.0 and p.pump_floor > 0.0
                 and abs(raw_error) < p.integrator_threshold):
-            floor = p.pump_floor * (self._integral_volts + self._leak_per_pa * self._pressure
-                                    / p.velocity_gain)
+            floor = p.pump_floor * (self._integral_volts + leak / p.velocity_gain)
             if (volts - floor) * floor < 0.0:
                 volts = floor
         volts, raised = apply_motor_speed_threshold(volts, error, p.motor_speed_threshold)
