@@ -258,7 +258,7 @@ class LoadCompensatedParameters:
     )
     area: float = _param(5.05e-4, 'actuator pressure area A', 1e-5, 1e-2, 'm^2')
     error_deadband: float = _param(
-        100e-9, 'error magnitude taken as on target: no proportional or integral action '
+        150e-9, 'error magnitude taken as on target: no proportional or integral action '
         '(0 = none)', 0.0, THRESHOLD_MAX, 'm',
     )
     pressure_sensor: str = _param(
