@@ -258,7 +258,7 @@ class LoadCompensatedParameters:
     )
     area: float = _param(5.05e-4, 'actuator pressure area A', 1e-5, 1e-2, 'm^2')
     error_deadband: float = _param(
-        100e-9, 'error magnitude taken as on target: no proportional or integral action '
+        150e-9, 'error magnitude taken as on target: no proportional or integral action '
         '(0 = none)', 0.0, THRESHOLD_MAX, 'm',
     )
     pressure_sensor: str = _param(
@@ -282,6 +282,27 @@ class LoadCompensatedParameters:
     )
     reversal_time: float = _param(
         0.1, 'time over which reversal_travel is fed forward', 1e-3, 10.0, 's',
+    )
+    still_time: float = _param(
+        0.02, 'time the load has to stay within one encoder count to count as stuck (its '
+        'next move is a breakaway)', 1e-3, 1.0, 's',
+    )
+    friction_band: float = _param(
+        60e3, 'smallest expected pressure difference between the breakaways up and down, '
+        '2 F_s / A at -30 %: where a breakaway not yet measured is taken', 0.0, 10e6, 'Pa',
+    )
+    centring_time: float = _param(
+        0.6, 'time constant with which, on target under load, the hold moves the pressure to '
+        'the middle of the friction band (0 = it holds the pressure where it is)',
+        0.0, 10.0, 's',
+    )
+    centring_rate: float = _param(
+        20e3, 'largest pressure rate of that move', 0.0, 1e6, 'Pa/s',
+    )
+    pump_floor: float = _param(
+        0.3, 'under load with the reference held, the smallest demand as a fraction of the '
+        'one that balances the leakage (feed-forward plus integrator): the pump never stops',
+        0.0, 1.0, '1',
     )
     motor_speed_threshold: float = _motor_speed_threshold(0.0)
 
@@ -322,6 +343,8 @@ def clamp_volts(volts: float) -> tuple[float, bool]:
 
 
 _INF = math.inf
+_ONE_COUNT = 1.5 * THRESHOLD_MIN
+"""Largest move [m] of a resting load: within one encoder count (and rounding)."""
 _new_output = tuple.__new__
 """Builds a :class:`ControlOutput` from a tuple of all five fields, without the named
 constructor's keyword handling (half its cost, once per tick)."""
@@ -556,9 +579,13 @@ class LoadCompensatedLaw:
     ``reversal_travel`` forward over ``reversal_time`` each time ``r'`` changes sign;
     ``q = xi (p1 - p2) / A`` is the load speed lost to the pump's cross-port leakage at the
     low-pass filtered measured pressure difference (:meth:`on_pressure`; 0 until one
-    arrives). Errors within ``error_deadband`` count as zero; there, under load and with
-    the sensor, ``u_i`` instead nulls the measured pressure's drift (time constant
-    ``hold_time``), so a load that landed stays. Derivation: ``docs/beyond-load.md``.
+    arrives), fed only under load. Under load, errors within ``error_deadband`` count as
+    zero; there, with the sensor, ``u_i`` instead drives the measured pressure to the middle
+    of the friction band between the breakaway pressures seen up and down (time constants
+    ``hold_time``, ``centring_time``), so a load that landed stays. Under load near the
+    target the demand never falls below ``pump_floor`` of the leakage balance. Without a
+    load (the filtered pressure below ``load_pressure``) the law near the target is the
+    switched-gain law. Derivation: ``docs/beyond-load.md``.
     """
 
     name = 'load_compensated'
@@ -582,6 +609,12 @@ class LoadCompensatedLaw:
         self._reversal_left = 0.0
         self._pending_reference = math.nan
         self._pending_pressure = math.nan
+        self._position = math.nan
+        self._still = 0.0
+        self._motion = 0.0
+        self._breakaway = {1.0: math.nan, -1.0: math.nan}
+        self._pressure_now = 0.0
+        self._pressure_before = 0.0
 
     @property
     def integral_volts(self) -> float:
@@ -615,6 +648,59 @@ class LoadCompensatedLaw:
         if abs(error) >= self.params.switched_gain_threshold:
             return self.params.kp
         return self._inner
+
+    def _track_breakaways(self, position: float, dt: float) -> None:
+        """Follow the load's stops and breakaways, and the pressure at each breakaway.
+
+        The load rests while it stays within one encoder count of where it stopped; leaving
+        that after ``still_time`` is a breakaway, and the pressure just before it is the
+        breakaway pressure of that direction (``+1``: up). A stop after motion takes the
+        pressure there as that direction's breakaway until one is measured.
+        """
+        p = self.params
+        if abs(position - self._position) <= _ONE_COUNT:
+            was_still = self._still >= p.still_time
+            self._still += dt
+            if (not was_still and self._still >= p.still_time and self._motion != 0.0
+                    and math.isnan(self._breakaway[self._motion])):
+                self._set_breakaway(self._motion, self._pressure_now)
+            return
+        if not math.isnan(self._position):
+            direction = 1.0 if position > self._position else -1.0
+            if self._still >= p.still_time:
+                self._set_breakaway(direction, self._pressure_before)
+            self._motion = direction
+        self._position = position
+        self._still = 0.0
+
+    def _set_breakaway(self, direction: float, pressure: float) -> None:
+        """Take ``pressure`` as the breakaway in ``direction``; drop a contradicting other."""
+        self._breakaway[direction] = pressure
+        if direction * (pressure - self._breakaway[-direction]) <= 0.0:
+            self._breakaway[-direction] = math.nan
+
+    def _band_centre(self) -> float:
+        """Return the middle of the friction band [Pa], NaN while no breakaway is known.
+
+        A breakaway not yet measured is taken ``friction_band`` from the other one.
+        """
+        up, down = self._breakaway[1.0], self._breakaway[-1.0]
+        if math.isnan(up):
+            up = down + self.params.friction_band
+        if math.isnan(down):
+            down = up - self.params.friction_band
+        return 0.5 * (up + down)
+
+    def _load_held(self) -> bool:
+        """Return whether a load is held.
+
+        With readings: the filtered ``|p1 - p2|`` is at least ``load_pressure``; without:
+        the integrator holds at least the leakage demand at that pressure.
+        """
+        p = self.params
+        if self._pressure_measured:
+            return abs(self._pressure) >= p.load_pressure
+        return abs(self._integral_volts) * p.velocity_gain >= self._leak_per_pa * p.load_pressure
 
     def _take_reference(self, dt: float) -> None:
         reference, self._pending_reference = self._pending_reference, math.nan
@@ -652,11 +738,18 @@ class LoadCompensatedLaw:
         p = self.params
         self._take_reference(dt)
         self._take_pressure(dt)
+        raw_error = error
+        if self._sensor:
+            self._pressure_before = self._pressure_now
+            fast = self._rate_filters[0]
+            self._pressure_now = fast + self.pressure_rate * p.pressure_rate_time
+            if self._reference_speed == 0.0 and not math.isnan(self._reference):
+                self._track_breakaways(self._reference - error, dt)
         gain = self.gain(error)
-        if abs(error) <= p.error_deadband:
+        loaded = not self._pressure_measured or abs(self._pressure) >= p.load_pressure
+        if abs(error) <= p.error_deadband and self._load_held():
             error = 0.0
         proportional = gain * error
-        loaded = not self._pressure_measured or abs(self._pressure) >= p.load_pressure
         inside = error != 0.0 and (abs(error) < p.integrator_threshold and loaded
                                    or self._reference_speed != 0.0)
         reversal = 0.0
@@ -665,19 +758,31 @@ class LoadCompensatedLaw:
             travel = math.copysign(min(abs(self._reversal_left), rate), self._reversal_left)
             self._reversal_left -= travel
             reversal = travel / dt
-        feedforward = (self._reference_speed + reversal + self._leak_per_pa * self._pressure) \
+        leak = self._leak_per_pa * self._pressure if loaded else 0.0
+        feedforward = (self._reference_speed + reversal + leak) \
             / p.velocity_gain
         if (error == 0.0 and p.hold_time > 0.0 and self._pressure_measured and loaded
                 and self._reference_speed == 0.0):
-            self._integral_volts -= self.pressure_rate / (p.pressure_gain * p.hold_time) * dt
+            centre = self._band_centre()
+            rate = 0.0
+            if p.centring_time > 0.0 and not math.isnan(centre):
+                rate = min(max((centre - self._pressure_now) / p.centring_time,
+                               -p.centring_rate), p.centring_rate)
+            self._integral_volts += (rate - self.pressure_rate) / (p.pressure_gain
+                                                                   * p.hold_time) * dt
         elif inside:
             fixed = proportional + feedforward
             ui = self._integral_volts
             candidate = ui + p.ki * error * dt
             self._integral_volts = min(max(candidate, min(-VOLTS_LIMIT - fixed, ui)),
                                        max(VOLTS_LIMIT - fixed, ui))
-        volts, raised = apply_motor_speed_threshold(
-            proportional + self._integral_volts + feedforward, error, p.motor_speed_threshold)
+        volts = proportional + self._integral_volts + feedforward
+        if (loaded and self._reference_speed == 0.0 and p.pump_floor > 0.0
+                and abs(raw_error) < p.integrator_threshold):
+            floor = p.pump_floor * (self._integral_volts + leak / p.velocity_gain)
+            if (volts - floor) * floor < 0.0:
+                volts = floor
+        volts, raised = apply_motor_speed_threshold(volts, error, p.motor_speed_threshold)
         volts, clamped = clamp_volts(volts)
         return _new_output(ControlOutput, (volts, gain, clamped, raised,
                                            self._integral_volts + feedforward))

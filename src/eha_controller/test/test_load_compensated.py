@@ -42,11 +42,37 @@ def test_velocity_gain_default_is_table_2_1s_pump_over_area():
                                                                       rel=1e-3)
 
 
-def test_errors_inside_the_deadband_demand_nothing():
-    controller = law(error_deadband=100e-9)
+def test_under_load_errors_inside_the_deadband_demand_no_correction():
+    controller = law(error_deadband=100e-9, pressure_filter_time=0.0, ki=0.0)
+    controller.on_pressure(LOAD_280N)
+    leak = XI * LOAD_280N / DP / KAPPA_V
     for error in (100e-9, -100e-9, 50e-9, 0.0):
-        assert controller.update(error, DT).volts == 0.0
-    assert controller.update(150e-9, DT).volts == pytest.approx(3585.0 * 150e-9, rel=1e-2)
+        assert controller.update(error, DT).volts == pytest.approx(leak, rel=1e-3)
+    assert controller.update(150e-9, DT).volts == pytest.approx(leak + 3585.0 * 150e-9,
+                                                                rel=1e-3)
+
+
+def test_without_a_load_it_is_the_switched_gain_law_near_the_target():
+    # Friction's pressure after a move (10 N) is no load: no deadband, leak or integrator.
+    ours = law(pressure_filter_time=0.0)
+    reference = SwitchedGainLaw(SwitchedGainParameters())
+    for error in (50e-9, -100e-9, 150e-9, 0.0, 3e-6, -4e-6, 50e-9):
+        ours.on_pressure(20e3)
+        a, b = ours.update(error, DT), reference.update(error, DT)
+        assert (a.volts, a.gain) == (pytest.approx(b.volts, abs=1e-15), b.gain)
+    assert ours.integral_volts == 0.0
+
+
+def test_without_readings_the_deadband_waits_for_the_integrator_to_hold_a_load():
+    controller = law(error_deadband=100e-9)
+    assert controller.update(50e-9, DT).volts == pytest.approx((3585.0 + 3000.0 * DT) * 50e-9)
+    # Integrate up to the leakage demand at load_pressure (100 kPa, 2.2 mV), then hold it.
+    held = XI * 100e3 / DP / KAPPA_V
+    while controller.integral_volts < held:
+        controller.update(10e-6, DT)
+    integral = controller.integral_volts
+    assert controller.update(50e-9, DT).volts == pytest.approx(integral)
+    assert controller.integral_volts == integral
 
 
 def test_the_leakage_feed_forward_turns_the_pump_at_the_speed_the_leak_needs():
@@ -169,6 +195,68 @@ def test_on_target_under_load_the_integrator_nulls_the_pressure_drift():
         unloaded.on_pressure(20e3 + rate * k * DT)  # 10 N: friction, not a load
         unloaded.update(50e-9, DT)
     assert unloaded.integral_volts == 0.0
+
+
+def test_under_load_the_pump_never_stops_near_the_target():
+    # A stopped pump restarts only past its pressure-loaded breakaway: under load the
+    # demand keeps pump_floor of the leakage balance (feed-forward plus integrator).
+    leak = XI * LOAD_280N / DP / KAPPA_V
+    floor = law(pressure_filter_time=0.0, ki=0.0, pump_floor=0.3)
+    free = law(pressure_filter_time=0.0, ki=0.0, pump_floor=0.0)
+    for controller in (floor, free):
+        controller.on_pressure(LOAD_280N)
+    assert floor.update(-4e-6, DT).volts == pytest.approx(0.3 * leak, rel=1e-3)
+    assert free.update(-4e-6, DT).volts == pytest.approx(leak - 3585.0 * 4e-6, rel=1e-3)
+    assert free.update(-4e-6, DT).volts < 0.0
+    assert floor.update(1e-6, DT).volts == pytest.approx(leak + 3585.0 * 1e-6, rel=1e-3)
+    far = floor.update(-30e-6, DT).volts  # beyond integrator_threshold: the plain law
+    assert far == pytest.approx(leak - 585.0 * 30e-6, rel=1e-3)
+    unloaded = law(pressure_filter_time=0.0, ki=0.0)
+    unloaded.on_pressure(20e3)
+    assert unloaded.update(-4e-6, DT).volts == pytest.approx(-3585.0 * 4e-6)
+
+
+def _hold_slope(controller, errors, pressures):
+    """Run ``errors`` against ``pressures`` at a held reference; return the integrator's
+    slope [V/s] over the last 100 ticks."""
+    integral = []
+    for error, pressure in zip(errors, pressures, strict=True):
+        controller.on_reference(0.04)
+        controller.on_pressure(pressure)
+        controller.update(error, DT)
+        integral.append(controller.integral_volts)
+    return (integral[-1] - integral[-101]) / (100 * DT)
+
+
+def test_on_target_the_hold_moves_the_pressure_to_the_middle_of_the_friction_band():
+    # Stuck 1 um short at 600 kPa, the load breaks away up (three counts), lands on target.
+    errors = [1e-6] * 50 + [850e-9] + [0.0] * 400
+    g = LoadCompensatedParameters().pressure_gain * LoadCompensatedParameters().hold_time
+    centring = law(cross_port_leakage=0.0, pressure_filter_time=0.0)
+    # Up known at 600 kPa, down taken friction_band (60 kPa) below: the middle is 570 kPa,
+    # 30 kPa below, approached at 30 kPa / 0.6 s = 50 kPa/s, limited to centring_rate.
+    slope = _hold_slope(centring, errors, [600e3] * len(errors))
+    assert slope == pytest.approx(-20e3 / g, rel=1e-3)
+    still = law(cross_port_leakage=0.0, pressure_filter_time=0.0, centring_time=0.0)
+    assert _hold_slope(still, errors, [600e3] * len(errors)) == pytest.approx(0.0, abs=1e-9)
+    # Both measured (down at 590 kPa after a slide down): the middle is 595 kPa.
+    both = law(cross_port_leakage=0.0, pressure_filter_time=0.0)
+    errors = [1e-6] * 50 + [850e-9] * 1500 + [1e-6] + [0.0] * 1500
+    pressures = [600e3] * 100 + [590e3] * 2951
+    slope = _hold_slope(both, errors, pressures)
+    assert slope == pytest.approx(5e3 / 0.6 / g, rel=1e-2)
+
+
+def test_a_load_flickering_by_one_count_has_not_broken_away():
+    # A resting load's count may flip by one (the contacts' nanometres): no breakaway, so no
+    # friction band, and the hold only nulls the drift; two counts are a breakaway (down).
+    g = LoadCompensatedParameters().pressure_gain * LoadCompensatedParameters().hold_time
+    flicker = [0.0] * 50 + [50e-9, 0.0] * 200
+    moved = [0.0] * 50 + [100e-9] * 400
+    for errors, slope in ((flicker, 0.0), (moved, 20e3 / g)):
+        controller = law(cross_port_leakage=0.0, pressure_filter_time=0.0)
+        assert _hold_slope(controller, errors, [600e3] * len(errors)) == pytest.approx(
+            slope, rel=1e-3, abs=1e-9)
 
 
 def test_a_reversal_of_the_reference_feeds_the_reversal_travel_forward():
