@@ -71,6 +71,14 @@ def test_a_yaml_syntax_error_names_file_line_and_column(
     ({'duration': 'long'}, "scenario 'mine': duration must be a number"),
     ({'plant': {'mas': 1.0}}, "scenario 'mine': bad plant override"),
     ({'controllers': ['fuzy']}, "scenario 'mine': unknown controller 'fuzy'"),
+    ({'controller_variants': {'proportional': [{'kp': 1.0}]}},
+     "scenario 'mine': controller_variants: 'proportional' is not one of the scenario's"),
+    ({'controller_variants': {'fuzzy': {'motor_speed_threshold': 0.0}}},
+     "scenario 'mine': controller_variants: fuzzy must be a list of parameter mappings"),
+    ({'controller_variants': {'fuzzy': [{}]}},
+     "scenario 'mine': controller_variants: fuzzy must be a list of parameter mappings"),
+    ({'controller_variants': [{'motor_speed_threshold': 0.0}]},
+     "scenario 'mine': controller_variants must be a mapping"),
 ])
 def test_a_malformed_scenario_is_refused_before_anything_is_written(
     tmp_path: Path, capsys: pytest.CaptureFixture, changes: dict, expected: str

@@ -9,6 +9,7 @@ import pytest
 import yaml
 
 from eha_sim.campaign.experiment import main
+from eha_sim.campaign.fidelity import UNTHRESHOLDED_KEY
 from eha_sim.campaign.pool import default_jobs, process_pool
 from eha_sim.campaign.runs import live_command, plan
 from eha_sim.campaign.scenarios import load_scenarios, run_scenario
@@ -63,8 +64,19 @@ def test_a_live_run_hands_its_scenario_to_the_graph_and_the_recorder(tmp_path):
 def test_a_controller_filter_never_leaves_out_the_open_loop_runs(tmp_path):
     scenarios = load_scenarios()
     tasks = plan(scenarios, ['drift_digital', 'step_1cm'], ['fuzzy'], 1, tmp_path)
-    assert sorted((t.scenario, t.controller) for t in tasks) == [
-        ('drift_digital', 'open_loop'), ('step_1cm', 'fuzzy')]
+    assert sorted((t.scenario, t.controller, t.parameters) for t in tasks) == [
+        ('drift_digital', 'open_loop', ()), ('step_1cm', 'fuzzy', ()),
+        ('step_1cm', 'fuzzy', (('motor_speed_threshold', 0.0),))]
+
+
+def test_a_controller_variant_runs_beside_the_controller_in_its_own_directory(tmp_path):
+    # Table 6.4's scenario runs the fuzzy controller without its 1 rpm threshold as well,
+    # for the text's "too slow" claim; the variant's bags go beside the fuzzy ones.
+    tasks = plan(load_scenarios(), ['step_10um'], ['fuzzy'], 2, tmp_path)
+    assert sorted(str(t.bag.relative_to(tmp_path)) for t in tasks) == [
+        'bags/step_10um/fuzzy/run01', 'bags/step_10um/fuzzy/run02',
+        f'bags/step_10um/{UNTHRESHOLDED_KEY}/run01', f'bags/step_10um/{UNTHRESHOLDED_KEY}/run02']
+    assert [t.seed for t in tasks] == [1, 2, 1, 2]
 
 
 def test_a_scenarios_file_without_scenario_names_runs_every_scenario_of_it(tmp_path):

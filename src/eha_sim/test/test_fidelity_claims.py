@@ -2,7 +2,19 @@
 
 from __future__ import annotations
 
-from eha_sim.campaign.fidelity import QUOTES, UNTHRESHOLDED_KEY, claim_checks, claims_summary
+from dataclasses import replace
+
+from eha_sim.campaign.fidelity import (
+    QUOTES,
+    TOO_SLOW_TABLES,
+    UNTHRESHOLDED_KEY,
+    claim_checks,
+    claim_jobs,
+    claims_summary,
+    unevaluated_claims,
+)
+from eha_sim.campaign.scenarios import THESIS_TABLES, load_scenarios, variant_name
+from eha_sim.plant.model import PlantParameters
 
 
 def _entry(error: float, settle: float | None = None, settle_std: float = 0.1,
@@ -103,3 +115,52 @@ def test_no_fuzzy_runs_no_claims() -> None:
     results = {'tables': {'6.1': {'switched': _entry(133, 3.26, overshoot=0.0176),
                                   'proportional': _entry(400, 3.4, overshoot=-0.00265)}}}
     assert claim_checks(results) == []
+
+
+def test_claims_whose_runs_were_not_selected_are_named_with_the_runs_missing() -> None:
+    # Table 6.4 with the fuzzy controller alone; Table 6.1 without its unthresholded runs.
+    results = {'tables': {'6.4': {'fuzzy': _entry(40)}, **_table_6_1(_entry(40, 2.0))['tables']}}
+    assert unevaluated_claims(results) == [
+        'too_slow (6.1): no fuzzy without the 1 rpm threshold runs',
+        'best (6.4): no switched-gain, proportional runs',
+        'too_slow (6.4): no fuzzy without the 1 rpm threshold runs']
+    results['tables']['6.4'][UNTHRESHOLDED_KEY] = _entry(500)
+    assert 'too_slow' in {c.claim for c in claim_checks(results)}
+    assert len(unevaluated_claims(results)) == 2
+    # No fuzzy run at all: every claim of the table is named, none is checked.
+    pc_only = {'tables': {'6.7': {'proportional': {'error_um': [97.0, 0.5]}}}}
+    assert claim_checks(pc_only) == []
+    assert unevaluated_claims(pc_only) == ['best (6.7): no fuzzy, switched-gain runs']
+
+
+def test_every_claim_of_the_thesis_tables_is_evaluable_from_the_scenarios_runs() -> None:
+    # The thesis matrix runs, per table, every controller key a claim needs there: the
+    # unthresholded fuzzy controller on the "too slow" tables by its controller_variants.
+    scenarios = load_scenarios()
+    keys: dict[str, set[str]] = {}
+    for scenario in scenarios.values():
+        if scenario.table in THESIS_TABLES:
+            names = {variant_name(c, p) for c, p in scenario.runs()}
+            keys.setdefault(scenario.table, set()).update(
+                {'switched_gain': 'switched'}.get(n, n) for n in names)
+    entry = _entry(40, 2.0, overshoot=0.001)
+    results = {'tables': {t: dict.fromkeys(k, entry) for t, k in keys.items()}}
+    assert set(results['tables']) == set(THESIS_TABLES)
+    assert unevaluated_claims(results) == []
+    assert {c.table for c in claim_checks(results) if c.claim == 'too_slow'} == set(
+        TOO_SLOW_TABLES)
+    assert len(claim_checks(results)) == 23
+
+
+def test_the_claims_fuzzy_runs_are_the_fuzzy_variants_of_the_table_scenarios() -> None:
+    scenarios = load_scenarios()
+    params = PlantParameters()
+    jobs = claim_jobs(params, [5, 6], scenarios)
+    unthresholded = {(s.table, seed) for s, c, p, seed, _ in jobs
+                     if p == {'motor_speed_threshold': 0.0}}
+    assert unthresholded == {(t, seed) for t in TOO_SLOW_TABLES for seed in (5, 6)}
+    assert {c for _, c, _, _, _ in jobs} == {'fuzzy'}
+    assert len(jobs) == 2 * (len(THESIS_TABLES) + len(TOO_SLOW_TABLES))
+    # A scenario file without the variant gives the fuzzy runs alone.
+    plain = {'step_10um': replace(scenarios['step_10um'], controller_variants={})}
+    assert [(c, p) for _, c, p, _, _ in claim_jobs(params, [1], plain)] == [('fuzzy', {})]

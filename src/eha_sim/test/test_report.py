@@ -84,6 +84,10 @@ def test_results_json_is_keyed_like_thesis_results(campaign: dict) -> None:
     assert runs['live/bags/step_1cm/proportional/run01', 'live']['values']
     assert results['fidelity']['summary'] == fidelity_summary(results, thesis)
     assert results['fidelity']['claims'] == []  # no fuzzy run: no text claim can be decided
+    assert results['fidelity']['claims_not_evaluated'] == [
+        'best (6.1): no fuzzy runs', 'faster (6.1): no fuzzy runs',
+        'overshoot_6.1 (6.1): no fuzzy runs',
+        'too_slow (6.1): no fuzzy, fuzzy without the 1 rpm threshold runs']
 
 
 def test_bags_are_found_and_carry_their_scenario(campaign: dict) -> None:
@@ -193,6 +197,8 @@ def test_markdown_tables_fidelity_and_skipped_bag(campaign: dict) -> None:
     assert '| Proportional — ours (n=2) |' in text
     assert re.search(r'fidelity: \d+/\d+ cells meet the goal, \d+/\d+ orderings kept', text)
     assert f'eha_bag recover {campaign["killed"]}' in text
+    assert ('Text claims not evaluated, their runs not selected in this campaign '
+            '(`experiment --full` runs them all): best (6.1): no fuzzy runs;') in text
     skipped = [r for r in campaign['results']['runs'] if 'skipped' in r]
     assert [r['bag'] for r in skipped] == ['bags/step_1cm/proportional/run03']
 

@@ -7,6 +7,8 @@
 #   title            one line for reports
 #   controllers      controllers to run (proportional, switched_gain, fuzzy, nonlinear_pi)
 #   controller_parameters  optional overrides, e.g. {nonlinear_pi: {ki: 500}}
+#   controller_variants    optional extra runs of a listed controller beside its own, each
+#                    with these parameters, e.g. {fuzzy: [{motor_speed_threshold: 0.0}]}
 #   start_position   load position at rest at t = 0 [m]
 #   reference        {kind: step, amplitude [m], delay [s]} | {kind: sine, amplitude [m],
 #                    frequency [Hz], bias [m], delay [s]} | {kind: hold}
@@ -27,6 +29,8 @@ scenarios:
     table: '6.1'
     title: 1 cm step, inertial load
     controllers: [proportional, switched_gain, fuzzy]
+    # Section 5.8's "too slow" below 1 rpm: the fuzzy controller without its threshold.
+    controller_variants: {fuzzy: [{motor_speed_threshold: 0.0}]}
     start_position: 0.01
     reference: {kind: step, amplitude: 0.01, delay: 1.0}
     duration: 10.0
@@ -51,6 +55,8 @@ scenarios:
     table: '6.4'
     title: 10 um step, inertial load
     controllers: [proportional, switched_gain, fuzzy]
+    # Section 5.8's "too slow" below 1 rpm: the fuzzy controller without its threshold.
+    controller_variants: {fuzzy: [{motor_speed_threshold: 0.0}]}
     start_position: 0.01
     reference: {kind: step, amplitude: 10.0e-6, delay: 1.0}
     duration: 10.0

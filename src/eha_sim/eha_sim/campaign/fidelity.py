@@ -22,7 +22,7 @@ from eha_sim.batch.runner import simulate
 from eha_sim.campaign.analysis import order, ordering_kept
 from eha_sim.campaign.measurement import Log, RunMetrics, analyse_record
 from eha_sim.campaign.results import SETTLE_COUNTING_UNSETTLED, results_document, table_sort_key
-from eha_sim.campaign.scenarios import Scenario, load_scenarios
+from eha_sim.campaign.scenarios import THESIS_TABLES, Scenario, load_scenarios
 from eha_sim.plant.model import PlantParameters, config_path
 
 GOAL_METRICS = ('settle_s', 'overshoot_pct', 'error_nm', 'error_um')
@@ -40,12 +40,12 @@ GOAL_ABSOLUTE_BELOW_NM = 100.0
 Job = tuple[Scenario, str, Mapping[str, Any], int, PlantParameters]
 """One batch run: scenario, controller, its parameters, seed, plant parameters."""
 
-UNTHRESHOLDED = {'motor_speed_threshold': 0.0}
-"""The fuzzy controller's parameters without section 5.8's motor-speed threshold."""
 UNTHRESHOLDED_KEY = 'fuzzy_motor_speed_threshold0'
-"""Its results.json key (the variant's name)."""
+"""results.json key of the fuzzy controller without section 5.8's motor-speed threshold
+(``motor_speed_threshold: 0``, the variant's name)."""
 TOO_SLOW_TABLES = ('6.1', '6.4')
-"""Tables whose scenarios run the unthresholded fuzzy controller for the "too slow" claim."""
+"""Tables the "too slow" claim is checked on: their scenarios run the unthresholded fuzzy
+controller beside the fuzzy one (``controller_variants`` in ``scenarios/thesis.yaml``)."""
 TOO_SLOW_FACTOR = 2.0
 """Without the threshold the error is at least this many times the thresholded one..."""
 TOO_SLOW_MARGIN_NM = 50.0
@@ -267,55 +267,93 @@ def _below(claim: str, table: str, fuzzy: float | None, other: float | None,
                       f'{what}: fuzzy {fuzzy:.4g}, other {other:.4g}')
 
 
+CLAIM_RUNS: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
+    'best': (THESIS_TABLES, ('fuzzy', 'switched', 'proportional')),
+    'faster': (('6.1',), ('fuzzy', 'switched', 'proportional')),
+    'overshoot_6.1': (('6.1',), ('fuzzy', 'switched')),
+    'overshoot_6.2': (('6.2',), ('fuzzy', 'switched')),
+    'superior_6.3': (('6.3',), ('fuzzy', 'switched')),
+    'too_slow': (TOO_SLOW_TABLES, ('fuzzy', UNTHRESHOLDED_KEY)),
+}
+"""Per claim (a :data:`QUOTES` key): the tables it is checked on and the results.json
+controller keys it needs there."""
+
+RUN_NAMES = {'fuzzy': 'fuzzy', 'switched': 'switched-gain', 'proportional': 'proportional',
+             UNTHRESHOLDED_KEY: 'fuzzy without the 1 rpm threshold'}
+"""How a missing controller key is named when a claim cannot be evaluated."""
+
+
+def _check_claim(claim: str, table: str, entry: Mapping[str, Any]) -> list[ClaimCheck | None]:
+    """Check one claim on one table whose entry holds every run it needs."""
+    fuzzy = entry['fuzzy']
+    if claim == 'best':
+        others = [entry[c] for c in ('switched', 'proportional')]
+        return [_below('best', table, _error_nm(fuzzy), min(_error_nm(o) for o in others),
+                       'mean error nm')]
+    if claim == 'faster':
+        group = [entry[c] for c in ('fuzzy', 'switched', 'proportional')]
+        settle = [_goal_value(e, 'settle_s')[0] for e in group]
+        spread = [_std(e, 'settle_s') + 1e9 * _unsettled(e) for e in group]
+        return [_below('faster 6.1 mean', table, settle[0], min(settle[1:]),
+                       'mean settling s'),
+                _below('faster 6.1 spread', table, spread[0], min(spread[1:]),
+                       'settling std s (+1e9 per unsettled run)')]
+    if claim == 'too_slow':
+        on, off = _error_nm(fuzzy), _error_nm(entry[UNTHRESHOLDED_KEY])
+        if on is None or off is None:
+            return []
+        kept = off >= max(TOO_SLOW_FACTOR * on, on + TOO_SLOW_MARGIN_NM)
+        return [ClaimCheck('too_slow', table, QUOTES['too_slow'], on, off, kept,
+                           f'mean error nm: 1 rpm threshold {on:.4g}, none {off:.4g}')]
+    switched = entry['switched']
+    mean = [abs(v) if v is not None else None
+            for v in (_mean(fuzzy, 'overshoot_pct'), _mean(switched, 'overshoot_pct'))]
+    checks = [_below(f'{claim} overshoot', table, *mean, '|mean overshoot| %')]
+    if table == '6.1':
+        checks.append(_below(f'{claim} spread', table, _std(fuzzy, 'overshoot_pct'),
+                             _std(switched, 'overshoot_pct'), 'overshoot std %'))
+    if table == '6.3':
+        checks.append(_below(f'{claim} settling', table, _goal_value(fuzzy, 'settle_s')[0],
+                             _goal_value(switched, 'settle_s')[0], 'mean settling s'))
+    return checks
+
+
 def claim_checks(results: Mapping[str, Any]) -> list[ClaimCheck]:
     """Check the text's claims about the fuzzy controller on a results document.
 
-    Only claims whose controllers the results hold are listed: lowest mean steady-state
-    error in every table (ties go against it); Table 6.1's shorter mean settling time
-    (unsettled runs at the record's end) and smaller spread than both other controllers,
-    and smaller, more consistent overshoot than the SGC; Table 6.2's and 6.3's smaller
-    overshoot and 6.3's shorter settling than the SGC; and, where the unthresholded fuzzy
-    controller ran, "too slow" without the threshold: its error at least
-    :data:`TOO_SLOW_FACTOR` times and :data:`TOO_SLOW_MARGIN_NM` above the thresholded one.
+    Only claims whose runs (:data:`CLAIM_RUNS`) the results hold are listed: lowest mean
+    steady-state error in every table (ties go against it); Table 6.1's shorter mean
+    settling time (unsettled runs at the record's end) and smaller spread than both other
+    controllers, and smaller, more consistent overshoot than the SGC; Table 6.2's and 6.3's
+    smaller overshoot and 6.3's shorter settling than the SGC; and "too slow" without the
+    threshold: the unthresholded error at least :data:`TOO_SLOW_FACTOR` times and
+    :data:`TOO_SLOW_MARGIN_NM` above the thresholded one.
     """
     checks: list[ClaimCheck | None] = []
     tables = results.get('tables', {})
     for table in sorted(tables, key=table_sort_key):
         entry = tables[table]
-        fuzzy = entry.get('fuzzy')
-        if fuzzy is None:
-            continue
-        others = [entry[c] for c in ('switched', 'proportional') if c in entry]
-        if len(others) == 2:
-            checks.append(_below('best', table, _error_nm(fuzzy),
-                                 min(_error_nm(o) for o in others), 'mean error nm'))
-        switched = entry.get('switched')
-        if table == '6.1' and len(others) == 2:
-            settle = [_goal_value(e, 'settle_s')[0] for e in (fuzzy, *others)]
-            checks.append(_below('faster 6.1 mean', table, settle[0], min(settle[1:]),
-                                 'mean settling s'))
-            spread = [_std(e, 'settle_s') + 1e9 * _unsettled(e) for e in (fuzzy, *others)]
-            checks.append(_below('faster 6.1 spread', table, spread[0], min(spread[1:]),
-                                 'settling std s (+1e9 per unsettled run)'))
-        if switched is not None and table in ('6.1', '6.2', '6.3'):
-            claim = 'superior_6.3' if table == '6.3' else f'overshoot_{table}'
-            mean = [abs(v) if v is not None else None
-                    for v in (_mean(fuzzy, 'overshoot_pct'), _mean(switched, 'overshoot_pct'))]
-            checks.append(_below(f'{claim} overshoot', table, *mean, '|mean overshoot| %'))
-            if table == '6.1':
-                checks.append(_below(f'{claim} spread', table, _std(fuzzy, 'overshoot_pct'),
-                                     _std(switched, 'overshoot_pct'), 'overshoot std %'))
-            if table == '6.3':
-                checks.append(_below(f'{claim} settling', table,
-                                     _goal_value(fuzzy, 'settle_s')[0],
-                                     _goal_value(switched, 'settle_s')[0], 'mean settling s'))
-        unthresholded = entry.get(UNTHRESHOLDED_KEY)
-        on, off = _error_nm(fuzzy), _error_nm(unthresholded)
-        if on is not None and off is not None:
-            kept = off >= max(TOO_SLOW_FACTOR * on, on + TOO_SLOW_MARGIN_NM)
-            checks.append(ClaimCheck('too_slow', table, QUOTES['too_slow'], on, off, kept,
-                                     f'mean error nm: 1 rpm threshold {on:.4g}, none {off:.4g}'))
+        for claim, (claim_tables, needs) in CLAIM_RUNS.items():
+            if table in claim_tables and all(k in entry for k in needs):
+                checks += _check_claim(claim, table, entry)
     return [c for c in checks if c is not None]
+
+
+def unevaluated_claims(results: Mapping[str, Any]) -> list[str]:
+    """Name the claims on the results' tables that could not be checked, and the runs missing.
+
+    A claim is listed for every table of the results it applies to whose runs
+    (:data:`CLAIM_RUNS`) were not all selected, e.g. ``too_slow (6.4): no fuzzy without the
+    1 rpm threshold runs``.
+    """
+    missing = []
+    tables = results.get('tables', {})
+    for table in sorted(tables, key=table_sort_key):
+        for claim, (claim_tables, needs) in CLAIM_RUNS.items():
+            absent = [RUN_NAMES[k] for k in needs if k not in tables[table]]
+            if table in claim_tables and absent:
+                missing.append(f'{claim} ({table}): no {", ".join(absent)} runs')
+    return missing
 
 
 def claims_summary(checks: Sequence[ClaimCheck]) -> str:
@@ -341,11 +379,9 @@ def table_jobs(params: PlantParameters, seeds: Sequence[int],
 
 def claim_jobs(params: PlantParameters, seeds: Sequence[int],
                scenarios: Mapping[str, Scenario]) -> list[Job]:
-    """Return the claims' fuzzy runs: every thesis table, unthresholded on TOO_SLOW_TABLES."""
-    tabled = [s for s in scenarios.values() if s.table]
-    return [(s, 'fuzzy', {}, seed, params) for s in tabled for seed in seeds] + [
-        (s, 'fuzzy', UNTHRESHOLDED, seed, params) for s in tabled
-        if s.table in TOO_SLOW_TABLES for seed in seeds]
+    """Return the claims' fuzzy runs: every fuzzy variant of every thesis-table scenario."""
+    return [(s, c, p, seed, params) for s in scenarios.values() if s.table
+            for c, p in s.runs() if c == 'fuzzy' for seed in seeds]
 
 
 def _measure(job: Job) -> RunMetrics:
@@ -381,9 +417,10 @@ def simulate_runs(params: PlantParameters, seeds: Sequence[int], pool: Executor 
 
 def simulate_claim_runs(params: PlantParameters, seeds: Sequence[int],
                         pool: Executor | None = None,
-                        scenarios: Mapping[str, Scenario] | None = None) -> list[RunMetrics]:
-    """Measure :func:`claim_jobs` (in ``pool``'s processes when given)."""
-    return _measure_jobs(claim_jobs(params, seeds, scenarios or load_scenarios()), pool, None)
+                        scenarios: Mapping[str, Scenario] | None = None,
+                        log: Log | None = None) -> list[RunMetrics]:
+    """Measure :func:`claim_jobs` (in ``pool``'s processes when given; progress to log)."""
+    return _measure_jobs(claim_jobs(params, seeds, scenarios or load_scenarios()), pool, log)
 
 
 def judge(runs: Sequence[RunMetrics], thesis: Mapping[str, Any]

@@ -3,7 +3,8 @@
 Tables 6.1-6.14's scenarios run ``--runs`` times with PC and SGC, measured in memory, and the
 all-runs means and every block of 10 runs (one repeat of the thesis's experiment) judged by
 the report's rule (docs/campaign.md). Exit status 0 when every cell and ordering of the
-all-runs means meets the goal, 1 when one misses, 2 for bad arguments.
+all-runs means meets the goal, 1 when one misses, 2 for bad arguments. ``--claims`` also
+runs the fuzzy controller on the same seeds and prints the thesis text's claims about it.
 """
 
 from __future__ import annotations
@@ -13,8 +14,8 @@ import sys
 from pathlib import Path
 
 from eha_sim.campaign import arguments
-from eha_sim.campaign.fidelity import load_thesis_results, simulate_runs
-from eha_sim.campaign.held_out import check, format_check
+from eha_sim.campaign.fidelity import load_thesis_results, simulate_claim_runs, simulate_runs
+from eha_sim.campaign.held_out import check, format_check, format_claims
 from eha_sim.campaign.pool import SchedulerError, default_jobs, process_pool
 from eha_sim.plant.model import PlantParameters, default_parameters
 
@@ -31,6 +32,11 @@ def main(argv: list[str] | None = None) -> int:
                         help='plant parameters YAML (default: the shipped calibrated set)')
     parser.add_argument('--jobs', type=arguments.count,
                         help='parallel processes (default: 2, or 1 on a single core)')
+    parser.add_argument('--claims', action='store_true',
+                        help='also run the fuzzy controller (and, on Tables 6.1 and 6.4, '
+                             'without its 1 rpm threshold) on the same seeds and print the '
+                             'thesis text\'s claims about it (the exit status stays that of '
+                             'the cells)')
     arguments.add_scheduler(parser)
     args = parser.parse_args(argv)
     arguments.refuse_scheduler_with_jobs(parser, args)
@@ -45,17 +51,24 @@ def main(argv: list[str] | None = None) -> int:
         print(f'fidelity_check: --plant-config {exc}', file=sys.stderr)
         return 2
     seeds = list(range(args.first_seed, args.first_seed + args.runs))
-    print(f'fidelity_check: thesis Tables 6.1-6.14, proportional and switched-gain, '
+    fuzzy = ' (and fuzzy, for the text\'s claims)' if args.claims else ''
+    print(f'fidelity_check: thesis Tables 6.1-6.14, proportional and switched-gain{fuzzy}, '
           f'{args.runs} runs per cell on seeds {seeds[0]}-{seeds[-1]}, plant '
           f'{args.plant_config or "shipped default"}', flush=True)
+    claim_runs = []
     try:
         with process_pool(args.jobs or default_jobs(), args.scheduler) as pool:
             runs = simulate_runs(params, seeds, pool)
+            if args.claims:
+                claim_runs = simulate_claim_runs(params, seeds, pool, log=print)
     except SchedulerError as exc:
         print(f'fidelity_check: {exc}', file=sys.stderr)
         return 2
-    result = check(runs, load_thesis_results())
+    thesis = load_thesis_results()
+    result = check(runs, thesis)
     print('\n'.join(format_check(result)))
+    if args.claims:
+        print('\n'.join(format_claims(runs + claim_runs, thesis)))
     return 0 if result.passed else 1
 
 

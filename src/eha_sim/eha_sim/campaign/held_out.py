@@ -12,9 +12,16 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from eha_sim.campaign.fidelity import FidelityCell, judge
+from eha_sim.campaign.fidelity import (
+    FidelityCell,
+    claim_checks,
+    claims_summary,
+    judge,
+    unevaluated_claims,
+)
 from eha_sim.campaign.measurement import RunMetrics
 from eha_sim.campaign.report import fmt
+from eha_sim.campaign.results import results_document
 
 THESIS_REPEATS = 10
 """Runs per cell in the thesis (thesis_results.yaml: "mean and standard deviation over 10
@@ -110,4 +117,22 @@ def format_check(result: FidelityCheck) -> list[str]:
                      f'{fmt(cell.thesis):>9s} {fmt(cell.ours):>9s} '
                      f'{fmt(c.standard_error):>8s} {fmt(cell.ratio):>6s} '
                      f'{"met   " if cell.meets_goal else "MISSED"} {blocks:>6s}  {cell.reason}')
+    return lines
+
+
+def format_claims(runs: Sequence[RunMetrics], thesis: Mapping[str, Any]) -> list[str]:
+    """Return the text's claims about the fuzzy controller checked on the all-runs means.
+
+    ``runs`` hold the PC/SGC table runs and the claims' fuzzy runs
+    (:func:`~eha_sim.campaign.fidelity.claim_jobs`): a count, one line per claim, then the
+    claims whose runs are missing.
+    """
+    results = results_document(runs, thesis)
+    checks = claim_checks(results)
+    seeds = sorted({r.seed for r in runs if r.controller == 'fuzzy'})
+    where = f' (seeds {seeds[0]}-{seeds[-1]})' if seeds else ''
+    lines = [claims_summary(checks) + where]
+    lines += [f'{c.claim:26s} {c.table:5s} {"kept    " if c.kept else "NOT KEPT"}  {c.detail}'
+              for c in checks]
+    lines += [f'not evaluated: {line}' for line in unevaluated_claims(results)]
     return lines

@@ -28,6 +28,7 @@ from eha_sim.campaign.fidelity import (
     fidelity_summary,
     load_thesis_results,
     ordering_checks,
+    unevaluated_claims,
 )
 from eha_sim.campaign.figures import write_figures
 from eha_sim.campaign.measurement import Log, RunMetrics, analyse_campaign
@@ -191,7 +192,7 @@ METHOD_NOTES = [
 
 def _fidelity_markdown(summary: str, cells: Sequence[FidelityCell],
                        checks: Sequence[OrderingCheck],
-                       claims: Sequence[ClaimCheck]) -> list[str]:
+                       claims: Sequence[ClaimCheck], unevaluated: Sequence[str]) -> list[str]:
     lines = ['## Fidelity', '', f'**{summary}**', '',
              f'Goal per proportional and switched-gain cell (error, settling time, '
              f'overshoot): our mean within a factor of {GOAL_FACTOR:g} of the thesis\'s, or '
@@ -227,6 +228,9 @@ def _fidelity_markdown(summary: str, cells: Sequence[FidelityCell],
         lines += [f'| {c.claim} | {c.table} | {"yes" if c.kept else "NO"} | {c.detail} | '
                   f'"{c.quote}" |' for c in claims]
         lines.append('')
+    if unevaluated:
+        lines += ['Text claims not evaluated, their runs not selected in this campaign '
+                  '(`experiment --full` runs them all): ' + '; '.join(unevaluated) + '.', '']
     return lines
 
 
@@ -256,10 +260,12 @@ def write_report(campaign_dir: Path | str, thesis: Mapping[str, Any] | None = No
     cells = fidelity_cells(results, thesis)
     checks = ordering_checks(results, thesis)
     claims = claim_checks(results)
+    unevaluated = unevaluated_claims(results)
     summary = fidelity_summary(results, thesis)
     results['fidelity'] = strict_json({
         'summary': summary, 'cells': [vars(c) for c in cells],
-        'orderings': [vars(c) for c in checks], 'claims': [vars(c) for c in claims]})
+        'orderings': [vars(c) for c in checks], 'claims': [vars(c) for c in claims],
+        'claims_not_evaluated': unevaluated})
     (report_dir / 'results.json').write_text(json.dumps(results, indent=1) + '\n',
                                              encoding='utf8')
     figures = write_figures(group_runs(runs), report_dir / 'figures', log=log)
@@ -280,7 +286,7 @@ def write_report(campaign_dir: Path | str, thesis: Mapping[str, Any] | None = No
         lines += ['## Figures', '']
         for caption, path in figures:
             lines += [f'![{caption}](figures/{path.name})', '', f'*{caption}*', '']
-    lines += _fidelity_markdown(summary, cells, checks, claims)
+    lines += _fidelity_markdown(summary, cells, checks, claims, unevaluated)
     lines += _skipped_markdown(runs, campaign_dir)
     path = report_dir / 'report.md'
     path.write_text('\n'.join(lines), encoding='utf8')

@@ -49,6 +49,8 @@ class Scenario:
     disturbances: tuple[Mapping[str, Any], ...] = ()
     controller_parameters: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
     controller_sweep: Mapping[str, Mapping[str, list[Any]]] = field(default_factory=dict)
+    controller_variants: Mapping[str, tuple[Mapping[str, Any], ...]] = field(
+        default_factory=dict)
 
     def __post_init__(self) -> None:
         """Check the scenario; a bad entry raises ``ValueError`` naming it."""
@@ -64,6 +66,7 @@ class Scenario:
             if name not in CONTROLLERS:
                 msg = f'{where}: unknown controller {name!r} (known: {", ".join(CONTROLLERS)})'
                 raise ValueError(msg)
+        self._check_variants(where)
         if self.link not in LINKS:
             msg = f'{where}: link must be one of {LINKS}, got {self.link!r}'
             raise ValueError(msg)
@@ -78,6 +81,23 @@ class Scenario:
         # Building the parts validates reference, load and plant overrides.
         self.plant_parameters(PlantParameters())
         self.make_reference()
+
+    def _check_variants(self, where: str) -> None:
+        """Check ``controller_variants``: a listed controller, a list of parameter mappings."""
+        if not isinstance(self.controller_variants, Mapping):
+            msg = f'{where}: controller_variants must be a mapping, got ' \
+                f'{self.controller_variants!r}'
+            raise ValueError(msg)
+        for name, variants in self.controller_variants.items():
+            if name not in self.controllers:
+                msg = (f'{where}: controller_variants: {name!r} is not one of the '
+                       f'scenario\'s controllers ({", ".join(self.controllers)})')
+                raise ValueError(msg)
+            if not isinstance(variants, list | tuple) or not all(
+                    isinstance(v, Mapping) and v for v in variants):
+                msg = (f'{where}: controller_variants: {name} must be a list of parameter '
+                       f'mappings, got {variants!r}')
+                raise ValueError(msg)
 
     def make_reference(self) -> Reference:
         """Build the reference generator of this scenario (``hold``: the start position)."""
@@ -115,19 +135,25 @@ class Scenario:
             raise ValueError(msg) from exc
 
     def runs(self) -> list[tuple[str, dict[str, Any]]]:
-        """Return the (controller, parameters) pairs this scenario runs, sweeps expanded."""
+        """Return the (controller, parameters) pairs this scenario runs.
+
+        Sweeps expanded; each of a controller's ``controller_variants`` runs beside it, its
+        parameters over the controller's own.
+        """
         out: list[tuple[str, dict[str, Any]]] = []
         for name in self.controllers:
             params = dict(self.controller_parameters.get(name, {}))
             sweep = self.controller_sweep.get(name, {})
             if not sweep:
                 out.append((name, params))
-                continue
-            (key, values), *rest = sweep.items()
-            if rest:
-                msg = f'scenario {self.name!r}: sweep one parameter per controller'
-                raise ValueError(msg)
-            out.extend((name, {**params, key: value}) for value in values)
+            else:
+                (key, values), *rest = sweep.items()
+                if rest:
+                    msg = f'scenario {self.name!r}: sweep one parameter per controller'
+                    raise ValueError(msg)
+                out.extend((name, {**params, key: value}) for value in values)
+            out.extend((name, {**params, **variant})
+                       for variant in self.controller_variants.get(name, ()))
         return out
 
 
