@@ -80,6 +80,8 @@ presliding_stiffness: 0.0     # k_p (N/m) of the contacts below breakaway: a hel
 quadratic_friction: 0.0       # N s^2/m^2 for a v|v| term (Fig. 2.10 parabola), off: B is
                               # Chinniah's linear fit of that curve
 pressure_friction: 0.0        # seal friction per N of hydraulic force (fraction), off
+velocity_strengthening_force: 0.0  # F_v (N) the seals' friction rises by with sliding speed, off
+velocity_strengthening_speed: 2.0e-6  # v_v (m/s) of that rise, 1 - exp(-|v| / v_v), guess
 static_friction_spread_run: 0.1    # relative std of F_s drawn per run, guess
 static_friction_spread_event: 0.1  # relative std of F_s drawn per sticking event, guess
 

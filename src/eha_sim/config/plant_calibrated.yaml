@@ -49,6 +49,8 @@ slip_weakening_distance: 1.0e-06
 presliding_stiffness: 9964083356.368044
 quadratic_friction: 0.0
 pressure_friction: 0.0
+velocity_strengthening_force: 0.0
+velocity_strengthening_speed: 2.0e-06
 static_friction_spread_run: 0.2
 static_friction_spread_event: 0.001008153959349549
 spring_attached: false

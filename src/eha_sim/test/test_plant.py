@@ -9,8 +9,9 @@ import control as ct
 import numpy as np
 import pytest
 import yaml
+from scipy.optimize import brentq
 
-from eha_sim.plant.friction import stribeck_weight
+from eha_sim.plant.friction import strengthened_velocity, stribeck_weight
 from eha_sim.plant.model import (
     DEFAULT_CONFIG,
     ENCODER_MODULUS,
@@ -259,6 +260,65 @@ def test_the_lift_speed_does_nothing_without_rest_slip() -> None:
     assert np.array_equal(slow, fast)
     on = run(Plant(make(pump_rest_slip=4e-13, pump_lift_speed=0.2), seed=3), demands)
     assert not np.array_equal(slow, on)
+
+
+@pytest.mark.parametrize('rpm', [0.5, 1.0, 3.0])
+def test_velocity_strengthening_sets_the_slow_sliding_speed(rpm: float) -> None:
+    # Steady sliding with the pump held at w: Dp w = A v + (xi + L / 2) dp (flow) and
+    # A dp = B v + F_v (1 - exp(-v / v_v)) (force); v solved here by bisection.
+    f_v, v_v = 30.0, 5e-7
+    p = make(velocity_strengthening_force=f_v, velocity_strengthening_speed=v_v,
+             **FRICTIONLESS)
+    omega = rpm * 2 * math.pi / 60
+    slip = (p.cross_port_leakage + p.leakage / 2) / p.area
+
+    def excess_flow(v: float) -> float:
+        force = p.viscous_friction * v + f_v * -math.expm1(-v / v_v)
+        return p.pump_displacement * omega - p.area * v - slip * force
+
+    expected = brentq(excess_flow, 0.0, p.pump_displacement * omega / p.area, xtol=1e-15)
+    # The pressure builds at the leakage's pace (V0 / (2 beta xi) about 1 s): 8 s of it.
+    x = run(Plant(p), np.full(8000, omega / p.motor_gain * RPM_PER_VOLT))
+    assert (x[-1] - x[-2001]) / 2.0 == pytest.approx(expected, rel=0.02)
+    # Without it the same pump speed moves the frictionless load at nearly Dp w / A.
+    plain = _drift_at_pump_speed(make(**FRICTIONLESS), 0.0, omega)
+    assert plain == pytest.approx(p.pump_displacement * omega / p.area, rel=0.02)
+    assert expected < plain
+
+
+def test_the_strengthening_speed_does_nothing_without_its_force() -> None:
+    demands = np.r_[np.full(300, 1.0), np.full(300, -3.0), np.zeros(400)]
+    slow, fast = (run(Plant(make(velocity_strengthening_speed=v_v), seed=3), demands)
+                  for v_v in (1e-8, 1e-4))
+    assert np.array_equal(slow, fast)
+    on = run(Plant(make(velocity_strengthening_force=30.0), seed=3), demands)
+    assert not np.array_equal(on, slow)
+
+
+@pytest.mark.parametrize('velocity', [-1.0, -2e-6, 1e-12, 3e-7, 5e-6, 1e-3])
+def test_the_strengthened_velocity_solves_the_implicit_step(velocity: float) -> None:
+    # den u + F_v (1 - exp(-u / v_v)) = den |v| (the step's momentum balance), sign kept.
+    den, force, scale = 2e5 + 760.0, 30.0, 5e-7
+    new = strengthened_velocity(velocity, den, force, scale)
+    assert math.copysign(1.0, new) == math.copysign(1.0, velocity)
+    u = abs(new)
+    assert den * u + force * -math.expm1(-u / scale) == pytest.approx(
+        den * abs(velocity), rel=1e-9)
+    # Slower than without it, by at most the force F_v over den.
+    assert abs(velocity) - force / den <= u * (1 + 1e-12) and u <= abs(velocity)
+    assert strengthened_velocity(velocity, den, 0.0, scale) == velocity
+
+
+def test_halving_the_step_converges_with_velocity_strengthening() -> None:
+    # A slow move and stop, the strengthening's slope F_v / v_v 300 times m / h.
+    demands = np.r_[np.full(500, 30.0), np.full(500, 1.0), np.zeros(500)]
+    finals = []
+    for step in (1e-4, 5e-5, 2.5e-5):
+        plant = Plant(make(time_step=step, velocity_strengthening_force=30.0,
+                           velocity_strengthening_speed=5e-7, **FRICTIONLESS), seed=1)
+        finals.append(run(plant, demands)[-1])
+    first, second = abs(finals[0] - finals[1]), abs(finals[1] - finals[2])
+    assert second < first < 20e-9
 
 
 def test_proportional_loop_error_under_force_is_appendix_d_eq15() -> None:

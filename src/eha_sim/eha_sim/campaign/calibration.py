@@ -64,6 +64,8 @@ FREE_PARAMETERS = (
     FreeParameter('tooth_dip_compliance', 2e-16, 2e-14),
     FreeParameter('pump_rest_slip', 1e-14, 2e-12),
     FreeParameter('pump_lift_speed', 0.01, 5.0),
+    FreeParameter('velocity_strengthening_force', 0.1, 100.0),
+    FreeParameter('velocity_strengthening_speed', 1e-8, 1e-4),
 )
 """Parameters the fit may move; the motor friction's range reaches appendix E's 0.1 V slowdown.
 
@@ -72,7 +74,8 @@ FREE_PARAMETERS = (
 unequal rates, which drifts ``p1 - p2`` by 8-10 kPa/s from 2 MPa at 1-2 cm, half of what one
 speed word of pump flow builds, so it bears on where a slow approach stops."""
 
-OPT_IN_PARAMETERS = ('pump_rest_slip', 'pump_lift_speed')
+OPT_IN_PARAMETERS = ('pump_rest_slip', 'pump_lift_speed', 'velocity_strengthening_force',
+                     'velocity_strengthening_speed')
 """Free parameters of mechanisms that are off unless named (``calibrate --free``)."""
 
 

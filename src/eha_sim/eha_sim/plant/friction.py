@@ -38,6 +38,28 @@ def stribeck_friction(speed: float, coulomb: float, static: float,
 
 
 @njit(cache=True)
+def strengthened_velocity(velocity: float, den: float, force: float, scale: float) -> float:
+    """Return the sliding velocity once the velocity-strengthening friction acts on it.
+
+    ``velocity`` is the step's solution without it (``(drive -+ F_k) / den``); the
+    strengthening ``force (1 - exp(-|v| / scale))`` against the motion is implicit in the
+    new velocity: ``den u + force (1 - exp(-u / scale)) = den |velocity|`` for ``u = |v|``,
+    solved by Newton's method from the tangent's root below it (the left side is concave,
+    so the iterates rise monotonically to the root). A body at rest meets no such force.
+    """
+    target = den * abs(velocity)
+    slope = force / scale
+    speed = target / (den + slope)
+    for _ in range(50):
+        decay = math.exp(-speed / scale)
+        step = (target - den * speed - force * (1.0 - decay)) / (den + slope * decay)
+        speed += step
+        if step <= 1e-12 * speed:
+            break
+    return math.copysign(speed, velocity)
+
+
+@njit(cache=True)
 def set_valued_friction(drive: float, den: float, velocity: float, stuck: bool,
                         breakaway: float, kinetic: float) -> tuple[float, bool]:
     """Return the new velocity and whether the body rests after one implicit step.

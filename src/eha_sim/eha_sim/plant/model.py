@@ -19,6 +19,7 @@ from numba import njit
 from eha_sim.plant.friction import (
     presliding_friction,
     set_valued_friction,
+    strengthened_velocity,
     stribeck_friction,
     stribeck_weight,
 )
@@ -160,6 +161,12 @@ class PlantParameters:
     """Coefficient of a ``v |v|`` friction term (N s^2/m^2), Fig. 2.10's parabola."""
     pressure_friction: float = 0.0
     """Seal friction added per newton of hydraulic force ``A |p1 - p2|`` (fraction)."""
+    velocity_strengthening_force: float = 0.0
+    """Friction ``F_v`` (N) the seals add as the load slides faster, ``F_v (1 - exp(-|v| /
+    v_v))``: their viscoelastic (rubber) friction rising with sliding speed (0 = off)."""
+    velocity_strengthening_speed: float = 2e-6
+    """Sliding speed ``v_v`` (m/s) over which the seals' friction rises by ``1 - 1/e`` of
+    ``velocity_strengthening_force``."""
     static_friction_spread_run: float = 0.1
     """Relative standard deviation of the breakaway force drawn per run."""
     static_friction_spread_event: float = 0.1
@@ -317,7 +324,7 @@ _POSITIVE = ('area', 'mass', 'bulk_modulus', 'volume', 'pump_displacement', 'str
              'accumulator_pressure', 'relief_pressure', 'motor_gain', 'gv_numerator_s',
              'gv_denominator_s2', 'gv_denominator_s', 'max_motor_speed_rpm', 'pump_tooth_count',
              'stribeck_velocity', 'slip_weakening_distance', 'analog_noise_bandwidth',
-             'pump_lift_speed',
+             'pump_lift_speed', 'velocity_strengthening_speed',
              'encoder_resolution', 'time_step')
 _NONNEGATIVE = ('viscous_friction', 'cross_port_leakage', 'leakage', 'motor_deadband',
                 'motor_low_speed_voltage',
@@ -326,7 +333,8 @@ _NONNEGATIVE = ('viscous_friction', 'cross_port_leakage', 'leakage', 'motor_dead
                 'tooth_dip_compliance', 'coulomb_friction', 'static_friction',
                 'friction_memory_time', 'reversal_contact_state', 'initial_contact_state',
                 'presliding_stiffness', 'slip_weakening_force',
-                'quadratic_friction', 'pressure_friction', 'static_friction_spread_run',
+                'quadratic_friction', 'pressure_friction', 'velocity_strengthening_force',
+                'static_friction_spread_run',
                 'static_friction_spread_event', 'spring_rate', 'analog_noise_rms',
                 'encoder_noise', 'pressure_noise', 'pressure_resolution', 'speed_noise')
 
@@ -381,8 +389,9 @@ _P = _NS
  _P_SPREAD_EVENT, _P_SPRING, _P_KSPRING, _P_FSPRING, _P_XSPRING, _P_FBIAS, _P_ANALOG,
  _P_NOISE_RMS, _P_NOISE_RATE, _P_NOISE_DECAY, _P_RES, _P_PRESET, _P_ENC_NOISE,
  _P_P_NOISE, _P_W_NOISE, _P_TEETH_PER_RAD, _P_ULOW, _P_TAUF, _P_KP,
- _P_CP, _P_LAMBDA_R, _P_MPB, _P_WEAK_F, _P_WEAK_D, _P_XI_REST, _P_W_LIFT) = range(_P, _P + 56)
-_NP = 56
+ _P_CP, _P_LAMBDA_R, _P_MPB, _P_WEAK_F, _P_WEAK_D, _P_XI_REST, _P_W_LIFT, _P_VSF,
+ _P_VSV) = range(_P, _P + 58)
+_NP = 58
 _PULSES = _P + _NP
 _BUF_SIZE = _PULSES + 3 * MAX_FORCE_PULSES
 
@@ -599,6 +608,8 @@ def _step(buf: np.ndarray, h: float, noise_decay: float, demand_rpm: float) -> N
             buf[_S_ANCHOR] = x - math.copysign(kinetic, v) / k_p
             v_new, stuck = presliding_friction(drive, den, x - buf[_S_ANCHOR], h, k_p,
                                                buf[_P_CP], breakaway, kinetic)
+    if not stuck and buf[_P_VSF] > 0.0:
+        v_new = strengthened_velocity(v_new, den, buf[_P_VSF], buf[_P_VSV])
     if abs(v_new) < _TINY:
         v_new = 0.0
     if tau_f > 0.0 and not stuck and v_new != 0.0:
@@ -729,6 +740,8 @@ def _parameter_vector(params: PlantParameters) -> np.ndarray:
         _P_MPB: params.gv_numerator_s * params.motor_pressure_breakaway,
         _P_WEAK_F: params.slip_weakening_force, _P_WEAK_D: params.slip_weakening_distance,
         _P_XI_REST: params.pump_rest_slip, _P_W_LIFT: params.pump_lift_speed,
+        _P_VSF: params.velocity_strengthening_force,
+        _P_VSV: params.velocity_strengthening_speed,
     }
     vector = np.zeros(_NP)
     for index, value in values.items():
