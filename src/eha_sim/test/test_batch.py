@@ -155,8 +155,10 @@ def test_bag_holds_the_graph_topics_and_the_run(tmp_path):
 def test_plan_expands_controllers_sweeps_and_runs(tmp_path):
     tasks = plan(SCENARIOS, ['step_1cm', 'paper_nonlinear_pi'], None, 2, tmp_path)
     labels = {(t.scenario, t.controller, t.parameters) for t in tasks}
-    assert len(tasks) == 2 * (3 + 4)
+    # step_1cm: three controllers and the fuzzy one without its threshold (a variant).
+    assert len(tasks) == 2 * (4 + 4)
     assert ('paper_nonlinear_pi', 'nonlinear_pi', (('ki', 1500.0),)) in labels
+    assert ('step_1cm', 'fuzzy', (('motor_speed_threshold', 0.0),)) in labels
     assert len({t.bag for t in tasks}) == len(tasks)
     with pytest.raises(ValueError, match='unknown scenario'):
         plan(SCENARIOS, ['nope'], None, 1, tmp_path)

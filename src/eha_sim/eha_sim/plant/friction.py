@@ -1,8 +1,8 @@
 """Stick-slip friction for the plant's fixed-step integrator (thesis Fig. 2.10, appendix D 7).
 
 One implicit (Moreau) step for the new velocity, so a body at rest holds against any force up
-to its breakaway at every step size; the Stribeck curve; the pre-sliding contact spring.
-Derivation: ``docs/plant-model.md``.
+to its breakaway at every step size; the Stribeck curve; the pre-sliding contact spring; the
+sliding speed under velocity strengthening. Derivation: ``docs/plant-model.md``.
 """
 
 from __future__ import annotations

@@ -609,6 +609,7 @@ def _step(buf: np.ndarray, h: float, noise_decay: float, demand_rpm: float) -> N
             v_new, stuck = presliding_friction(drive, den, x - buf[_S_ANCHOR], h, k_p,
                                                buf[_P_CP], breakaway, kinetic)
     if not stuck and buf[_P_VSF] > 0.0:
+        # Velocity strengthening: the seals' friction rising with speed, implicit in v_new.
         v_new = strengthened_velocity(v_new, den, buf[_P_VSF], buf[_P_VSV])
     if abs(v_new) < _TINY:
         v_new = 0.0
