@@ -303,7 +303,7 @@ class ControllerNode(Node):
                 command.demand_volts = s.volts
                 command.clamped = s.clamped
                 command.threshold_raised = s.threshold_raised
-                command.safety_stop = s.fault or s.gap
+                command.safety_stop = s.safety_stop
                 state.reference = s.reference
                 state.position = s.position
                 state.error = s.error

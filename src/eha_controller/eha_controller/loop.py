@@ -112,6 +112,11 @@ class TickState:
         self.fault_reason = ''
         self.gap = False  # no fresh reading (older than the timeout, not latched): 0 V
 
+    @property
+    def safety_stop(self) -> bool:
+        """The 0 V is a safety stop (a latched fault, missing readings): sent at once."""
+        return self.fault or self.gap
+
 
 class ControllerLoop:
     """The controller's tick: reference, law, encoder watchdog, plausibility and fault latch.

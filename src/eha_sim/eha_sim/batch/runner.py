@@ -199,9 +199,9 @@ def simulate(
                 else:
                     on_position(t, position)
                     s = tick(t)
-                    volts, stop = s.volts, s.fault
+                    volts, stop = s.volts, s.safety_stop
                     append((s.reference, position, s.error, s.gain, s.integral, volts,
-                            s.clamped, s.threshold_raised, stop))
+                            s.clamped, s.threshold_raised, s.fault))
                 if digital:
                     if stop:  # the safety stop, as the amplifier node sends it
                         offer_stop(t)
