@@ -691,17 +691,6 @@ class LoadCompensatedLaw:
             down = up - self.params.friction_band
         return 0.5 * (up + down)
 
-    def _load_held(self) -> bool:
-        """Return whether a load is held.
-
-        With readings: the filtered ``|p1 - p2|`` is at least ``load_pressure``; without:
-        the integrator holds at least the leakage demand at that pressure.
-        """
-        p = self.params
-        if self._pressure_measured:
-            return abs(self._pressure) >= p.load_pressure
-        return abs(self._integral_volts) * p.velocity_gain >= self._leak_per_pa * p.load_pressure
-
     def _take_reference(self, dt: float) -> None:
         reference, self._pending_reference = self._pending_reference, math.nan
         if math.isnan(reference):
@@ -747,7 +736,11 @@ class LoadCompensatedLaw:
                 self._track_breakaways(self._reference - error, dt)
         gain = self.gain(error)
         loaded = not self._pressure_measured or abs(self._pressure) >= p.load_pressure
-        if abs(error) <= p.error_deadband and self._load_held():
+        # A load held: with readings, the filtered |p1 - p2| is at least load_pressure;
+        # without, the integrator holds at least the leakage demand at that pressure.
+        held = loaded if self._pressure_measured else (
+            abs(self._integral_volts) * p.velocity_gain >= self._leak_per_pa * p.load_pressure)
+        if abs(error) <= p.error_deadband and held:
             error = 0.0
         proportional = gain * error
         inside = error != 0.0 and (abs(error) < p.integrator_threshold and loaded
