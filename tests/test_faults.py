@@ -322,10 +322,8 @@ def test_a_device_fault_faults_the_link(loop: LiveGraph, fault: str) -> None:
     assert row.detection is not None, f'a {fault} device was not detected'
     assert row.detection <= applied + FRAME_PERIOD + LINK_FAULT + MARGIN
     seen = [(round(s[0] - t0, 3), s[1]) for s in list(loop.watcher.status) if s[0] >= t0]
-    truth = [t - t0 for t, _, _ in list(loop.watcher.truth) if t >= t0]
     assert any(state != 'active' for _, state in seen), (
-        f'the amplifier status stayed active: {seen}; truth to {max(truth, default=0):.2f} s, '
-        f'watcher spinning: {loop.watcher._thread.is_alive()}, applied {applied:.3f} s')
+        f'the amplifier status stayed active: {seen}')
     assert_one_error(loop, 'amplifier', t0, about='link fault')
     if fault == 'garbage':  # it still acts on what it gets: the stop reaches the motor
         assert_stops_in_time(row)
@@ -391,7 +389,7 @@ class TestRecorderFaults:
 
     def test_a_full_disk_is_said_and_the_bag_kept(self, graph: LiveGraph) -> None:
         """The recorder says it once, closes what it flushed and exits 1; the loop goes on."""
-        limit = 2**21  # MiB: a few flushes of the five 1 kHz topics fit
+        limit = 2**21  # 2 MiB: a few flushes of the five 1 kHz topics fit
 
         def full_disk() -> None:  # in the recorder only; python ignores SIGXFSZ: EFBIG
             resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
