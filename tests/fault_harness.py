@@ -102,13 +102,13 @@ RESEND_PERIOD = 1.0
 
 POLL_PERIOD = 0.005
 """Longest time between two takes of the watcher's 1 kHz topics [s]. It takes them in
-batches: taking each by callback, the watcher added half a core to the graph's 1.4 of this
-2-core host in SCHED_FIFO, and the kernel's real-time limit (``sched_rt_runtime_us``,
-95 %) then throttled every SCHED_FIFO thread for tens of ms."""
+batches: a callback per message costs about half a core, which beside the graph's
+SCHED_FIFO threads reaches the kernel's real-time limit (``sched_rt_runtime_us``, 95 %),
+and every SCHED_FIFO thread is then throttled for tens of ms (docs/performance.md)."""
 
 WATCHER_PRIORITY = 50
 """SCHED_FIFO priority of the watcher's thread where permitted: below every node, above
-the host's other work (at normal priority a busy host starved it for seconds)."""
+the host's other work (at normal priority a busy host can starve it for seconds)."""
 
 START_TIMEOUT = 60.0
 """Longest wait for each stage of the graph's start-up [s]."""
