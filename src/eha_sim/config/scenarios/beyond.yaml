@@ -1,6 +1,8 @@
 # Beyond the thesis: positioning under the spring's load (its chapter 7's open problem).
-# The spring tests of Tables 6.9-6.14 (as in thesis.yaml) plus a 280 N hold of 60 s, each
-# with the thesis's three controllers and load_compensated (docs/beyond-load.md). Run with
+# The spring tests of Tables 6.9-6.14 (as in thesis.yaml), Table 6.12's test judged by its
+# steady-state error too (its table's relative error counts the start for a law that holds
+# the bias), and a 280 N hold of 60 s, each with the thesis's three controllers and
+# load_compensated (docs/beyond-load.md). Run with
 #   experiment --scenarios <this file> --no-live
 # and over the simulator's parameter uncertainty with `robustness`. Keys: thesis.yaml's.
 scenarios:
@@ -40,6 +42,14 @@ scenarios:
     reference: {kind: step, amplitude: 1.0e-05, delay: 1.0}
     duration: 10.0
     metrics: {kind: step, window: 1.0, relative: true}
+  spring_step_10um_bias_3cm_steady_state:
+    title: 10 um step at a 3 cm spring bias (280 N), steady-state error (Table 6.12's test)
+    controllers: [proportional, switched_gain, fuzzy, load_compensated]
+    start_position: 0.04
+    load: {spring: true, spring_contact_position: 0.01}
+    reference: {kind: step, amplitude: 1.0e-05, delay: 1.0}
+    duration: 10.0
+    metrics: {kind: step, window: 2.0}
   spring_sine_1cm_bias_2cm:
     table: '6.13'
     title: 1 cm 0.2 Hz sine at a 2 cm spring bias (180 +- 90 N)
