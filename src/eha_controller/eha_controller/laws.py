@@ -305,6 +305,15 @@ class LoadCompensatedParameters:
         0.0, 1.0, '1',
     )
     motor_speed_threshold: float = _motor_speed_threshold(0.0)
+    tracking_floor: float = _param(
+        0.05, 'under load while the reference moves no faster than tracking_floor_speed, the '
+        'smallest demand as a fraction of the leakage feed-forward: the pump does not reverse '
+        '(0 = off)', 0.0, 1.0, '1',
+    )
+    tracking_floor_speed: float = _param(
+        2.0, 'largest reference speed at which tracking_floor acts, in units of the load speed '
+        'the leakage alone gives, xi |p1 - p2| / A', 0.0, 10.0, '1',
+    )
 
     def __post_init__(self) -> None:
         _validate(self)
@@ -720,6 +729,18 @@ class LoadCompensatedLaw:
                               in zip(self._rate_filters, (rate_time, 3.0 * rate_time),
                                      strict=True)]
 
+    def _tracking_floor(self, leak: float) -> float:
+        """Return the smallest demand [V] (its sign: the load's) while tracking, else 0.
+
+        ``leak`` is the fed-forward leakage speed [m/s]. Under load the leakage alone moves
+        the load towards the spring at ``|leak|``; while the reference moves no faster than
+        ``tracking_floor_speed`` times that, the pump is kept turning against the load.
+        """
+        speed = abs(self._reference_speed)
+        if speed == 0.0 or speed > self.params.tracking_floor_speed * abs(leak):
+            return 0.0
+        return self.params.tracking_floor * leak / self.params.velocity_gain
+
     def update(self, error: float, dt: float) -> ControlOutput:
         """Integrate (near the target or tracking); return the demand for ``error`` [m]."""
         if not (-_INF < error < _INF and 0.0 <= dt < _INF):
@@ -752,6 +773,7 @@ class LoadCompensatedLaw:
             self._reversal_left -= travel
             reversal = travel / dt
         leak = self._leak_per_pa * self._pressure if loaded else 0.0
+        tracking_floor = self._tracking_floor(leak)
         feedforward = (self._reference_speed + reversal + leak) \
             / p.velocity_gain
         if (error == 0.0 and p.hold_time > 0.0 and self._pressure_measured and loaded
@@ -769,12 +791,16 @@ class LoadCompensatedLaw:
             candidate = ui + p.ki * error * dt
             self._integral_volts = min(max(candidate, min(-VOLTS_LIMIT - fixed, ui)),
                                        max(VOLTS_LIMIT - fixed, ui))
+            if (fixed + self._integral_volts - tracking_floor) * tracking_floor < 0.0:
+                self._integral_volts = ui  # held at the tracking floor: no windup
         volts = proportional + self._integral_volts + feedforward
         if (loaded and self._reference_speed == 0.0 and p.pump_floor > 0.0
                 and abs(raw_error) < p.integrator_threshold):
             floor = p.pump_floor * (self._integral_volts + leak / p.velocity_gain)
             if (volts - floor) * floor < 0.0:
                 volts = floor
+        if (volts - tracking_floor) * tracking_floor < 0.0:
+            volts = tracking_floor
         volts, raised = apply_motor_speed_threshold(volts, error, p.motor_speed_threshold)
         volts, clamped = clamp_volts(volts)
         return _new_output(ControlOutput, (volts, gain, clamped, raised,
