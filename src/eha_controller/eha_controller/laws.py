@@ -774,6 +774,8 @@ class LoadCompensatedLaw:
             reversal = travel / dt
         leak = self._leak_per_pa * self._pressure if loaded else 0.0
         tracking_floor = self._tracking_floor(leak)
+        if leak != 0.0:
+            reversal = 0.0  # under a measured load the pump's breakaway and the leak turn it
         feedforward = (self._reference_speed + reversal + leak) \
             / p.velocity_gain
         if (error == 0.0 and p.hold_time > 0.0 and self._pressure_measured and loaded
