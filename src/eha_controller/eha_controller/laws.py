@@ -277,7 +277,8 @@ class LoadCompensatedParameters:
         'filters, this one and three times it)', 1e-3, 1.0, 's',
     )
     reversal_travel: float = _param(
-        15e-6, 'pump travel fed forward when the reference reverses: the oil-column compression '
+        15e-6, 'pump travel fed forward when the reference reverses (without a measured load): '
+        'the oil-column compression '
         'that turns the friction around, 2 F_s / k_h (0 = off)', 0.0, 1e-3, 'm',
     )
     reversal_time: float = _param(
@@ -585,14 +586,17 @@ class LoadCompensatedLaw:
     anti-windup of :class:`NonlinearPILaw` (D 7.2); ``r'`` is the reference's speed, its
     change over the tick (:meth:`on_reference`), fed forward only while that changes by
     less than ``reference_acceleration`` (a step has no speed); ``v_rev`` feeds
-    ``reversal_travel`` forward over ``reversal_time`` each time ``r'`` changes sign;
+    ``reversal_travel`` forward over ``reversal_time`` each time ``r'`` changes sign
+    (not under a measured load);
     ``q = xi (p1 - p2) / A`` is the load speed lost to the pump's cross-port leakage at the
     low-pass filtered measured pressure difference (:meth:`on_pressure`; 0 until one
     arrives), fed only under load. Under load, errors within ``error_deadband`` count as
     zero; there, with the sensor, ``u_i`` instead drives the measured pressure to the middle
     of the friction band between the breakaway pressures seen up and down (time constants
     ``hold_time``, ``centring_time``), so a load that landed stays. Under load near the
-    target the demand never falls below ``pump_floor`` of the leakage balance. Without a
+    target the demand never falls below ``pump_floor`` of the leakage balance; tracking a
+    reference no faster than ``tracking_floor_speed`` times the leak's own load speed, not
+    below ``tracking_floor`` of the leakage feed-forward (the pump does not reverse). Without a
     load (the filtered pressure below ``load_pressure``) the law near the target is the
     switched-gain law. Derivation: ``docs/beyond-load.md``.
     """
@@ -775,7 +779,7 @@ class LoadCompensatedLaw:
         leak = self._leak_per_pa * self._pressure if loaded else 0.0
         tracking_floor = self._tracking_floor(leak)
         if leak != 0.0:
-            reversal = 0.0  # under a measured load the pump's breakaway and the leak turn it
+            reversal = 0.0  # the leak and the pump's breakaway turn the friction round
         feedforward = (self._reference_speed + reversal + leak) \
             / p.velocity_gain
         if (error == 0.0 and p.hold_time > 0.0 and self._pressure_measured and loaded
