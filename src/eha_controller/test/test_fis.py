@@ -103,9 +103,16 @@ def test_shipped_fis_and_yaml_hold_the_same_system(tmp_path):
         save_system(fis, tmp_path / 'copy.txt')
 
 
-def test_config_path_falls_back_to_source_tree(monkeypatch):
+def test_config_path_falls_back_to_the_config_beside_the_package(monkeypatch, tmp_path):
+    # Without the ament index the file is looked up in config/ beside the package directory,
+    # wherever the module was imported from (a source tree or an install).
+    import eha_controller.fis as fis_module
+
     monkeypatch.delenv('AMENT_PREFIX_PATH', raising=False)
-    assert config_path() == CONFIG / 'eha_fuzzy.fis'
+    (tmp_path / 'config').mkdir()
+    (tmp_path / 'config' / 'eha_fuzzy.fis').write_text((CONFIG / 'eha_fuzzy.fis').read_text())
+    monkeypatch.setattr(fis_module, '__file__', str(tmp_path / 'eha_controller' / 'fis.py'))
+    assert config_path() == tmp_path / 'config' / 'eha_fuzzy.fis'
     with pytest.raises(FileNotFoundError, match='missing.fis'):
         config_path('missing.fis')
 
