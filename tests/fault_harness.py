@@ -251,9 +251,8 @@ class Watcher:
             msg.raw_count = math.floor(position / RESOLUTION) % 2**32
         self._reading_pub.publish(msg)
 
-    def call(self, service_type: type, name: str, request: object,
-             timeout: float = 5.0) -> object:
-        """Call a service of the graph; return the response (AssertionError on timeout).
+    def call(self, name: str, request: object, timeout: float = 5.0) -> object:
+        """Call a service of :data:`SERVICES`; return the response (AssertionError on timeout).
 
         The clients of :data:`SERVICES` exist from the watcher's start, so the graph's
         servers have matched them before the first call: a request from a client made
@@ -261,9 +260,8 @@ class Watcher:
         and that answer is lost. An unanswered request is sent again every
         ``RESEND_PERIOD`` (the graph's services here are idempotent).
         """
-        client = self._clients.get(name)
-        if client is None:
-            client = self._clients[name] = self.node.create_client(service_type, name)
+        assert name in self._clients, f'{name} is not one of the SERVICES'
+        client = self._clients[name]
         deadline = time.monotonic() + timeout
         assert client.wait_for_service(timeout), f'no service {name}'
         while time.monotonic() < deadline:
@@ -281,7 +279,7 @@ class Watcher:
         request = SetParameters.Request(parameters=[ParameterMsg(
             name=name, value=ParameterValue(type=ParameterType.PARAMETER_STRING,
                                             string_value=value))])
-        result = self.call(SetParameters, f'/{node}/set_parameters', request).results[0]
+        result = self.call(f'/{node}/set_parameters', request).results[0]
         assert result.successful, result.reason
 
     def reset_fault(self, timeout: float = 0.0) -> None:
@@ -290,7 +288,7 @@ class Watcher:
         A reset refused (the newest reading too old) is asked again for ``timeout`` s.
         """
         deadline = time.monotonic() + timeout
-        while not (response := self.call(Trigger, '/controller/reset_fault',
+        while not (response := self.call('/controller/reset_fault',
                                           Trigger.Request())).success:
             assert time.monotonic() < deadline, response.message
             time.sleep(0.1)
