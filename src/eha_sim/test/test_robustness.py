@@ -63,12 +63,21 @@ def test_summary_in_nanometres_per_scenario_and_controller():
     assert summary['s']['b']['max'] == pytest.approx(2000.0)
 
 
-def test_the_plan_runs_every_draw_of_every_selected_pair():
+def test_the_plan_runs_every_draw_of_every_selected_pair_and_variant():
     scenarios = load_scenarios(robustness.default_scenarios_path())
     tasks = plan_tasks(scenarios, 3, 10, ['load_compensated', 'nonlinear_pi'])
-    assert len(tasks) == 3 * len(scenarios)  # nonlinear_pi is in none of them
+    variants = sum(len(s.controller_variants.get('load_compensated', ())) for s in
+                   scenarios.values())
+    assert variants == 4  # the law without the sensor, on the four 280 N cases
+    assert len(tasks) == 3 * (len(scenarios) + variants)  # nonlinear_pi is in none of them
     assert {t.seed for t in tasks} == {10, 11, 12}
     assert {t.controller for t in tasks} == {'load_compensated'}
+    without = [t for t in tasks if t.variant]
+    assert {t.variant for t in without} == {
+        'load_compensated_integrator_threshold4e-05_pressure_sensorignored'}
+    assert all(t.parameters == {'pressure_sensor': 'ignored', 'integrator_threshold': 40e-6}
+               for t in without)
+    assert all(t.parameters == {} for t in tasks if not t.variant)
 
 
 def test_main_writes_the_distribution(tmp_path, capsys):
@@ -78,6 +87,7 @@ def test_main_writes_the_distribution(tmp_path, capsys):
         '  hold:\n'
         '    title: short hold at 280 N\n'
         '    controllers: [load_compensated, switched_gain]\n'
+        '    controller_variants: {load_compensated: [{pressure_sensor: ignored}]}\n'
         '    start_position: 0.04\n'
         '    load: {spring: true, spring_contact_position: 0.01}\n'
         '    reference: {kind: step, amplitude: 1.0e-6, delay: 0.1}\n'
@@ -87,12 +97,16 @@ def test_main_writes_the_distribution(tmp_path, capsys):
     assert main(['--scenarios', str(scenarios), '--draws', '2', '--jobs', '1',
                  '--controller', 'load_compensated', '--out', str(out)]) == 0
     document = json.loads((out / 'robustness.json').read_text())
-    assert [r['draw'] for r in document['runs']] == [0, 1]
+    assert [r['draw'] for r in document['runs']] == [0, 1, 0, 1]
     assert document['runs'][0]['factors'] == draw_factors(1)
     assert document['summary_nm']['hold']['load_compensated']['n'] == 2
+    without = document['summary_nm']['hold']['load_compensated_pressure_sensorignored']
+    assert without['n'] == 2
+    # the variant ran its own law: without the readings its error differs
+    assert without['mean'] != document['summary_nm']['hold']['load_compensated']['mean']
     assert (out / 'robustness.png').stat().st_size > 0
     assert '| hold | load_compensated | 2 |' in (out / 'robustness.md').read_text()
-    assert '[   2/2]' in capsys.readouterr().out
+    assert '[   4/4]' in capsys.readouterr().out
 
 
 def test_main_refuses_an_unknown_scenario(tmp_path):

@@ -5,6 +5,9 @@
 # load_compensated (docs/beyond-load.md). Run with
 #   experiment --scenarios <this file> --no-live
 # and over the simulator's parameter uncertainty with `robustness`. Keys: thesis.yaml's.
+# load_compensated without the pressure sensor: its droop before the integrator acts is the
+# proportional controller's 22 um (29 um at +30 % leakage), so the integrator acts within 40 um.
+without_sensor: &without_sensor {pressure_sensor: ignored, integrator_threshold: 40.0e-6}
 scenarios:
   spring_step_1cm:
     table: '6.9'
@@ -19,6 +22,7 @@ scenarios:
     table: '6.10'
     title: 3 cm step against the spring (280 N at the end)
     controllers: [proportional, switched_gain, fuzzy, load_compensated]
+    controller_variants: {load_compensated: [*without_sensor]}
     start_position: 0.01
     load: {spring: true, spring_contact_position: 0.01}
     reference: {kind: step, amplitude: 0.03, delay: 1.0}
@@ -28,6 +32,7 @@ scenarios:
     table: '6.11'
     title: 100 um step at a 3 cm spring bias (280 N)
     controllers: [proportional, switched_gain, fuzzy, load_compensated]
+    controller_variants: {load_compensated: [*without_sensor]}
     start_position: 0.04
     load: {spring: true, spring_contact_position: 0.01}
     reference: {kind: step, amplitude: 0.0001, delay: 1.0}
@@ -45,6 +50,7 @@ scenarios:
   spring_step_10um_bias_3cm_steady_state:
     title: 10 um step at a 3 cm spring bias (280 N), steady-state error (Table 6.12's test)
     controllers: [proportional, switched_gain, fuzzy, load_compensated]
+    controller_variants: {load_compensated: [*without_sensor]}
     start_position: 0.04
     load: {spring: true, spring_contact_position: 0.01}
     reference: {kind: step, amplitude: 1.0e-05, delay: 1.0}
@@ -71,6 +77,7 @@ scenarios:
   spring_hold_280n_60s:
     title: 100 um step at a 3 cm spring bias, then a 60 s hold at 280 N
     controllers: [proportional, switched_gain, fuzzy, load_compensated]
+    controller_variants: {load_compensated: [*without_sensor]}
     start_position: 0.04
     load: {spring: true, spring_contact_position: 0.01}
     reference: {kind: step, amplitude: 100.0e-6, delay: 1.0}

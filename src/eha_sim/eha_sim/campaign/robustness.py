@@ -3,9 +3,10 @@
 Each draw scales the load's friction (Coulomb and breakaway together), the leakage (the
 pump's cross-port and the actuator's), the bulk modulus and the pressure transducer's noise
 by independent uniform factors in ``1 +- spread`` (default 30 %); every scenario of the file
-(default ``config/scenarios/beyond.yaml``) runs once per draw and controller with the draw's
-seed. Writes ``robustness.json`` (every run and each distribution), ``robustness.md`` (the
-distribution table) and ``robustness.png`` (histograms of the errors)::
+(default ``config/scenarios/beyond.yaml``) runs once per draw and controller (and controller
+variant) with the draw's seed. Writes ``robustness.json`` (every run and each distribution),
+``robustness.md`` (the distribution table) and ``robustness.png`` (histograms of the
+errors)::
 
     robustness --draws 100 --out runs/robustness
     robustness --draws 100 --scenario spring_step_3cm --controller load_compensated
@@ -18,7 +19,7 @@ import json
 import time
 from collections.abc import Iterable, Mapping, Sequence
 from concurrent.futures import as_completed
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -28,7 +29,7 @@ from eha_sim.batch.runner import simulate
 from eha_sim.campaign import arguments
 from eha_sim.campaign.analysis import run_metrics
 from eha_sim.campaign.pool import default_jobs, process_pool
-from eha_sim.campaign.scenarios import Scenario, config_path, load_scenarios
+from eha_sim.campaign.scenarios import Scenario, config_path, load_scenarios, variant_name
 from eha_sim.plant.model import PlantParameters, default_parameters
 
 UNCERTAIN: dict[str, tuple[str, ...]] = {
@@ -74,34 +75,54 @@ def perturbed(base: PlantParameters, factors: Mapping[str, float]) -> PlantParam
 
 @dataclass(frozen=True)
 class RobustnessTask:
-    """One run: a scenario, a controller and a draw."""
+    """One run: a scenario, a controller (or one of its variants) and a draw."""
 
     scenario: str
     controller: str
     draw: int
     seed: int
+    parameters: Mapping[str, Any] = field(default_factory=dict)
+    variant: str = ''
+    """The run's name in the tables: the controller, or its variant's ``variant_name``."""
 
 
 def run_task(task: RobustnessTask, scenarios_path: str, spread: float) -> dict[str, Any]:
     """Simulate one task on its draw's plant; return its factors and metrics (SI)."""
     scenario = load_scenarios(scenarios_path)[task.scenario]
     factors = draw_factors(task.seed, spread)
-    record = simulate(scenario, task.controller, task.seed,
-                      dict(scenario.controller_parameters.get(task.controller, {})),
+    record = simulate(scenario, task.controller, task.seed, dict(task.parameters),
                       perturbed(default_parameters(), factors))
     metrics = run_metrics(scenario.metrics, scenario.make_reference(), record.time,
                           record.control['position'], record.control['reference'])
-    return {'scenario': task.scenario, 'controller': task.controller, 'draw': task.draw,
-            'seed': task.seed, 'factors': factors, 'metrics': metrics,
+    return {'scenario': task.scenario, 'controller': task.variant or task.controller,
+            'draw': task.draw, 'seed': task.seed, 'factors': factors, 'metrics': metrics,
             'wall_time': record.wall_time}
+
+
+def scenario_runs(scenario: Scenario,
+                  controllers: Sequence[str]) -> list[tuple[str, dict[str, Any], str]]:
+    """Return the selected controllers' runs of ``scenario``: (controller, parameters, name).
+
+    A controller's ``controller_variants`` run beside it, each named by ``variant_name``
+    after the parameters it changes.
+    """
+    out = []
+    for controller, parameters in scenario.runs():
+        if controller not in controllers:
+            continue
+        own = scenario.controller_parameters.get(controller, {})
+        changed = {k: v for k, v in parameters.items() if k not in own or own[k] != v}
+        out.append((controller, parameters,
+                    variant_name(controller, changed) if changed else ''))
+    return out
 
 
 def plan_tasks(scenarios: Mapping[str, Scenario], draws: int, first_seed: int,
                controllers: Sequence[str]) -> list[RobustnessTask]:
-    """Return every (scenario, controller, draw) the campaign runs, draw by draw."""
-    return [RobustnessTask(name, controller, draw, first_seed + draw)
+    """Return every (scenario, controller or variant, draw) the campaign runs, draw by draw."""
+    return [RobustnessTask(name, controller, draw, first_seed + draw, parameters, variant)
             for draw in range(draws) for name, scenario in scenarios.items()
-            for controller in controllers if controller in scenario.controllers]
+            for controller, parameters, variant in scenario_runs(scenario, controllers)]
 
 
 def distribution(values: Iterable[float]) -> dict[str, float]:
