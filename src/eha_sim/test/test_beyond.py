@@ -19,7 +19,8 @@ def test_beyond_holds_the_thesis_spring_tests_and_a_60_s_hold():
     assert sorted(s.table for s in spring.values()) == sorted(f'6.{i}' for i in range(9, 15))
     for name, scenario in spring.items():
         ours = BEYOND[name]
-        assert dataclasses.replace(ours, controllers=scenario.controllers) == scenario
+        assert dataclasses.replace(ours, controllers=scenario.controllers,
+                                   controller_variants=scenario.controller_variants) == scenario
         assert ours.controllers == (*scenario.controllers, 'load_compensated')
     hold = BEYOND['spring_hold_280n_60s']
     assert hold.duration >= 60.0
