@@ -405,6 +405,13 @@ class TestRecorderFaults:
         row = measure(graph, 'disk full for the recorder (RLIMIT_FSIZE, EFBIG)', t0,
                       observe=0.3)
         code = recorder.wait(5.0)
+        # Where the file stops short of the limit by less than the summary, the bag is left
+        # at its last flush for `eha_bag recover` (which the message names); else closed.
+        closed = (bag / 'metadata.yaml').exists()
+        written = max(p.stat().st_size for p in bag.glob('*.mcap'))
+        recovered = None if closed else subprocess.run(
+            [str(EHA_BAG), 'recover', str(bag)], capture_output=True, text=True, timeout=60,
+            check=False)
         kept = subprocess.run([str(EHA_BAG), 'info', str(bag)], capture_output=True,
                               text=True, timeout=60, check=False)
         count = re.search(r'/eha/sim/truth .*?Count: (\d+)', kept.stdout)
@@ -412,18 +419,22 @@ class TestRecorderFaults:
         seen = sum(1 for t, _, _ in list(w.truth) if started <= t <= t0)
         row.detection, row.detected_by = 0.0, 'the recorder, at the refused write'
         row.data_lost = (f'everything from the last flush on; the recorder exited with {code}; '
-                         f'the bag keeps {count.group(1) if count else "no"} truth messages '
+                         f'the bag {"keeps" if closed else "keeps, after `eha_bag recover`,"} '
+                         f'{count.group(1) if count else "no"} truth messages '
                          f'(`eha_bag info`; the watcher saw {seen} up to the refused write)')
         row.zero_note = 'the loop goes on (recording is not safety)'
         assert code == 1
         assert len(said) == 1, said
         assert f'bag {bag} could not be written: [Errno 27] File too large' in said[0].text
+        if not closed:
+            assert f'without its summary (eha_bag recover {bag})' in said[0].text
+            assert recovered.returncode == 0, recovered.stdout + recovered.stderr
         assert not any(x.level == 'FATAL' or 'Traceback' in x.text
                        for x in graph.console(['recorder_full'], levels=('FATAL',))), (
             recorder.text())
         assert kept.returncode == 0, kept.stdout + kept.stderr
         assert count and int(count.group(1)) == len(truth) > 0
-        assert max(p.stat().st_size for p in bag.glob('*.mcap')) <= limit
+        assert written <= limit
         controller = [s for s in list(w.state) if s[0] >= started]
         assert controller and not any(s[1] for s in controller), (
             [s[2] for s in controller if s[1]][:1])
