@@ -89,6 +89,14 @@ def test_a_scenarios_file_without_scenario_names_runs_every_scenario_of_it(tmp_p
     assert main(['--scenarios', str(path), '--runs', '1', '--jobs', '1', '--out', str(out)]) == 0
     assert sorted(p.name for p in (out / 'bags').iterdir()) == ['first', 'second']
     assert not (out / 'live').exists()
+    # --full runs every scenario of a given file (with a thesis table or not), 10 runs each
+    full = tmp_path / 'full'
+    path.write_text(yaml.safe_dump({'scenarios': {'first': step, 'table': {**step,
+                                                                           'table': '6.4'}}}))
+    assert main(['--scenarios', str(path), '--full', '--no-live', '--jobs', '2',
+                 '--out', str(full)]) == 0
+    assert {p.parent.name: len(list(p.iterdir())) for p in full.glob('bags/*/*')} == {
+        'first': 10, 'table': 10}
 
 
 def test_a_campaign_into_an_out_that_holds_its_bag_is_refused_before_it_runs(

@@ -67,8 +67,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--runs', type=arguments.count, default=3,
                         help='runs per scenario and controller')
     parser.add_argument('--full', action='store_true',
-                        help='every scenario of the thesis tables (or those --scenario '
-                             'names), 10 runs each')
+                        help='every scenario of the thesis tables (of the --scenarios file; '
+                             'or those --scenario names), 10 runs each')
     parser.add_argument('--live', action='append', default=[],
                         help='also run this scenario once through the live ROS graph '
                              '(repeatable; the representative campaign does step_1um)')
@@ -116,7 +116,8 @@ def _run(args: argparse.Namespace) -> int:
         raise _InputError(str(exc)) from None
     base = _plant_base(args.plant_config)
     if args.full:
-        names = args.scenario or [n for n, s in scenarios.items() if s.table in THESIS_TABLES]
+        names = args.scenario or ([n for n, s in scenarios.items() if s.table in THESIS_TABLES]
+                                  if args.scenarios is None else list(scenarios))
         runs = 10
     elif args.scenario:
         names, runs = args.scenario, args.runs
