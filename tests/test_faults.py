@@ -146,7 +146,8 @@ class TestSensorFaults:
     """
 
     @pytest.fixture(scope='class')
-    def graph(self, tmp_path_factory: pytest.TempPathFactory) -> object:
+    @classmethod
+    def graph(cls, tmp_path_factory: pytest.TempPathFactory) -> object:
         g = LiveGraph(tmp_path_factory.mktemp('sensor'))
         try:
             g.start_loop()
@@ -352,7 +353,8 @@ class TestRecorderFaults:
     """One graph with the recorder: it is killed, then a second one fills its disk."""
 
     @pytest.fixture(scope='class')
-    def graph(self, tmp_path_factory: pytest.TempPathFactory) -> object:
+    @classmethod
+    def graph(cls, tmp_path_factory: pytest.TempPathFactory) -> object:
         directory = tmp_path_factory.mktemp('recorder')
         g = LiveGraph(directory)
         try:
