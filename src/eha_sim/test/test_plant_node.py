@@ -431,9 +431,12 @@ def pressure_pairs(h: Harness, count: int) -> list[tuple[PlantTruth, PressureRea
     while sum(stamp_s(r) > after for r in list(readings)) < count:
         assert time.monotonic() < deadline, 'too few pressure readings'
         time.sleep(0.01)
-    time.sleep(0.05)  # the truths of the same ticks
-    truth_at = {stamp_s(t): t for t in list(h.truths)}
     fresh = [r for r in list(readings) if stamp_s(r) > after]
+    last = max(stamp_s(r) for r in fresh)
+    while not (h.truths and stamp_s(h.truths[-1]) >= last):  # the truths of the same ticks
+        assert time.monotonic() < deadline + 5.0, 'the truths stopped'
+        time.sleep(0.01)
+    truth_at = {stamp_s(t): t for t in list(h.truths)}
     return [(truth_at[stamp_s(r)], r) for r in fresh if stamp_s(r) in truth_at]
 
 
