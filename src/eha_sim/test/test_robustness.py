@@ -72,12 +72,12 @@ def test_the_plan_runs_every_draw_of_every_selected_pair_and_variant():
     assert len(tasks) == 3 * (len(scenarios) + variants)  # nonlinear_pi is in none of them
     assert {t.seed for t in tasks} == {10, 11, 12}
     assert {t.controller for t in tasks} == {'load_compensated'}
-    without = [t for t in tasks if t.variant]
+    without = [t for t in tasks if t.variant != 'load_compensated']
     assert {t.variant for t in without} == {
         'load_compensated_integrator_threshold4e-05_pressure_sensorignored'}
     assert all(t.parameters == {'pressure_sensor': 'ignored', 'integrator_threshold': 40e-6}
                for t in without)
-    assert all(t.parameters == {} for t in tasks if not t.variant)
+    assert all(t.parameters == {} for t in tasks if t.variant == 'load_compensated')
 
 
 def test_main_writes_the_distribution(tmp_path, capsys):

@@ -19,7 +19,7 @@ import json
 import time
 from collections.abc import Iterable, Mapping, Sequence
 from concurrent.futures import as_completed
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -75,15 +75,18 @@ def perturbed(base: PlantParameters, factors: Mapping[str, float]) -> PlantParam
 
 @dataclass(frozen=True)
 class RobustnessTask:
-    """One run: a scenario, a controller (or one of its variants) and a draw."""
+    """One run: a scenario, a controller with its parameters, and a draw."""
 
     scenario: str
     controller: str
     draw: int
     seed: int
-    parameters: Mapping[str, Any] = field(default_factory=dict)
-    variant: str = ''
-    """The run's name in the tables: the controller, or its variant's ``variant_name``."""
+    parameters: Mapping[str, Any]
+
+    @property
+    def variant(self) -> str:
+        """The run's name in the tables, as ``experiment`` names its bags: ``variant_name``."""
+        return variant_name(self.controller, dict(self.parameters))
 
 
 def run_task(task: RobustnessTask, scenarios_path: str, spread: float) -> dict[str, Any]:
@@ -94,35 +97,21 @@ def run_task(task: RobustnessTask, scenarios_path: str, spread: float) -> dict[s
                       perturbed(default_parameters(), factors))
     metrics = run_metrics(scenario.metrics, scenario.make_reference(), record.time,
                           record.control['position'], record.control['reference'])
-    return {'scenario': task.scenario, 'controller': task.variant or task.controller,
-            'draw': task.draw, 'seed': task.seed, 'factors': factors, 'metrics': metrics,
+    return {'scenario': task.scenario, 'controller': task.variant, 'draw': task.draw,
+            'seed': task.seed, 'factors': factors, 'metrics': metrics,
             'wall_time': record.wall_time}
-
-
-def scenario_runs(scenario: Scenario,
-                  controllers: Sequence[str]) -> list[tuple[str, dict[str, Any], str]]:
-    """Return the selected controllers' runs of ``scenario``: (controller, parameters, name).
-
-    A controller's ``controller_variants`` run beside it, each named by ``variant_name``
-    after the parameters it changes.
-    """
-    out = []
-    for controller, parameters in scenario.runs():
-        if controller not in controllers:
-            continue
-        own = scenario.controller_parameters.get(controller, {})
-        changed = {k: v for k, v in parameters.items() if k not in own or own[k] != v}
-        out.append((controller, parameters,
-                    variant_name(controller, changed) if changed else ''))
-    return out
 
 
 def plan_tasks(scenarios: Mapping[str, Scenario], draws: int, first_seed: int,
                controllers: Sequence[str]) -> list[RobustnessTask]:
-    """Return every (scenario, controller or variant, draw) the campaign runs, draw by draw."""
-    return [RobustnessTask(name, controller, draw, first_seed + draw, parameters, variant)
+    """Return every (scenario, selected controller's run, draw) of the campaign, draw by draw.
+
+    A controller's runs are the scenario's (``Scenario.runs``): its ``controller_variants``
+    beside it.
+    """
+    return [RobustnessTask(name, controller, draw, first_seed + draw, parameters)
             for draw in range(draws) for name, scenario in scenarios.items()
-            for controller, parameters, variant in scenario_runs(scenario, controllers)]
+            for controller, parameters in scenario.runs() if controller in controllers]
 
 
 def distribution(values: Iterable[float]) -> dict[str, float]:
