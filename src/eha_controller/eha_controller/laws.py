@@ -278,8 +278,8 @@ class LoadCompensatedParameters:
     )
     reversal_travel: float = _param(
         15e-6, 'pump travel fed forward when the reference reverses (without a measured load): '
-        'the oil-column compression '
-        'that turns the friction around, 2 F_s / k_h (0 = off)', 0.0, 1e-3, 'm',
+        'the oil-column compression that turns the friction around, 2 F_s / k_h (0 = off)',
+        0.0, 1e-3, 'm',
     )
     reversal_time: float = _param(
         0.1, 'time over which reversal_travel is fed forward', 1e-3, 10.0, 's',
