@@ -56,6 +56,13 @@ pump_rest_slip: 0.0           # m^3/s/Pa of slip the pump adds to xi with its sh
                               # pump's volumetric efficiency at low speed; section 5.8's "too
                               # slow" below 1 rpm), off here (not kept by the refit)
 pump_lift_speed: 1.0          # w_l (rad/s) halving that slip, guess (with pump_rest_slip)
+turbulent_slip_fraction: 0.0  # part of the cross-port leakage at the reference pressure that
+                              # is turbulent, ~ sqrt(dp) (gear-pump loss models: Wilson 1950,
+                              # McCandlish & Dorey 1984), the total there kept, off here
+turbulent_slip_reference: 5.54e+5  # Pa where xi gives the whole slip: the spring tables' 280 N
+                              # over A (Tables 6.10/6.11's droop pins xi there)
+turbulent_slip_transition: 1.0e+4  # p_t (Pa) below which the turbulent part turns laminar,
+                              # guess (with turbulent_slip_fraction)
 
 # Load friction (rails and seals): breakaway, Stribeck decay, Coulomb, viscous B above.
 coulomb_friction: 5.0         # F_c (N), guess: appendix E Table 1's extra damping at

@@ -38,6 +38,9 @@ pump_flow_ripple: 0.0
 tooth_dip_compliance: 5.288186038053224e-15
 pump_rest_slip: 0.0
 pump_lift_speed: 1.0
+turbulent_slip_fraction: 0.0
+turbulent_slip_reference: 554000.0
+turbulent_slip_transition: 10000.0
 coulomb_friction: 3.058930360992194
 static_friction: 22.000000000000004
 stribeck_velocity: 0.00015000000000000004

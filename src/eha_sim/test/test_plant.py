@@ -88,6 +88,10 @@ def test_a_malformed_yaml_file_is_refused_by_name(tmp_path) -> None:
     ({'initial_pressure': 1e5}, 'initial_pressure'),
     ({'volume': 1e-5}, 'volume'),
     ({'static_friction_spread_event': 1.5}, 'static_friction_spread_event'),
+    ({'turbulent_slip_fraction': 1.5}, 'turbulent_slip_fraction'),
+    ({'turbulent_slip_fraction': -0.1}, 'turbulent_slip_fraction'),
+    ({'turbulent_slip_transition': 0.0}, 'turbulent_slip_transition'),
+    ({'turbulent_slip_reference': -1.0}, 'turbulent_slip_reference'),
 ])
 def test_invalid_parameters_name_the_field(changes: dict, name: str) -> None:
     with pytest.raises(ValueError, match=name):
@@ -260,6 +264,62 @@ def test_the_lift_speed_does_nothing_without_rest_slip() -> None:
     assert np.array_equal(slow, fast)
     on = run(Plant(make(pump_rest_slip=4e-13, pump_lift_speed=0.2), seed=3), demands)
     assert not np.array_equal(slow, on)
+
+
+def _slip_at_rest(params: PlantParameters, dp: float) -> float:
+    """Cross-port slip (m^3/s) of the stopped pump holding ``dp``, from the load's drift."""
+    drift = _drift_at_pump_speed(params, -dp * params.area, 0.0)
+    return -drift * params.area - params.leakage / 2 * dp
+
+
+TURBULENT = {'turbulent_slip_reference': 5.54e5, 'turbulent_slip_transition': 2e3,
+             **FRICTIONLESS}
+
+
+@pytest.mark.parametrize('fraction', [0.3, 1.0])
+def test_turbulent_slip_keeps_the_leak_at_the_reference_pressure(fraction: float) -> None:
+    # The fraction splits the slip at p_ref; the total there is the linear leak xi p_ref.
+    p = make(turbulent_slip_fraction=fraction, **TURBULENT)
+    linear = p.cross_port_leakage * p.turbulent_slip_reference
+    assert _slip_at_rest(p, p.turbulent_slip_reference) == pytest.approx(linear, rel=0.02)
+    assert _slip_at_rest(make(**FRICTIONLESS), p.turbulent_slip_reference) == pytest.approx(
+        linear, rel=0.02)
+
+
+def test_turbulent_slip_is_laminar_below_the_transition() -> None:
+    # Far below p_t the slip is linear in dp, steeper than the laminar leak by the orifice
+    # law's slope at small dp: (1 - f) + f sqrt((p_ref + p_t) / p_t).
+    p = make(turbulent_slip_fraction=0.5, **TURBULENT)
+    low = p.turbulent_slip_transition / 20
+    slopes = [_slip_at_rest(p, dp) / dp for dp in (low / 2, low)]
+    assert slopes[0] == pytest.approx(slopes[1], rel=0.03)
+    steeper = 0.5 + 0.5 * math.sqrt(1 + p.turbulent_slip_reference / p.turbulent_slip_transition)
+    assert slopes[1] == pytest.approx(steeper * p.cross_port_leakage, rel=0.05)
+
+
+def test_turbulent_slip_grows_as_the_square_root_far_above_the_transition() -> None:
+    # All turbulent: four times the pressure, twice the slip (the orifice law); laminar: four.
+    p = make(turbulent_slip_fraction=1.0, **TURBULENT)
+    ref = p.turbulent_slip_reference
+    assert _slip_at_rest(p, 4 * ref) / _slip_at_rest(p, ref) == pytest.approx(2.0, rel=0.02)
+    plain = make(**FRICTIONLESS)
+    assert _slip_at_rest(plain, 4 * ref) / _slip_at_rest(plain, ref) == pytest.approx(
+        4.0, rel=0.02)
+
+
+def test_turbulent_slip_is_odd_in_the_pressure_difference() -> None:
+    p = make(turbulent_slip_fraction=0.7, **TURBULENT)
+    for dp in (5e3, 1e5):
+        assert _slip_at_rest(p, -dp) == pytest.approx(-_slip_at_rest(p, dp), rel=0.01)
+
+
+def test_the_turbulent_slip_pressures_do_nothing_at_fraction_zero() -> None:
+    demands = np.r_[np.full(300, 1.0), np.full(300, -3.0), np.zeros(400)]
+    shipped = run(Plant(make(), seed=3), demands)
+    for changes in ({'turbulent_slip_transition': 50.0}, {'turbulent_slip_reference': 1e6}):
+        assert np.array_equal(run(Plant(make(**changes), seed=3), demands), shipped)
+    on = run(Plant(make(turbulent_slip_fraction=0.5), seed=3), demands)
+    assert not np.array_equal(on, shipped)
 
 
 @pytest.mark.parametrize('rpm', [0.5, 1.0, 3.0])

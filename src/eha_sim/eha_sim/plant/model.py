@@ -131,6 +131,13 @@ class PlantParameters:
     pump_lift_speed: float = 1.0
     """Shaft speed ``w_l`` (rad/s) at which the bearings' hydrodynamic lift halves
     ``pump_rest_slip``."""
+    turbulent_slip_fraction: float = 0.0
+    """Fraction of the cross-port leakage at ``turbulent_slip_reference`` that is turbulent
+    (``~ sqrt(dp)``), the total there kept; the rest stays laminar (0 = all laminar, off)."""
+    turbulent_slip_reference: float = 5.54e5
+    """Pressure difference (Pa) at which ``cross_port_leakage`` gives the whole slip."""
+    turbulent_slip_transition: float = 1e4
+    """Pressure difference ``p_t`` (Pa) below which the turbulent part turns laminar."""
     coulomb_friction: float = 5.0
     """Coulomb (sliding) friction of rails and seals ``F_c`` (N), engineering guess."""
     static_friction: float = 8.0
@@ -245,6 +252,9 @@ class PlantParameters:
             if getattr(self, name) > 1:
                 raise ValueError(f'{name} must not exceed 1 (the aged contact), '
                                  f'got {getattr(self, name)!r}')
+        if self.turbulent_slip_fraction > 1:
+            raise ValueError(f'turbulent_slip_fraction must not exceed 1 (all of the slip), '
+                             f'got {self.turbulent_slip_fraction!r}')
         if self.pump_flow_ripple >= 1:
             raise ValueError(f'pump_flow_ripple must be below 1 (the pump never reverses '
                              f'its flow), got {self.pump_flow_ripple!r}')
@@ -324,12 +334,13 @@ _POSITIVE = ('area', 'mass', 'bulk_modulus', 'volume', 'pump_displacement', 'str
              'accumulator_pressure', 'relief_pressure', 'motor_gain', 'gv_numerator_s',
              'gv_denominator_s2', 'gv_denominator_s', 'max_motor_speed_rpm', 'pump_tooth_count',
              'stribeck_velocity', 'slip_weakening_distance', 'analog_noise_bandwidth',
-             'pump_lift_speed', 'velocity_strengthening_speed',
+             'pump_lift_speed', 'turbulent_slip_reference', 'turbulent_slip_transition',
+             'velocity_strengthening_speed',
              'encoder_resolution', 'time_step')
 _NONNEGATIVE = ('viscous_friction', 'cross_port_leakage', 'leakage', 'motor_deadband',
                 'motor_low_speed_voltage',
                 'motor_static_friction', 'motor_coulomb_friction', 'motor_pressure_breakaway',
-                'pump_flow_ripple', 'pump_rest_slip',
+                'pump_flow_ripple', 'pump_rest_slip', 'turbulent_slip_fraction',
                 'tooth_dip_compliance', 'coulomb_friction', 'static_friction',
                 'friction_memory_time', 'reversal_contact_state', 'initial_contact_state',
                 'presliding_stiffness', 'slip_weakening_force',
@@ -390,8 +401,8 @@ _P = _NS
  _P_NOISE_RMS, _P_NOISE_RATE, _P_NOISE_DECAY, _P_RES, _P_PRESET, _P_ENC_NOISE,
  _P_P_NOISE, _P_W_NOISE, _P_TEETH_PER_RAD, _P_ULOW, _P_TAUF, _P_KP,
  _P_CP, _P_LAMBDA_R, _P_MPB, _P_WEAK_F, _P_WEAK_D, _P_XI_REST, _P_W_LIFT, _P_VSF,
- _P_VSV) = range(_P, _P + 58)
-_NP = 58
+ _P_VSV, _P_XI_TURB, _P_P_TURB) = range(_P, _P + 60)
+_NP = 60
 _PULSES = _P + _NP
 _BUF_SIZE = _PULSES + 3 * MAX_FORCE_PULSES
 
@@ -540,6 +551,10 @@ def _step(buf: np.ndarray, h: float, noise_decay: float, demand_rpm: float) -> N
         lift = w_new / buf[_P_W_LIFT]
         xi += rest_slip / (1.0 + lift * lift)
     q = flow + buf[_S_QDIS] - area * v - xi * dp
+    turbulent = buf[_P_XI_TURB]
+    if turbulent > 0.0:
+        # Turbulent slip, ~ sqrt(|dp|) above the transition pressure, laminar below it.
+        q -= turbulent * dp / math.sqrt(abs(dp) + buf[_P_P_TURB])
     leak = buf[_P_L]
     pacc = buf[_P_PACC]
     q1 = q - leak * (p1 - pacc)
@@ -712,7 +727,10 @@ def _parameter_vector(params: PlantParameters) -> np.ndarray:
         _P_H: h, _P_AREA: params.area, _P_MASS: params.mass, _P_B: params.viscous_friction,
         _P_BETA: params.bulk_modulus, _P_V0: params.volume, _P_XMID: params.stroke / 2,
         _P_STROKE: params.stroke, _P_DP: params.pump_displacement,
-        _P_XI: params.cross_port_leakage, _P_L: params.leakage,
+        _P_XI: (1.0 - params.turbulent_slip_fraction) * params.cross_port_leakage,
+        _P_XI_TURB: params.turbulent_slip_fraction * params.cross_port_leakage * math.sqrt(
+            params.turbulent_slip_reference + params.turbulent_slip_transition),
+        _P_P_TURB: params.turbulent_slip_transition, _P_L: params.leakage,
         _P_PACC: params.accumulator_pressure, _P_PRELIEF: params.relief_pressure,
         _P_KV: params.motor_gain, _P_A2: params.gv_denominator_s2, _P_TAUP: tau_p,
         _P_TAUC: params.gv_denominator_s - tau_p,
