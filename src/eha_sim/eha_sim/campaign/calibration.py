@@ -66,6 +66,8 @@ FREE_PARAMETERS = (
     FreeParameter('pump_lift_speed', 0.01, 5.0),
     FreeParameter('velocity_strengthening_force', 0.1, 100.0),
     FreeParameter('velocity_strengthening_speed', 1e-8, 1e-4),
+    FreeParameter('turbulent_slip_fraction', 0.05, 1.0),
+    FreeParameter('turbulent_slip_transition', 1e3, 1e5),
 )
 """Parameters the fit may move; the motor friction's range reaches appendix E's 0.1 V slowdown.
 
@@ -75,7 +77,8 @@ unequal rates, which drifts ``p1 - p2`` by 8-10 kPa/s from 2 MPa at 1-2 cm, half
 speed word of pump flow builds, so it bears on where a slow approach stops."""
 
 OPT_IN_PARAMETERS = ('pump_rest_slip', 'pump_lift_speed', 'velocity_strengthening_force',
-                     'velocity_strengthening_speed')
+                     'velocity_strengthening_speed', 'turbulent_slip_fraction',
+                     'turbulent_slip_transition')
 """Free parameters of mechanisms that are off unless named (``calibrate --free``)."""
 
 
